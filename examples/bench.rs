@@ -1,0 +1,126 @@
+//! Benchmarks of the hot operations on the paper's configuration (MODEL.md §11).
+//!
+//! `cargo run --release --example bench -- --json` prints one JSON object of
+//! median milliseconds (after a warm-up, at least 5 repeats); without `--json`
+//! a readable table.
+
+use betafit::feedback::Observation;
+use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rng::SplitMix64;
+use betafit::world::random_colours;
+use betafit::{plan, sample, Preference, Vec4, World};
+use std::time::Instant;
+
+/// Median milliseconds of `f` over repeats lasting at least ~0.3 s (>= 5).
+fn median_ms(mut f: impl FnMut()) -> f64 {
+    for _ in 0..3 {
+        f();
+    }
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while times.len() < 5 || (start.elapsed().as_secs_f64() < 0.3 && times.len() < 10_000) {
+        let t = Instant::now();
+        f();
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    times[times.len() / 2]
+}
+
+fn main() {
+    let json = std::env::args().any(|a| a == "--json");
+    let mut colours = [0u8; 100];
+    random_colours(1, &mut colours);
+    let world = World::paper(&colours);
+    let mut thetas = vec![Vec4::ZERO; 1000];
+    super_fibonacci(&mut thetas);
+    let mut logw = vec![0.0f32; 1000];
+    let mut ws = Box::new(plan::workspace());
+    let mut table = vec![0.0f32; plan::value_table_len(&world)];
+    let mut rng = SplitMix64::new(7);
+    let truth = thetas[123];
+    let demo = loop {
+        let d = sample::demonstration(
+            &world,
+            &plan::Agent::new(truth, 1.0),
+            0,
+            &mut ws[..],
+            &mut table,
+            &mut rng,
+        )
+        .unwrap();
+        if d.len() == 25 {
+            break d;
+        }
+    };
+    let other = sample::demonstration(
+        &world,
+        &plan::Agent::new(thetas[7], 1.0),
+        0,
+        &mut ws[..],
+        &mut table,
+        &mut rng,
+    )
+    .unwrap();
+    let mut results: Vec<(&str, f64)> = Vec::new();
+
+    let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+    let demos = [demo];
+    results.push((
+        "demo_update_ms",
+        median_ms(|| {
+            post.reset();
+            post.update(
+                &world,
+                1.0,
+                &Observation::Demonstrations(&demos),
+                &mut ws[..],
+            )
+            .unwrap();
+        }),
+    ));
+    results.push((
+        "comparison_update_ms",
+        median_ms(|| {
+            post.update(
+                &world,
+                1.0,
+                &Observation::Comparison {
+                    a: &demo,
+                    b: &other,
+                    preferred: Preference::A,
+                },
+                &mut ws[..],
+            )
+            .unwrap();
+        }),
+    ));
+    results.push((
+        "estop_update_ms",
+        median_ms(|| {
+            post.update(
+                &world,
+                1.0,
+                &Observation::EStop {
+                    traj: &demo,
+                    stop: 12,
+                },
+                &mut ws[..],
+            )
+            .unwrap();
+        }),
+    ));
+
+    if json {
+        let body: Vec<String> = results
+            .iter()
+            .map(|(k, v)| format!("\"{k}\": {v:.6}"))
+            .collect();
+        println!("{{{}}}", body.join(", "));
+    } else {
+        println!("{:<28} {:>12}", "operation", "median ms");
+        for (k, v) in &results {
+            println!("{k:<28} {v:>12.4}");
+        }
+    }
+}

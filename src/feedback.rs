@@ -1,0 +1,363 @@
+//! Likelihoods of the feedback types (MODEL.md §5), in log space, for blocks of
+//! hypotheses in SIMD lanes.
+//!
+//! Each function adds `log P(observation | theta_i, beta)` to `out[i]` for every
+//! hypothesis `i`; the inputs must have been validated (see
+//! [`Observation::check`]). Nothing here allocates or builds a table over
+//! time: a demonstration streams over hypotheses, one backward pass per block.
+
+use crate::error::{check_beta, Error};
+use crate::math::{self, Lanes, LANES};
+use crate::plan::{self, LaneParams, PlanSpec};
+use crate::world::{Features, Trajectory, World, MAX_HORIZON};
+use glam::Vec4;
+
+/// Largest number of options of a general choice (an e-stop has `L + 1`).
+pub const MAX_OPTIONS: usize = MAX_HORIZON + 1;
+
+/// Which of the two trajectories of a comparison was preferred.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Preference {
+    /// The first trajectory (`xi_A`).
+    A = 0,
+    /// The second trajectory (`xi_B`).
+    B = 1,
+}
+
+/// The feedback types, used to key per-type rationality.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum FeedbackType {
+    /// A demonstration from a start state.
+    Demonstration = 0,
+    /// A choice between two trajectories.
+    Comparison = 1,
+    /// Stopping a robot's trajectory.
+    EStop = 2,
+    /// A choice among a set of options.
+    Choice = 3,
+}
+
+impl FeedbackType {
+    /// Number of feedback types.
+    pub const COUNT: usize = 4;
+    /// All types, in index order.
+    pub const ALL: [FeedbackType; 4] = [
+        FeedbackType::Demonstration,
+        FeedbackType::Comparison,
+        FeedbackType::EStop,
+        FeedbackType::Choice,
+    ];
+    /// The type's index `0..COUNT`.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// One observation of a person's feedback.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Observation<'a> {
+    /// Demonstrations from their start states (they share one backward pass).
+    Demonstrations(&'a [Trajectory]),
+    /// A comparison of two trajectories and the preferred one.
+    Comparison {
+        /// First trajectory.
+        a: &'a Trajectory,
+        /// Second trajectory.
+        b: &'a Trajectory,
+        /// The preferred one.
+        preferred: Preference,
+    },
+    /// An e-stop: the robot's trajectory and the stop time `t in 0..=L`.
+    EStop {
+        /// The robot's trajectory.
+        traj: &'a Trajectory,
+        /// Number of transitions completed before the stop.
+        stop: usize,
+    },
+    /// A general choice among options given by their features.
+    Choice {
+        /// The options.
+        options: &'a [Features],
+        /// Index of the chosen option.
+        chosen: usize,
+    },
+}
+
+impl Observation<'_> {
+    /// The feedback type of this observation.
+    pub fn kind(&self) -> FeedbackType {
+        match self {
+            Observation::Demonstrations(_) => FeedbackType::Demonstration,
+            Observation::Comparison { .. } => FeedbackType::Comparison,
+            Observation::EStop { .. } => FeedbackType::EStop,
+            Observation::Choice { .. } => FeedbackType::Choice,
+        }
+    }
+
+    /// Validate against a world: every trajectory possible, every index in
+    /// range, every feature finite.
+    pub fn check(&self, world: &World) -> Result<(), Error> {
+        match *self {
+            Observation::Demonstrations(demos) => {
+                for d in demos {
+                    world.check(d)?;
+                }
+                Ok(())
+            }
+            Observation::Comparison { a, b, .. } => {
+                world.check(a)?;
+                world.check(b)
+            }
+            Observation::EStop { traj, stop } => {
+                world.check(traj)?;
+                if stop > traj.len() {
+                    return Err(Error::ChoiceOutOfRange {
+                        choice: stop,
+                        options: traj.len() + 1,
+                    });
+                }
+                Ok(())
+            }
+            Observation::Choice { options, chosen } => {
+                if options.is_empty() || options.len() > MAX_OPTIONS {
+                    return Err(Error::OptionCount {
+                        options: options.len(),
+                        max: MAX_OPTIONS,
+                    });
+                }
+                if chosen >= options.len() {
+                    return Err(Error::ChoiceOutOfRange {
+                        choice: chosen,
+                        options: options.len(),
+                    });
+                }
+                if options.iter().any(|o| !o.is_finite()) {
+                    return Err(Error::NotFinite);
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Add `log P(obs | theta_i, beta)` to `out[i]` for every hypothesis.
+/// Validates everything first; on error `out` is unchanged.
+pub fn add_log_likelihoods(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    obs: &Observation<'_>,
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    check_beta(beta)?;
+    obs.check(world)?;
+    if out.len() != thetas.len() {
+        return Err(Error::LengthMismatch {
+            expected: thetas.len(),
+            got: out.len(),
+        });
+    }
+    match *obs {
+        Observation::Demonstrations(demos) => {
+            let needed = plan::workspace_len(world);
+            if ws.len() < needed {
+                return Err(Error::BufferTooSmall {
+                    needed,
+                    got: ws.len(),
+                });
+            }
+            demonstrations(world, thetas, beta, demos, ws, out);
+        }
+        Observation::Comparison { a, b, preferred } => {
+            let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
+            let (win, lose) = match preferred {
+                Preference::A => (fa, fb),
+                Preference::B => (fb, fa),
+            };
+            comparison(thetas, beta, &win, &lose, world.goal_reward(), out);
+        }
+        Observation::EStop { traj, stop } => {
+            let mut prefix = [Features::ZERO; MAX_OPTIONS];
+            let n = world.prefix_features(traj, 1.0, &mut prefix)?;
+            choice(thetas, beta, &prefix[..n], stop, world.goal_reward(), out);
+        }
+        Observation::Choice { options, chosen } => {
+            choice(thetas, beta, options, chosen, world.goal_reward(), out);
+        }
+    }
+    Ok(())
+}
+
+/// Demonstrations: one backward pass per block of [`LANES`] hypotheses; at
+/// each time `t` the log-policy is read at the demonstrations' own `s_t`.
+/// Inputs validated by the caller; `ws` holds `3 * S` lanes.
+pub(crate) fn demonstrations(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) {
+    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let params = LaneParams::block(block, beta);
+        let acc = demonstrations_lanes(world, &params, &PlanSpec::UNBIASED, demos, ws);
+        for (o, a) in out_block.iter_mut().zip(acc) {
+            *o += a;
+        }
+    }
+}
+
+/// Summed log-likelihood of validated demonstrations for one block of lanes
+/// (hypotheses, or beta values of one hypothesis) under a planner.
+pub fn demonstrations_lanes(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+) -> Lanes {
+    let mut acc = [0.0f32; LANES];
+    let _ = plan::soft_backward(world, params, spec, ws, |t, view| {
+        for d in demos.iter().filter(|d| t < d.len()) {
+            let (s, _, a) = d.step(t);
+            let lp = view.log_policy(s);
+            let la = lp[a & 3];
+            for l in 0..LANES {
+                acc[l] += la[l];
+            }
+        }
+    });
+    acc
+}
+
+/// Comparison: `log sigma(beta (r_win - r_lose))` per hypothesis.
+pub(crate) fn comparison(
+    thetas: &[Vec4],
+    beta: f32,
+    win: &Features,
+    lose: &Features,
+    goal_reward: f32,
+    out: &mut [f32],
+) {
+    let d_phi = win.phi - lose.phi;
+    let d_goal = goal_reward * (win.goal - lose.goal);
+    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let mut x = [0.0f32; LANES];
+        for (xl, th) in x.iter_mut().zip(block) {
+            *xl = beta * (th.dot(d_phi) + d_goal);
+        }
+        let ls = log_sigmoid_lanes(&x);
+        for (o, v) in out_block.iter_mut().zip(ls) {
+            *o += v;
+        }
+    }
+}
+
+/// `log sigma(x) = -softplus(-x) = min(x, 0) - ln(1 + e^{-|x|})`, per lane.
+#[inline]
+pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
+    let mut e = [0.0f32; LANES];
+    for l in 0..LANES {
+        e[l] = -x[l].abs();
+    }
+    let e = math::exp_lanes(&e);
+    let mut one_plus = [0.0f32; LANES];
+    for l in 0..LANES {
+        one_plus[l] = 1.0 + e[l];
+    }
+    let lg = math::ln_lanes(&one_plus);
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        out[l] = x[l].min(0.0) - lg[l];
+    }
+    out
+}
+
+/// General choice: `beta r_j - log sum_k exp(beta r_k)` per hypothesis.
+pub(crate) fn choice(
+    thetas: &[Vec4],
+    beta: f32,
+    options: &[Features],
+    chosen: usize,
+    goal_reward: f32,
+    out: &mut [f32],
+) {
+    let Some(pick) = options.get(chosen) else {
+        return;
+    };
+    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let mut th = [Vec4::ZERO; LANES];
+        for (t, b) in th.iter_mut().zip(block) {
+            *t = *b;
+        }
+        let lp = choice_lanes(&th, beta, options, pick, goal_reward);
+        for (o, v) in out_block.iter_mut().zip(lp) {
+            *o += v;
+        }
+    }
+}
+
+/// Log-probability of option `pick` among `options` for a block of hypotheses.
+#[inline]
+pub fn choice_lanes(
+    th: &[Vec4; LANES],
+    beta: f32,
+    options: &[Features],
+    pick: &Features,
+    goal_reward: f32,
+) -> Lanes {
+    let ret = |f: &Features| -> Lanes {
+        let mut r = [0.0f32; LANES];
+        for (rl, t) in r.iter_mut().zip(th) {
+            *rl = beta * f.ret(*t, goal_reward);
+        }
+        r
+    };
+    let mut m = [f32::NEG_INFINITY; LANES];
+    for f in options {
+        let r = ret(f);
+        for l in 0..LANES {
+            m[l] = m[l].max(r[l]);
+        }
+    }
+    let mut sum = [0.0f32; LANES];
+    for f in options {
+        let r = ret(f);
+        let mut x = [0.0f32; LANES];
+        for l in 0..LANES {
+            x[l] = r[l] - m[l];
+        }
+        let e = math::exp_lanes(&x);
+        for l in 0..LANES {
+            sum[l] += e[l];
+        }
+    }
+    let lse = math::ln_lanes(&sum);
+    let rp = ret(pick);
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        out[l] = rp[l] - m[l] - lse[l];
+    }
+    out
+}
+
+/// Scalar reference: `log P(A preferred)` for one hypothesis.
+pub fn comparison_log_prob(beta: f32, r_a: f32, r_b: f32) -> f32 {
+    math::log_sigmoid(beta * (r_a - r_b))
+}
+
+/// Scalar reference: `log P(j)` of a softmax choice over returns `r`.
+pub fn choice_log_prob(beta: f32, returns: &[f32], j: usize) -> f32 {
+    let mut m = f32::NEG_INFINITY;
+    for &r in returns {
+        m = m.max(beta * r);
+    }
+    let s: f32 = returns.iter().map(|&r| math::exp(beta * r - m)).sum();
+    returns
+        .get(j)
+        .map_or(f32::NEG_INFINITY, |&r| beta * r - m - math::ln(s))
+}

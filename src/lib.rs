@@ -1,0 +1,55 @@
+//! # betafit
+//!
+//! Learn what a person wants from several kinds of feedback — demonstrations,
+//! comparisons, e-stops, general choices — while modelling how rational the
+//! person is for each kind (the rationality coefficient `beta_k`). The
+//! mathematics is fixed by `MODEL.md` (Ghosal, Zurek, Brown, Dragan, AAAI 2023).
+//!
+//! The crate is `no_std` and never allocates: every buffer is the caller's.
+//! Data flows through the layers in this order:
+//!
+//! - [`world`]: grid dynamics, trajectories and their features (§1–3);
+//! - [`plan`]: soft and hard value iteration, several hypotheses per SIMD
+//!   lane block, `O(S)` workspace (§4);
+//! - [`feedback`]: log-likelihoods of each feedback type (§5);
+//! - [`posterior`]: hypothesis space and the exact posterior (§6);
+//! - [`metrics`]: regret and reward error (§10).
+//!
+//! [`math`] is the only caller of `libm`; [`rng`] holds a small seeded PRNG.
+#![no_std]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+// Hosts link std for its panic handler (the staticlib and cdylib need one);
+// the core itself uses nothing from std. Bare-metal targets get a halting
+// panic handler unless the firmware brings its own (feature `panic-handler`).
+#[cfg(not(target_os = "none"))]
+extern crate std;
+
+#[cfg(all(target_os = "none", feature = "panic-handler"))]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    loop {
+        core::hint::spin_loop();
+    }
+}
+
+pub mod error;
+pub mod feedback;
+pub mod math;
+pub mod metrics;
+pub mod plan;
+pub mod posterior;
+pub mod rng;
+pub mod sample;
+pub mod world;
+
+pub use error::Error;
+pub use feedback::{FeedbackType, Observation, Preference, MAX_OPTIONS};
+pub use glam::Vec4;
+pub use math::{Lanes, LANES};
+pub use posterior::{Posterior, Summary, MAX_HYPOTHESES};
+pub use world::{
+    Features, Trajectory, World, WorldConfig, ACTIONS, COLOURS, MAX_CELLS, MAX_HEIGHT, MAX_HORIZON,
+    MAX_WIDTH,
+};

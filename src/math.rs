@@ -1,0 +1,295 @@
+//! Scalar and lane-wise elementary functions: the only caller of `libm`.
+//!
+//! The hot loops evaluate `exp` and `log` on [`LANES`] hypotheses at once. The
+//! lane-wise versions here are branch-free polynomial approximations (Cephes
+//! style) that the compiler turns into SIMD code on any target; their maximum
+//! relative error against `libm` is tested in this module (a few ulp).
+
+/// Number of hypotheses (or beta values) that travel together through a hot loop.
+pub const LANES: usize = 8;
+
+/// One value per lane.
+pub type Lanes = [f32; LANES];
+
+/// `exp(x)` (libm).
+#[inline]
+pub fn exp(x: f32) -> f32 {
+    libm::expf(x)
+}
+
+/// `ln(x)` (libm).
+#[inline]
+pub fn ln(x: f32) -> f32 {
+    libm::logf(x)
+}
+
+/// `ln(1 + x)` (libm).
+#[inline]
+pub fn ln_1p(x: f32) -> f32 {
+    libm::log1pf(x)
+}
+
+/// Square root (libm).
+#[inline]
+pub fn sqrt(x: f32) -> f32 {
+    libm::sqrtf(x)
+}
+
+/// `sin` in f64 (libm), for the hypothesis spiral.
+#[inline]
+pub fn sin64(x: f64) -> f64 {
+    libm::sin(x)
+}
+
+/// `cos` in f64 (libm), for the hypothesis spiral.
+#[inline]
+pub fn cos64(x: f64) -> f64 {
+    libm::cos(x)
+}
+
+/// Square root in f64 (libm).
+#[inline]
+pub fn sqrt64(x: f64) -> f64 {
+    libm::sqrt(x)
+}
+
+/// `ln` in f64 (libm).
+#[inline]
+pub fn ln64(x: f64) -> f64 {
+    libm::log(x)
+}
+
+/// `exp` in f64 (libm).
+#[inline]
+pub fn exp64(x: f64) -> f64 {
+    libm::exp(x)
+}
+
+/// `softplus(x) = ln(1 + e^x)`, computed without overflow.
+#[inline]
+pub fn softplus(x: f32) -> f32 {
+    if x > 0.0 {
+        x + ln_1p(exp(-x))
+    } else {
+        ln_1p(exp(x))
+    }
+}
+
+/// `ln(sigma(x)) = -softplus(-x)`: the log-probability of a logistic choice.
+#[inline]
+pub fn log_sigmoid(x: f32) -> f32 {
+    -softplus(-x)
+}
+
+/// `ln sum_j exp(x_j)` with the maximum subtracted; `-inf` for an empty slice.
+pub fn log_sum_exp(xs: &[f32]) -> f32 {
+    let m = xs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !m.is_finite() {
+        return m;
+    }
+    let s: f32 = xs.iter().map(|&x| exp(x - m)).sum();
+    m + ln(s)
+}
+
+const LOG2E: f32 = core::f32::consts::LOG2_E;
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+/// Adding and subtracting 1.5 * 2^23 rounds an f32 of magnitude < 2^22 to an integer.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `exp(x)` for one value, branch-free, relative error below 3 ulp on
+/// `[-87, 88]`; inputs below -87 give a value near `e^-87` rather than a
+/// denormal (callers only add such values to terms of order one), NaN gives NaN.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    // n = round(x / ln 2), read from the low mantissa bits of `shifted`, so that
+    // no float-to-int conversion is needed.
+    let shifted = x * LOG2E + ROUND_MAGIC;
+    let n = shifted - ROUND_MAGIC;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = EXP_POLY[0];
+    for c in &EXP_POLY[1..] {
+        p = p * r + c;
+    }
+    let y = p * (r * r) + r + 1.0;
+    let n_bits = shifted.to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
+    let scale = f32::from_bits(n_bits.wrapping_add(127).wrapping_shl(23));
+    y * scale
+}
+
+/// `ln(x)` for one positive normal value, branch-free, error below 3 ulp
+/// (absolute 1e-7 near `x = 1`). Zero, negative, denormal or NaN input gives
+/// an unspecified value: callers pass sums of exponentials that include a 1.
+#[inline(always)]
+pub fn fast_ln(x: f32) -> f32 {
+    let bits = x.to_bits();
+    // Split x = m * 2^e with m in [sqrt(1/2), sqrt(2)).
+    let shifted = bits.wrapping_sub(0x3f35_04f3);
+    let e = ((shifted as i32) >> 23) as f32;
+    let m = f32::from_bits((shifted & 0x007f_ffff).wrapping_add(0x3f35_04f3)) - 1.0;
+    let z = m * m;
+    let mut p = LN_POLY[0];
+    for c in &LN_POLY[1..] {
+        p = p * m + c;
+    }
+    let y = p * m * z - 0.5 * z + m;
+    y + e * core::f32::consts::LN_2
+}
+
+/// Evaluate an expression for every lane; a loop the compiler vectorises.
+macro_rules! per_lane {
+    ($l:ident => $e:expr) => {{
+        let mut out = [0.0f32; LANES];
+        for $l in 0..LANES {
+            out[$l] = $e;
+        }
+        out
+    }};
+}
+pub(crate) use per_lane;
+
+const EXP_POLY: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_199_9e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    1.666_666_5e-1,
+    0.5,
+];
+
+const LN_POLY: [f32; 9] = [
+    7.037_683_6e-2,
+    -1.151_461e-1,
+    1.167_699_9e-1,
+    -1.242_014_1e-1,
+    1.424_932_3e-1,
+    -1.666_805_8e-1,
+    2.000_071_5e-1,
+    -2.499_999_4e-1,
+    3.333_333e-1,
+];
+
+/// Lane-wise [`fast_exp`], written stage by stage so that every stage is one
+/// vector operation (same results as [`fast_exp`] bit for bit).
+#[inline(always)]
+pub fn exp_lanes(x: &Lanes) -> Lanes {
+    let x = per_lane!(l => x[l].clamp(-87.0, 88.0));
+    let shifted = per_lane!(l => x[l] * LOG2E + ROUND_MAGIC);
+    let n = per_lane!(l => shifted[l] - ROUND_MAGIC);
+    let r = per_lane!(l => x[l] - n[l] * LN2_HI - n[l] * LN2_LO);
+    let mut p = [EXP_POLY[0]; LANES];
+    for c in &EXP_POLY[1..] {
+        p = per_lane!(l => p[l] * r[l] + c);
+    }
+    let y = per_lane!(l => p[l] * (r[l] * r[l]) + r[l] + 1.0);
+    per_lane!(l => {
+        let n_bits = shifted[l].to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
+        y[l] * f32::from_bits(n_bits.wrapping_add(127).wrapping_shl(23))
+    })
+}
+
+/// Lane-wise [`fast_ln`], stage by stage (same results bit for bit).
+#[inline(always)]
+pub fn ln_lanes(x: &Lanes) -> Lanes {
+    let mut shifted = [0u32; LANES];
+    for l in 0..LANES {
+        shifted[l] = x[l].to_bits().wrapping_sub(0x3f35_04f3);
+    }
+    let e = per_lane!(l => ((shifted[l] as i32) >> 23) as f32);
+    let m =
+        per_lane!(l => f32::from_bits((shifted[l] & 0x007f_ffff).wrapping_add(0x3f35_04f3)) - 1.0);
+    let mut p = [LN_POLY[0]; LANES];
+    for c in &LN_POLY[1..] {
+        p = per_lane!(l => p[l] * m[l] + c);
+    }
+    per_lane!(l => {
+        let z = m[l] * m[l];
+        let y = p[l] * m[l] * z - 0.5 * z + m[l];
+        y + e[l] * core::f32::consts::LN_2
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ulp_error(approx: f32, exact: f64) -> f64 {
+        let ulp = f64::from(f32::EPSILON) * exact.abs().max(f64::from(f32::MIN_POSITIVE));
+        (f64::from(approx) - exact).abs() / ulp
+    }
+
+    #[test]
+    fn fast_exp_is_within_3_ulp_of_f64_exp_on_the_hot_loop_range() {
+        let mut worst: f64 = 0.0;
+        let n = 200_000;
+        for i in 0..=n {
+            let x = -87.0 + 175.0 * (i as f32) / (n as f32);
+            worst = worst.max(ulp_error(fast_exp(x), libm::exp(f64::from(x))));
+        }
+        assert!(worst < 3.0, "worst error {worst} ulp");
+    }
+
+    #[test]
+    fn lane_versions_equal_the_scalar_versions_bit_for_bit() {
+        for i in 0..1000 {
+            let base = -80.0 + 0.16 * i as f32;
+            let x: Lanes = core::array::from_fn(|l| base + 0.01 * l as f32);
+            let e = exp_lanes(&x);
+            let pos: Lanes = core::array::from_fn(|l| 1.0e-3 * (i * LANES + l + 1) as f32);
+            let g = ln_lanes(&pos);
+            for l in 0..LANES {
+                assert_eq!(e[l].to_bits(), fast_exp(x[l]).to_bits());
+                assert_eq!(g[l].to_bits(), fast_ln(pos[l]).to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn fast_exp_of_zero_is_one_and_clamps_large_negative_inputs() {
+        assert_eq!(fast_exp(0.0), 1.0);
+        let tiny = fast_exp(-1.0e6);
+        assert!(tiny > 0.0 && tiny < 1.0e-37);
+        assert!(fast_exp(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn fast_ln_is_within_3_ulp_or_1e7_absolute_of_f64_ln() {
+        let mut worst: f64 = 0.0;
+        let n = 200_000;
+        for i in 1..=n {
+            // 1e-30 .. 1e30, log-spaced, and densely around the hot loop's [1, 4].
+            let x = libm::exp10f(-30.0 + 60.0 * (i as f32) / (n as f32));
+            let y = 1.0 + 3.0 * (i as f32) / (n as f32);
+            for v in [x, y] {
+                let exact = libm::log(f64::from(v));
+                let err = (f64::from(fast_ln(v)) - exact).abs();
+                if err > 1.0e-7 {
+                    worst = worst.max(ulp_error(fast_ln(v), exact));
+                }
+            }
+        }
+        assert!(worst < 3.0, "worst error {worst} ulp");
+    }
+
+    #[test]
+    fn softplus_and_log_sigmoid_match_their_closed_forms_and_stay_finite() {
+        for x in [-30.0f32, -2.0, 0.0, 0.5, 3.0, 30.0] {
+            let exact = (1.0 + f64::from(x).exp()).ln();
+            assert!((f64::from(softplus(x)) - exact).abs() < 1e-6 * exact.max(1.0));
+        }
+        assert_eq!(log_sigmoid(0.0), -core::f32::consts::LN_2);
+        assert!(log_sigmoid(-25_000.0).is_finite());
+        assert!((log_sigmoid(-25_000.0) + 25_000.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn log_sum_exp_handles_large_values_and_matches_direct_sum() {
+        let xs = [1.0f32, 2.0, 3.0];
+        let direct = (1f64.exp() + 2f64.exp() + 3f64.exp()).ln();
+        assert!((f64::from(log_sum_exp(&xs)) - direct).abs() < 1e-6);
+        let big = [25_000.0f32, 24_990.0];
+        assert!((log_sum_exp(&big) - 25_000.0).abs() < 1e-2);
+        assert_eq!(log_sum_exp(&[]), f32::NEG_INFINITY);
+    }
+}

@@ -1,0 +1,797 @@
+//! Planning (MODEL.md §4): soft value iteration for blocks of hypotheses that
+//! travel together in SIMD lanes, hard value iteration, policy evaluation.
+//!
+//! One backward pass plans [`LANES`] reward hypotheses (or beta values) at
+//! once with `3 * S` lanes of workspace: the value `V_{t+1}`, the backed-up
+//! successor values `Y`. A visitor sees every time step `t` after `Y` is
+//! known and before `V_t` overwrites `V_{t+1}`, so that a likelihood can read
+//! `log pi_t(.|s)` at the cells it needs without any table over time.
+
+use crate::error::{check_beta, check_discount, Error};
+use crate::math::{self, per_lane, Lanes, LANES};
+use crate::world::{World, ACTIONS, COLOURS, MAX_CELLS};
+use glam::Vec4;
+
+/// How a planner departs from the unbiased soft-optimal agent (§8).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum Bias {
+    /// The agent of §4.
+    #[default]
+    None,
+    /// Extremal with weight `alpha in [0, 1]`: backs up
+    /// `max(r, (1 - alpha) r + alpha * gamma * V')`.
+    Extremal(f32),
+    /// Optimism (`tau > 0`) or pessimism (`tau < 0`): transition
+    /// probabilities tilted by `exp(tau * (r + gamma V'))`.
+    Optimism(f32),
+}
+
+/// Discount and bias of a planner; the rationality is per lane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanSpec {
+    gamma: f32,
+    bias: Bias,
+}
+
+impl Default for PlanSpec {
+    fn default() -> Self {
+        PlanSpec::UNBIASED
+    }
+}
+
+impl PlanSpec {
+    /// The learner's planner: `gamma = 1`, no bias.
+    pub const UNBIASED: PlanSpec = PlanSpec {
+        gamma: 1.0,
+        bias: Bias::None,
+    };
+
+    /// A planner with discount `gamma in [0, 1]` and a bias.
+    pub fn new(gamma: f32, bias: Bias) -> Result<Self, Error> {
+        check_discount(gamma)?;
+        match bias {
+            Bias::None => {}
+            Bias::Extremal(a) => check_discount(a)?,
+            Bias::Optimism(t) => {
+                if !t.is_finite() {
+                    return Err(Error::Bias);
+                }
+            }
+        }
+        Ok(PlanSpec { gamma, bias })
+    }
+
+    /// The discount.
+    pub fn gamma(&self) -> f32 {
+        self.gamma
+    }
+    /// The bias.
+    pub fn bias(&self) -> Bias {
+        self.bias
+    }
+}
+
+/// One planning agent: a reward, a rationality and a planner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Agent {
+    /// Reward weights, one per colour.
+    pub theta: Vec4,
+    /// Rationality `beta >= 0`.
+    pub beta: f32,
+    /// Discount and bias.
+    pub spec: PlanSpec,
+}
+
+impl Agent {
+    /// The unbiased agent of §4 with reward `theta` and rationality `beta`.
+    pub fn new(theta: Vec4, beta: f32) -> Self {
+        Agent {
+            theta,
+            beta,
+            spec: PlanSpec::UNBIASED,
+        }
+    }
+}
+
+/// Per-lane reward weights and rationality of one block.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LaneParams {
+    /// `theta[c][l]`: weight of colour `c` in lane `l`.
+    theta: [Lanes; COLOURS],
+    beta: Lanes,
+    inv_beta: Lanes,
+}
+
+impl LaneParams {
+    /// Lanes from up to [`LANES`] hypotheses with one beta each; missing lanes
+    /// repeat the last given one (their results are to be ignored).
+    pub fn new(thetas: &[Vec4], betas: &[f32]) -> Result<Self, Error> {
+        if thetas.is_empty() || thetas.len() > LANES {
+            return Err(Error::LengthMismatch {
+                expected: LANES,
+                got: thetas.len(),
+            });
+        }
+        if betas.len() != thetas.len() && betas.len() != 1 {
+            return Err(Error::LengthMismatch {
+                expected: thetas.len(),
+                got: betas.len(),
+            });
+        }
+        for &b in betas {
+            check_beta(b)?;
+        }
+        if thetas.iter().any(|t| !t.is_finite()) {
+            return Err(Error::NotFinite);
+        }
+        let mut p = LaneParams {
+            theta: [[0.0; LANES]; COLOURS],
+            beta: [0.0; LANES],
+            inv_beta: [0.0; LANES],
+        };
+        for l in 0..LANES {
+            let th = thetas[l.min(thetas.len() - 1)];
+            let b = betas[l.min(betas.len() - 1)];
+            for c in 0..COLOURS {
+                p.theta[c][l] = th[c];
+            }
+            p.set_beta(l, b);
+        }
+        Ok(p)
+    }
+
+    /// Lanes for a block of hypotheses sharing one beta. Inputs must be
+    /// validated; the caller guarantees `1 <= thetas.len() <= LANES`.
+    pub(crate) fn block(thetas: &[Vec4], beta: f32) -> Self {
+        let mut p = LaneParams {
+            theta: [[0.0; LANES]; COLOURS],
+            beta: [beta; LANES],
+            inv_beta: [if beta > 0.0 { 1.0 / beta } else { 0.0 }; LANES],
+        };
+        let last = thetas.len().saturating_sub(1);
+        for l in 0..LANES {
+            let th = thetas.get(l.min(last)).copied().unwrap_or(Vec4::ZERO);
+            for c in 0..COLOURS {
+                p.theta[c][l] = th[c];
+            }
+        }
+        p
+    }
+
+    fn set_beta(&mut self, l: usize, b: f32) {
+        self.beta[l] = b;
+        self.inv_beta[l] = if b > 0.0 { 1.0 / b } else { 0.0 };
+    }
+
+    /// The rationality of each lane.
+    pub fn beta(&self) -> &Lanes {
+        &self.beta
+    }
+}
+
+/// Lanes of workspace a backward pass needs for a world: `3 * S` (the value,
+/// the backed-up successor values, and their exponentials).
+pub fn workspace_len(world: &World) -> usize {
+    3 * world.cells()
+}
+
+/// Lanes of a workspace large enough for any world.
+pub const WORKSPACE_LANES: usize = 3 * MAX_CELLS;
+
+/// A workspace large enough for any world (24 KiB at 8 lanes); a firmware that knows its
+/// world passes a slice of [`workspace_len`] lanes instead.
+pub type Workspace = [Lanes; WORKSPACE_LANES];
+
+/// A zeroed [`Workspace`].
+pub const fn workspace() -> Workspace {
+    [[0.0; LANES]; WORKSPACE_LANES]
+}
+
+/// What a visitor sees at time `t` of a backward pass.
+pub struct StepView<'a> {
+    world: &'a World,
+    params: &'a LaneParams,
+    spec: &'a PlanSpec,
+    value_next: &'a [Lanes],
+    backup: &'a [Lanes],
+    goal_backup: Lanes,
+}
+
+const ZERO: Lanes = [0.0; LANES];
+
+impl StepView<'_> {
+    /// `V_{t+1}(cell)` per lane.
+    pub fn next_value(&self, cell: usize) -> Lanes {
+        self.value_next.get(cell).copied().unwrap_or(ZERO)
+    }
+
+    /// `Q_t(cell, a)` per lane for the four actions.
+    #[inline]
+    pub fn q(&self, cell: usize) -> [Lanes; ACTIONS] {
+        q_values(self.world, self.spec, self.backup, &self.goal_backup, cell)
+    }
+
+    /// `log pi_t(a | cell)` per lane for the four actions.
+    #[inline]
+    pub fn log_policy(&self, cell: usize) -> [Lanes; ACTIONS] {
+        let q = self.q(cell);
+        let (m, lse) = max_and_log_sum_exp(&q, &self.params.beta);
+        let mut out = [[0.0; LANES]; ACTIONS];
+        for (o, qa) in out.iter_mut().zip(&q) {
+            for l in 0..LANES {
+                o[l] = self.params.beta[l] * (qa[l] - m[l]) - lse[l];
+            }
+        }
+        out
+    }
+}
+
+/// Max over the actions, and `ln sum_a exp(beta (q_a - max))`, per lane.
+#[inline(always)]
+fn max_and_log_sum_exp(q: &[Lanes; ACTIONS], beta: &Lanes) -> (Lanes, Lanes) {
+    let mut m = q[0];
+    for qa in &q[1..] {
+        for l in 0..LANES {
+            m[l] = m[l].max(qa[l]);
+        }
+    }
+    let mut sum = [0.0; LANES];
+    for qa in q {
+        let mut x = [0.0; LANES];
+        for l in 0..LANES {
+            x[l] = beta[l] * (qa[l] - m[l]);
+        }
+        let e = math::exp_lanes(&x);
+        for l in 0..LANES {
+            sum[l] += e[l];
+        }
+    }
+    (m, math::ln_lanes(&sum))
+}
+
+/// Q-values of one cell from the backed-up successor values.
+#[inline(always)]
+fn q_values(
+    world: &World,
+    spec: &PlanSpec,
+    backup: &[Lanes],
+    goal_backup: &Lanes,
+    cell: usize,
+) -> [Lanes; ACTIONS] {
+    if cell == world.goal() {
+        return [*goal_backup; ACTIONS];
+    }
+    let y = world
+        .moves(cell)
+        .map(|n| backup.get(n).copied().unwrap_or(ZERO));
+    q_from_moves(world, spec, &y)
+}
+
+/// Q-values of a non-goal cell from the backed-up values `y[b]` of its four
+/// move destinations (walls need no merging: the sum over moves is the same).
+#[inline(always)]
+fn q_from_moves(world: &World, spec: &PlanSpec, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS] {
+    let mut q = [[0.0; LANES]; ACTIONS];
+    match spec.bias {
+        Bias::Optimism(tau) => {
+            // Tilted probabilities p_ab * exp(tau * y_b), normalised per action.
+            let mut mx = [f32::NEG_INFINITY; LANES];
+            for yb in y {
+                for l in 0..LANES {
+                    mx[l] = mx[l].max(tau * yb[l]);
+                }
+            }
+            let mut w = [[0.0; LANES]; ACTIONS];
+            for (wb, yb) in w.iter_mut().zip(y) {
+                let mut x = [0.0; LANES];
+                for l in 0..LANES {
+                    x[l] = tau * yb[l] - mx[l];
+                }
+                *wb = exp_lanes_exact(&x);
+            }
+            for (a, qa) in q.iter_mut().enumerate() {
+                let mut num = [0.0; LANES];
+                let mut den = [0.0; LANES];
+                for (b, (wb, yb)) in w.iter().zip(y).enumerate() {
+                    let p = world.move_prob(a, b);
+                    for l in 0..LANES {
+                        num[l] += p * wb[l] * yb[l];
+                        den[l] += p * wb[l];
+                    }
+                }
+                for l in 0..LANES {
+                    qa[l] = num[l] / den[l];
+                }
+            }
+        }
+        Bias::None | Bias::Extremal(_) => {
+            let eps = world.eps();
+            let c2 = eps / 3.0;
+            let c1 = 1.0 - eps - c2;
+            let mut sum = [0.0; LANES];
+            for yb in y {
+                for l in 0..LANES {
+                    sum[l] += yb[l];
+                }
+            }
+            for (qa, ya) in q.iter_mut().zip(y) {
+                for l in 0..LANES {
+                    qa[l] = c1 * ya[l] + c2 * sum[l];
+                }
+            }
+        }
+    }
+    q
+}
+
+/// Lane-wise libm `exp`, for the rarely used optimism path.
+fn exp_lanes_exact(x: &Lanes) -> Lanes {
+    x.map(math::exp)
+}
+
+/// Largest spread of `beta * c1 * Y` over the cells for which the factored
+/// update is used: `exp(-60)` is far from the f32 denormal range.
+const FACTORED_SPREAD: f32 = 60.0;
+
+/// Run soft value iteration backwards from `V_T = 0` for one block of lanes,
+/// calling `visit(t, view)` at every `t = T-1 .. 0`. On return the first `S`
+/// lanes of `ws` hold `V_0`. `ws` holds [`workspace_len`] lanes.
+///
+/// Without optimism, `Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b)` with
+/// `c1 = 1 - 4 eps / 3`, `c2 = eps / 3`, where `m_b` is the cell that move `b`
+/// reaches and `Y(n)` the backed-up value of landing on `n`. Then
+/// `sum_a exp(beta Q_a) = exp(beta c2 sum_b Y(m_b)) * sum_a exp(beta c1 Y(m_a))`,
+/// so one exponential per cell (not four per cell) and one logarithm per cell
+/// give `V_t`. This factored form is used while `beta c1 Y` spans less than
+/// [`FACTORED_SPREAD`] over the grid in every lane (no underflow); otherwise
+/// the max-subtracted log-sum-exp over the four actions is used.
+pub fn soft_backward<F>(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    ws: &mut [Lanes],
+    mut visit: F,
+) -> Result<(), Error>
+where
+    F: FnMut(usize, &StepView<'_>),
+{
+    let s = world.cells();
+    let needed = workspace_len(world);
+    if ws.len() < needed {
+        return Err(Error::BufferTooSmall {
+            needed,
+            got: ws.len(),
+        });
+    }
+    let (value, rest) = ws.split_at_mut(s);
+    let (backup, rest) = rest.split_at_mut(s);
+    let expo = &mut rest[..s];
+    value.fill(ZERO);
+    let goal = world.goal();
+    let gamma = spec.gamma;
+    let goal_reward = world.goal_reward();
+    let moves = world.move_table();
+    let eps = world.eps();
+    let c2 = eps / 3.0;
+    let c1 = 1.0 - eps - c2;
+    let factorable = !matches!(spec.bias, Bias::Optimism(_));
+    let beta_c1: Lanes = per_lane!(l => params.beta[l] * c1);
+    let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
+    for t in (0..world.horizon()).rev() {
+        // Y(n) = what landing on n is worth from a non-goal cell, and the
+        // spread of beta c1 Y per lane.
+        let mut z_max = [f32::NEG_INFINITY; LANES];
+        let mut z_min = [f32::INFINITY; LANES];
+        for (n, (yn, vn)) in backup.iter_mut().zip(value.iter()).enumerate() {
+            let r: Lanes = if n == goal {
+                [goal_reward; LANES]
+            } else {
+                params.theta[world.colour(n) & 3]
+            };
+            *yn = backup_value(spec, &r, vn, gamma);
+            for l in 0..LANES {
+                let z = beta_c1[l] * yn[l];
+                z_max[l] = z_max[l].max(z);
+                z_min[l] = z_min[l].min(z);
+            }
+        }
+        let vg = value.get(goal).copied().unwrap_or(ZERO);
+        let goal_backup = backup_value(spec, &ZERO, &vg, gamma);
+        visit(
+            t,
+            &StepView {
+                world,
+                params,
+                spec,
+                value_next: value,
+                backup,
+                goal_backup,
+            },
+        );
+        let spread_ok = (0..LANES).all(|l| z_max[l] - z_min[l] <= FACTORED_SPREAD);
+        if factorable && spread_ok {
+            // E(n) = exp(beta c1 Y(n) - max): one flat loop the compiler vectorises.
+            for (e, y) in expo.iter_mut().zip(backup.iter()) {
+                for l in 0..LANES {
+                    e[l] = beta_c1[l] * y[l] - z_max[l];
+                }
+            }
+            for e in expo.as_flattened_mut() {
+                *e = math::fast_exp(*e);
+            }
+            // sum_a E(m_a) per cell, then its logarithm in one flat loop.
+            for (v, m) in value.iter_mut().zip(moves.iter()) {
+                let mut sum = [0.0f32; LANES];
+                for &n in m {
+                    let e = expo.get(n as usize).unwrap_or(&ZERO);
+                    for l in 0..LANES {
+                        sum[l] += e[l];
+                    }
+                }
+                *v = sum;
+            }
+            for v in value.as_flattened_mut() {
+                *v = math::fast_ln(*v);
+            }
+            for (cell, (v, m)) in value.iter_mut().zip(moves.iter()).enumerate() {
+                if cell == goal {
+                    // Four equal actions: V = Q + ln(4) / beta.
+                    *v = per_lane!(l => goal_backup[l] + ln4[l]);
+                    continue;
+                }
+                let mut sum_y = [0.0f32; LANES];
+                for &n in m {
+                    let y = backup.get(n as usize).unwrap_or(&ZERO);
+                    for l in 0..LANES {
+                        sum_y[l] += y[l];
+                    }
+                }
+                *v = per_lane!(l => c2 * sum_y[l] + (z_max[l] + v[l]) * params.inv_beta[l]);
+            }
+        } else {
+            for (cell, (v, m)) in value.iter_mut().zip(moves.iter()).enumerate() {
+                let q = if cell == goal {
+                    [goal_backup; ACTIONS]
+                } else {
+                    let y = m.map(|n| backup.get(n as usize).copied().unwrap_or(ZERO));
+                    q_from_moves(world, spec, &y)
+                };
+                let (mx, lse) = max_and_log_sum_exp(&q, &params.beta);
+                *v = per_lane!(l => mx[l] + params.inv_beta[l] * lse[l]);
+            }
+        }
+    }
+    Ok(())
+}
+
+#[inline(always)]
+fn backup_value(spec: &PlanSpec, r: &Lanes, v: &Lanes, gamma: f32) -> Lanes {
+    let mut y = [0.0; LANES];
+    match spec.bias {
+        Bias::Extremal(alpha) => {
+            for l in 0..LANES {
+                y[l] = r[l].max((1.0 - alpha) * r[l] + alpha * gamma * v[l]);
+            }
+        }
+        Bias::None | Bias::Optimism(_) => {
+            for l in 0..LANES {
+                y[l] = r[l] + gamma * v[l];
+            }
+        }
+    }
+    y
+}
+
+/// Length of a value table for [`soft_value_table`]: `(T + 1) * S`.
+pub fn value_table_len(world: &World) -> usize {
+    (world.horizon() + 1) * world.cells()
+}
+
+/// Soft values of one hypothesis at every time: `table[t * S + s] = V_t(s)`
+/// for `t = 0..=T`. With it, [`log_policy_from_table`] gives `pi_t` at any
+/// `(t, s)`, which a forward sampler needs. `ws` is a [`workspace_len`] workspace.
+pub fn soft_value_table(
+    world: &World,
+    agent: &Agent,
+    ws: &mut [Lanes],
+    table: &mut [f32],
+) -> Result<(), Error> {
+    let spec = &agent.spec;
+    let s = world.cells();
+    let needed = value_table_len(world);
+    if table.len() < needed {
+        return Err(Error::BufferTooSmall {
+            needed,
+            got: table.len(),
+        });
+    }
+    let params = LaneParams::new(&[agent.theta], &[agent.beta])?;
+    let horizon = world.horizon();
+    if let Some(last) = table.get_mut(horizon * s..(horizon + 1) * s) {
+        last.fill(0.0);
+    }
+    soft_backward(world, &params, spec, ws, |t, view| {
+        // V_{t+1} is what the view holds; V_0 is copied after the pass.
+        if t + 1 < horizon {
+            if let Some(row) = table.get_mut((t + 1) * s..(t + 2) * s) {
+                for (cell, v) in row.iter_mut().enumerate() {
+                    *v = view.next_value(cell)[0];
+                }
+            }
+        }
+    })?;
+    if let Some(row) = table.get_mut(..s) {
+        for (v, w) in row.iter_mut().zip(ws.iter()) {
+            *v = w[0];
+        }
+    }
+    Ok(())
+}
+
+/// `log pi_t(. | cell)` for one agent from a table of [`soft_value_table`]
+/// (same agent). `t < T`, `cell < S`.
+pub fn log_policy_from_table(
+    world: &World,
+    agent: &Agent,
+    table: &[f32],
+    t: usize,
+    cell: usize,
+) -> [f32; ACTIONS] {
+    let (theta, beta, spec) = (agent.theta, agent.beta, &agent.spec);
+    let s = world.cells();
+    let v_next = |n: usize| table.get((t + 1) * s + n).copied().unwrap_or(0.0);
+    let q: [Lanes; ACTIONS] = if cell == world.goal() {
+        let vg = [v_next(cell); LANES];
+        [backup_value(spec, &ZERO, &vg, spec.gamma); ACTIONS]
+    } else {
+        let y = world.moves(cell).map(|n| {
+            let r = if n == world.goal() {
+                world.goal_reward()
+            } else {
+                theta[world.colour(n) & 3]
+            };
+            backup_value(spec, &[r; LANES], &[v_next(n); LANES], spec.gamma)
+        });
+        q_from_moves(world, spec, &y)
+    };
+    let (m, lse) = max_and_log_sum_exp(&q, &[beta; LANES]);
+    q.map(|qa| beta * (qa[0] - m[0]) - lse[0])
+}
+
+/// Tie tolerance of the hard greedy policy (§4).
+#[inline]
+pub fn tie_tolerance(max_q: f32) -> f32 {
+    1.0e-5 * max_q.abs().max(1.0)
+}
+
+/// The greedy action: the lowest index with `Q >= max Q - tolerance`.
+#[inline]
+pub fn greedy_action(q: &[f32; ACTIONS]) -> usize {
+    let m = q.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let tol = tie_tolerance(m);
+    q.iter().position(|&x| x >= m - tol).unwrap_or(0)
+}
+
+/// Results of a hard planning pass at time 0, per cell.
+pub struct HardValues<'a> {
+    /// Hard-optimal values `V_0` under the planning reward.
+    pub value: &'a mut [f32],
+    /// Greedy action at time 0.
+    pub greedy: &'a mut [u8],
+    /// Expected return of the greedy policy, under the evaluation reward.
+    pub greedy_return: &'a mut [f32],
+    /// Expected return of the uniform policy, under the evaluation reward.
+    pub uniform_return: &'a mut [f32],
+}
+
+/// Hard value iteration for `plan_theta` (§4), evaluating its greedy policy
+/// and the uniform policy under `eval_theta` in the same backward pass.
+/// Uses lanes 0..4 of a `2 * S` workspace. Output slices must hold `S` cells.
+pub fn hard_backward(
+    world: &World,
+    plan_theta: Vec4,
+    eval_theta: Vec4,
+    ws: &mut [Lanes],
+    out: HardValues<'_>,
+) -> Result<(), Error> {
+    let s = world.cells();
+    if ws.len() < 2 * s {
+        return Err(Error::BufferTooSmall {
+            needed: 2 * s,
+            got: ws.len(),
+        });
+    }
+    for len in [
+        out.value.len(),
+        out.greedy.len(),
+        out.greedy_return.len(),
+        out.uniform_return.len(),
+    ] {
+        if len < s {
+            return Err(Error::BufferTooSmall {
+                needed: s,
+                got: len,
+            });
+        }
+    }
+    if !plan_theta.is_finite() || !eval_theta.is_finite() {
+        return Err(Error::NotFinite);
+    }
+    // Lane 0: V_plan; lane 1: greedy policy under eval; lane 2: uniform under eval.
+    let (cur, rest) = ws.split_at_mut(s);
+    let next = &mut rest[..s];
+    next.fill(ZERO);
+    for t in (0..world.horizon()).rev() {
+        for (cell, c) in cur.iter_mut().enumerate() {
+            let moves = world.moves(cell);
+            let mut q_plan = [0.0f32; ACTIONS];
+            let mut q_eval = [0.0f32; ACTIONS];
+            for a in 0..ACTIONS {
+                for (b, &n) in moves.iter().enumerate() {
+                    let p = world.move_prob(a, b);
+                    let vn = next.get(n).copied().unwrap_or(ZERO);
+                    q_plan[a] += p * (world.landing_reward(plan_theta, cell, n) + vn[0]);
+                    q_eval[a] += p * (world.landing_reward(eval_theta, cell, n) + vn[1]);
+                }
+            }
+            let mut q_rand = [0.0f32; ACTIONS];
+            for (a, qr) in q_rand.iter_mut().enumerate() {
+                for (b, &n) in moves.iter().enumerate() {
+                    let vn = next.get(n).copied().unwrap_or(ZERO);
+                    *qr +=
+                        world.move_prob(a, b) * (world.landing_reward(eval_theta, cell, n) + vn[2]);
+                }
+            }
+            let g = greedy_action(&q_plan);
+            c[0] = q_plan.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            c[1] = q_eval[g];
+            c[2] = q_rand.iter().sum::<f32>() * 0.25;
+            if t == 0 {
+                if let Some(x) = out.greedy.get_mut(cell) {
+                    *x = g as u8;
+                }
+            }
+        }
+        next.copy_from_slice(cur);
+    }
+    for cell in 0..s {
+        let v = next.get(cell).copied().unwrap_or(ZERO);
+        if let (Some(a), Some(b), Some(c)) = (
+            out.value.get_mut(cell),
+            out.greedy_return.get_mut(cell),
+            out.uniform_return.get_mut(cell),
+        ) {
+            *a = v[0];
+            *b = v[1];
+            *c = v[2];
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::WorldConfig;
+
+    fn line_world() -> World {
+        // 3 x 1: colours red, blue, goal; T = 2.
+        World::new(&WorldConfig {
+            width: 3,
+            height: 1,
+            colours: &[0, 1, 0],
+            goal: 2,
+            eps: 0.0,
+            horizon: 2,
+            goal_reward: 0.0,
+        })
+        .unwrap()
+    }
+
+    fn soft_values(world: &World, theta: Vec4, beta: f32) -> ([f32; 3], [[f32; 4]; 3]) {
+        let params = LaneParams::new(&[theta], &[beta]).unwrap();
+        let mut ws = workspace();
+        let mut pi0 = [[0.0; 4]; 3];
+        soft_backward(world, &params, &PlanSpec::UNBIASED, &mut ws, |t, view| {
+            if t == 0 {
+                for (c, p) in pi0.iter_mut().enumerate() {
+                    let lp = view.log_policy(c);
+                    for a in 0..4 {
+                        p[a] = lp[a][0].exp();
+                    }
+                }
+            }
+        })
+        .unwrap();
+        ([ws[0][0], ws[1][0], ws[2][0]], pi0)
+    }
+
+    #[test]
+    fn soft_values_on_a_3x1_line_match_a_hand_computation() {
+        // No noise, beta = 1, theta = (1, -1, ..). From cell 0 the moves are
+        // Up/Down/Left -> 0 (reward 1) and Right -> 1 (reward -1). From cell 1:
+        // Up/Down -> 1 (-1), Left -> 0 (+1), Right -> goal (0).
+        let w = line_world();
+        let theta = Vec4::new(1.0, -1.0, 0.0, 0.0);
+        let ln4 = 4f64.ln();
+        // t = 1 (last step): V_2 = 0.
+        let v1_0 = (3.0 * 1f64.exp() + (-1f64).exp()).ln();
+        let v1_1 = (2.0 * (-1f64).exp() + 1f64.exp() + 1.0).ln();
+        let v1_g = ln4;
+        // t = 0.
+        let v0_0 = (3.0 * (1.0 + v1_0).exp() + (-1.0 + v1_1).exp()).ln();
+        let v0_1 = (2.0 * (-1.0 + v1_1).exp() + (1.0 + v1_0).exp() + v1_g.exp()).ln();
+        let v0_g = v1_g + ln4;
+        let (v, pi) = soft_values(&w, theta, 1.0);
+        for (got, want) in v.iter().zip([v0_0, v0_1, v0_g]) {
+            assert!((f64::from(*got) - want).abs() < 1e-5, "{got} vs {want}");
+        }
+        let p_right = (-1.0 + v1_1 - v0_0).exp();
+        assert!((f64::from(pi[0][3]) - p_right).abs() < 1e-5);
+    }
+
+    #[test]
+    fn goal_value_carries_log4_over_beta_per_remaining_step() {
+        let w = line_world();
+        for beta in [0.001f32, 0.5, 1.0, 1000.0] {
+            let (v, _) = soft_values(&w, Vec4::new(1.0, -1.0, 0.0, 0.0), beta);
+            let want = 2.0 * 4f32.ln() / beta;
+            assert!((v[2] - want).abs() <= 1e-5 * want.max(1.0), "beta {beta}");
+        }
+    }
+
+    #[test]
+    fn soft_policy_tends_to_uniform_as_beta_goes_to_zero_and_to_greedy_as_it_grows() {
+        let w = line_world();
+        let theta = Vec4::new(1.0, -1.0, 0.0, 0.0);
+        let (_, pi) = soft_values(&w, theta, 1.0e-4);
+        for p in pi.iter().flatten() {
+            assert!((p - 0.25).abs() < 1e-3);
+        }
+        let (_, pi0) = soft_values(&w, theta, 0.0);
+        for p in pi0.iter().flatten() {
+            assert!((p - 0.25).abs() < 1e-6);
+        }
+        // At beta = 1000 the soft policy puts its mass on the hard greedy set:
+        // from cell 1 the best move is Left (back to red, +1) at t = 0.
+        let (_, pi) = soft_values(&w, theta, 1000.0);
+        assert!(pi[1][2] > 0.999);
+        let mut ws = workspace();
+        let (mut v, mut g, mut gr, mut ur) = ([0.0; 3], [0u8; 3], [0.0; 3], [0.0; 3]);
+        hard_backward(
+            &w,
+            theta,
+            theta,
+            &mut ws,
+            HardValues {
+                value: &mut v,
+                greedy: &mut g,
+                greedy_return: &mut gr,
+                uniform_return: &mut ur,
+            },
+        )
+        .unwrap();
+        assert_eq!(g[1], 2);
+        assert_eq!(v[1], 2.0);
+        assert_eq!(gr[1], 2.0);
+    }
+
+    #[test]
+    fn backward_pass_rejects_a_short_workspace() {
+        let w = line_world();
+        let params = LaneParams::new(&[Vec4::ONE], &[1.0]).unwrap();
+        let mut ws = [[0.0; LANES]; 8];
+        let r = soft_backward(&w, &params, &PlanSpec::UNBIASED, &mut ws, |_, _| {});
+        assert_eq!(r, Err(Error::BufferTooSmall { needed: 9, got: 8 }));
+    }
+
+    #[test]
+    fn lane_params_reject_negative_and_nan_beta() {
+        assert_eq!(LaneParams::new(&[Vec4::ONE], &[-1.0]), Err(Error::Beta));
+        assert_eq!(LaneParams::new(&[Vec4::ONE], &[f32::NAN]), Err(Error::Beta));
+        assert_eq!(
+            LaneParams::new(&[Vec4::ONE], &[f32::INFINITY]),
+            Err(Error::Beta)
+        );
+    }
+}

@@ -1,0 +1,282 @@
+//! Hypothesis space and the exact posterior over it (MODEL.md §6).
+//!
+//! The posterior borrows caller storage: the hypotheses (`&[Vec4]`) and one
+//! log-weight per hypothesis (`&mut [f32]`). An update validates its whole
+//! input first, so a failed update leaves the weights exactly as they were.
+
+use crate::error::{check_beta, Error};
+use crate::feedback::{self, Observation};
+use crate::math::{self, Lanes, LANES};
+use crate::plan;
+use crate::world::World;
+use glam::Vec4;
+
+/// Largest number of hypotheses.
+pub const MAX_HYPOTHESES: usize = 4096;
+
+/// `phi` of the super-Fibonacci spiral: `sqrt(2)`.
+const SF_PHI: f64 = core::f64::consts::SQRT_2;
+/// `psi` of the super-Fibonacci spiral: the root of `x^4 = x + 4`.
+const SF_PSI: f64 = 1.533_751_168_755_204_3;
+
+/// Fill `out` with the `N = out.len()` points of the super-Fibonacci spiral on
+/// the unit sphere in R^4 (Alexa, CVPR 2022), computed in f64, rounded to f32.
+pub fn super_fibonacci(out: &mut [Vec4]) {
+    let n = out.len() as f64;
+    let two_pi = 2.0 * core::f64::consts::PI;
+    for (i, p) in out.iter_mut().enumerate() {
+        let s = i as f64 + 0.5;
+        let r = math::sqrt64(s / n);
+        let big_r = math::sqrt64(1.0 - s / n);
+        let alpha = two_pi * s / SF_PHI;
+        let psi = two_pi * s / SF_PSI;
+        *p = Vec4::new(
+            (r * math::sin64(alpha)) as f32,
+            (r * math::cos64(alpha)) as f32,
+            (big_r * math::sin64(psi)) as f32,
+            (big_r * math::cos64(psi)) as f32,
+        );
+    }
+}
+
+/// Check a hypothesis list: `1..=MAX_HYPOTHESES` finite vectors.
+pub fn check_hypotheses(thetas: &[Vec4]) -> Result<(), Error> {
+    if thetas.is_empty() || thetas.len() > MAX_HYPOTHESES {
+        return Err(Error::HypothesisCount {
+            count: thetas.len(),
+        });
+    }
+    if thetas.iter().any(|t| !t.is_finite()) {
+        return Err(Error::NotFinite);
+    }
+    Ok(())
+}
+
+/// `ln sum_i exp(x_i)` over a slice, with the maximum subtracted, using the
+/// lane-wise exponential. `-inf` for an empty slice.
+pub fn log_sum_exp_lanes(xs: &[f32]) -> f32 {
+    let m = xs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !m.is_finite() {
+        return m;
+    }
+    let (chunks, rest) = xs.as_chunks::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for c in chunks {
+        let mut x: Lanes = [0.0; LANES];
+        for l in 0..LANES {
+            x[l] = c[l] - m;
+        }
+        let e = math::exp_lanes(&x);
+        for l in 0..LANES {
+            acc[l] += e[l];
+        }
+    }
+    let mut total: f32 = acc.iter().sum();
+    for &r in rest {
+        total += math::fast_exp(r - m);
+    }
+    m + math::ln(total)
+}
+
+/// Subtract `ln sum exp(logw)` so that the weights sum to one.
+pub fn normalise(logw: &mut [f32]) {
+    let z = log_sum_exp_lanes(logw);
+    if z.is_finite() {
+        for w in logw.iter_mut() {
+            *w -= z;
+        }
+    }
+}
+
+/// An exact posterior over a finite hypothesis space, in caller storage.
+#[derive(Debug)]
+pub struct Posterior<'a> {
+    thetas: &'a [Vec4],
+    logw: &'a mut [f32],
+}
+
+impl<'a> Posterior<'a> {
+    /// A posterior with the uniform prior `log w_i = -log N`.
+    pub fn uniform(thetas: &'a [Vec4], logw: &'a mut [f32]) -> Result<Self, Error> {
+        check_hypotheses(thetas)?;
+        if logw.len() != thetas.len() {
+            return Err(Error::LengthMismatch {
+                expected: thetas.len(),
+                got: logw.len(),
+            });
+        }
+        let v = -math::ln(thetas.len() as f32);
+        logw.fill(v);
+        Ok(Posterior { thetas, logw })
+    }
+
+    /// A posterior with a given prior (log-weights, normalised here).
+    pub fn with_prior(thetas: &'a [Vec4], logw: &'a mut [f32]) -> Result<Self, Error> {
+        check_hypotheses(thetas)?;
+        if logw.len() != thetas.len() {
+            return Err(Error::LengthMismatch {
+                expected: thetas.len(),
+                got: logw.len(),
+            });
+        }
+        if logw.iter().any(|w| w.is_nan() || *w == f32::INFINITY)
+            || logw.iter().all(|w| *w == f32::NEG_INFINITY)
+        {
+            return Err(Error::NotFinite);
+        }
+        normalise(logw);
+        Ok(Posterior { thetas, logw })
+    }
+
+    /// The hypotheses.
+    pub fn hypotheses(&self) -> &[Vec4] {
+        self.thetas
+    }
+
+    /// The normalised log-weights.
+    pub fn log_weights(&self) -> &[f32] {
+        self.logw
+    }
+
+    /// Number of hypotheses.
+    pub fn len(&self) -> usize {
+        self.thetas.len()
+    }
+
+    /// Never true: a posterior has at least one hypothesis.
+    pub fn is_empty(&self) -> bool {
+        self.thetas.is_empty()
+    }
+
+    /// Update with one observation under the rationality `beta` of its type:
+    /// `log w_i += log P(obs | theta_i, beta)`, then renormalise. `ws` is the
+    /// planning workspace ([`plan::workspace_len`] lanes, only used by demonstrations). On
+    /// error nothing has changed.
+    pub fn update(
+        &mut self,
+        world: &World,
+        beta: f32,
+        obs: &Observation<'_>,
+        ws: &mut [Lanes],
+    ) -> Result<(), Error> {
+        check_beta(beta)?;
+        obs.check(world)?;
+        if matches!(obs, Observation::Demonstrations(_)) {
+            let needed = plan::workspace_len(world);
+            if ws.len() < needed {
+                return Err(Error::BufferTooSmall {
+                    needed,
+                    got: ws.len(),
+                });
+            }
+        }
+        // Everything is valid: the accumulation below cannot fail.
+        feedback::add_log_likelihoods(world, self.thetas, beta, obs, ws, self.logw)?;
+        normalise(self.logw);
+        Ok(())
+    }
+
+    /// Add arbitrary log-likelihoods (one per hypothesis) and renormalise.
+    pub fn add_log_likelihoods(&mut self, loglik: &[f32]) -> Result<(), Error> {
+        if loglik.len() != self.logw.len() {
+            return Err(Error::LengthMismatch {
+                expected: self.logw.len(),
+                got: loglik.len(),
+            });
+        }
+        if loglik.iter().any(|x| x.is_nan() || *x == f32::INFINITY) {
+            return Err(Error::NotFinite);
+        }
+        for (w, l) in self.logw.iter_mut().zip(loglik) {
+            *w += l;
+        }
+        if self.logw.iter().all(|w| *w == f32::NEG_INFINITY) {
+            // Every hypothesis ruled out: undo, so that nothing is lost.
+            for (w, l) in self.logw.iter_mut().zip(loglik) {
+                *w -= l;
+            }
+            return Err(Error::NotFinite);
+        }
+        normalise(self.logw);
+        Ok(())
+    }
+
+    /// Reset to the uniform prior.
+    pub fn reset(&mut self) {
+        let v = -math::ln(self.thetas.len() as f32);
+        self.logw.fill(v);
+    }
+
+    /// Summaries of the posterior.
+    pub fn summary(&self) -> Summary {
+        summarise(self.thetas, self.logw)
+    }
+}
+
+/// Posterior mean, MAP index and entropy (§6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    /// `sum_i w_i theta_i` (not renormalised).
+    pub mean: Vec4,
+    /// Index of the largest weight (lowest index on ties).
+    pub map: usize,
+    /// Shannon entropy in nats, with `0 log 0 = 0`.
+    pub entropy: f32,
+}
+
+/// Summaries of normalised log-weights over hypotheses (equal lengths).
+pub fn summarise(thetas: &[Vec4], logw: &[f32]) -> Summary {
+    let mut mean = Vec4::ZERO;
+    let mut entropy = 0.0f32;
+    let mut map = 0usize;
+    let mut best = f32::NEG_INFINITY;
+    for (i, (&th, &lw)) in thetas.iter().zip(logw).enumerate() {
+        let w = math::exp(lw);
+        mean += w * th;
+        if w > 0.0 {
+            entropy -= w * lw;
+        }
+        if lw > best {
+            best = lw;
+            map = i;
+        }
+    }
+    Summary {
+        mean,
+        map,
+        entropy: entropy.max(0.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn super_fibonacci_points_have_unit_norm_and_mean_near_zero() {
+        let mut pts = [Vec4::ZERO; 1000];
+        super_fibonacci(&mut pts);
+        let mut mean = Vec4::ZERO;
+        for p in &pts {
+            assert!((p.length() - 1.0).abs() < 1e-6);
+            mean += *p / 1000.0;
+        }
+        assert!(mean.length() < 2e-3);
+    }
+
+    #[test]
+    fn uniform_prior_has_entropy_log_n() {
+        let mut pts = [Vec4::ZERO; 64];
+        super_fibonacci(&mut pts);
+        let mut w = [0.0; 64];
+        let p = Posterior::uniform(&pts, &mut w).unwrap();
+        assert!((p.summary().entropy - 64f32.ln()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn log_sum_exp_lanes_matches_f64_sum_on_odd_lengths() {
+        let xs: [f32; 13] = core::array::from_fn(|i| (i as f32) * 0.7 - 3.0);
+        let exact = xs.iter().map(|&x| f64::from(x).exp()).sum::<f64>().ln();
+        assert!((f64::from(log_sum_exp_lanes(&xs)) - exact).abs() < 1e-5);
+    }
+}

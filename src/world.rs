@@ -1,0 +1,532 @@
+//! Grid dynamics (MODEL.md §1) and trajectories (§2–3).
+//!
+//! A [`World`] is a small `Copy` value: the colour map, the goal, the noise and
+//! the horizon. Successor cells are computed on demand from the grid geometry,
+//! so a world costs a few hundred bytes whatever its size.
+
+use crate::error::Error;
+use glam::Vec4;
+
+/// Largest grid width.
+pub const MAX_WIDTH: usize = 16;
+/// Largest grid height.
+pub const MAX_HEIGHT: usize = 16;
+/// Largest number of cells.
+pub const MAX_CELLS: usize = MAX_WIDTH * MAX_HEIGHT;
+/// Largest horizon (transitions per trajectory).
+pub const MAX_HORIZON: usize = 64;
+/// Number of actions: Up, Down, Left, Right.
+pub const ACTIONS: usize = 4;
+/// Number of tile colours (reward features).
+pub const COLOURS: usize = 4;
+
+/// The four actions, in MODEL.md's order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Action {
+    /// `y - 1`.
+    Up = 0,
+    /// `y + 1`.
+    Down = 1,
+    /// `x - 1`.
+    Left = 2,
+    /// `x + 1`.
+    Right = 3,
+}
+
+/// Where an action can lead: at most four distinct cells with their
+/// probabilities (cells that coincide at a wall are merged).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Successors {
+    cells: [u16; ACTIONS],
+    probs: [f32; ACTIONS],
+    len: u8,
+}
+
+impl Successors {
+    /// The successor cells and their probabilities, in order of first appearance.
+    pub fn iter(&self) -> impl Iterator<Item = (usize, f32)> + '_ {
+        self.cells[..self.len as usize]
+            .iter()
+            .zip(&self.probs[..self.len as usize])
+            .map(|(&c, &p)| (c as usize, p))
+    }
+
+    /// Number of distinct successor cells.
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// Always false: every action has a successor.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Probability of landing in `cell` (0 if it is not a successor).
+    pub fn prob(&self, cell: usize) -> f32 {
+        self.iter()
+            .filter(|&(c, _)| c == cell)
+            .map(|(_, p)| p)
+            .sum()
+    }
+}
+
+/// The configuration of a world, before validation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorldConfig<'a> {
+    /// Grid width (columns).
+    pub width: usize,
+    /// Grid height (rows).
+    pub height: usize,
+    /// Colour of every cell, `y * width + x`, each in `0..4`.
+    pub colours: &'a [u8],
+    /// The terminal goal cell.
+    pub goal: usize,
+    /// Transition noise: the intended move happens with probability `1 - eps`.
+    pub eps: f32,
+    /// Largest number of transitions per trajectory.
+    pub horizon: usize,
+    /// Reward for entering the goal.
+    pub goal_reward: f32,
+}
+
+/// A validated gridworld. `Copy`, a few hundred bytes, no pointers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct World {
+    width: u8,
+    height: u8,
+    goal: u16,
+    horizon: u16,
+    eps: f32,
+    goal_reward: f32,
+    colours: [u8; MAX_CELLS],
+}
+
+impl World {
+    /// Validate a configuration.
+    pub fn new(config: &WorldConfig<'_>) -> Result<Self, Error> {
+        let (w, h) = (config.width, config.height);
+        if w == 0 || h == 0 || w > MAX_WIDTH || h > MAX_HEIGHT {
+            return Err(Error::GridSize {
+                width: w,
+                height: h,
+            });
+        }
+        let cells = w * h;
+        if config.colours.len() != cells {
+            return Err(Error::ColourMapLength {
+                expected: cells,
+                got: config.colours.len(),
+            });
+        }
+        let mut colours = [0u8; MAX_CELLS];
+        for (cell, (&c, slot)) in config.colours.iter().zip(colours.iter_mut()).enumerate() {
+            if c as usize >= COLOURS {
+                return Err(Error::Colour { cell, colour: c });
+            }
+            *slot = c;
+        }
+        if config.goal >= cells {
+            return Err(Error::GoalOutOfRange {
+                goal: config.goal,
+                cells,
+            });
+        }
+        if !(config.eps.is_finite() && (0.0..=1.0).contains(&config.eps)) {
+            return Err(Error::Noise);
+        }
+        if config.horizon == 0 || config.horizon > MAX_HORIZON {
+            return Err(Error::Horizon {
+                horizon: config.horizon,
+            });
+        }
+        if !config.goal_reward.is_finite() {
+            return Err(Error::NotFinite);
+        }
+        Ok(World {
+            width: w as u8,
+            height: h as u8,
+            goal: config.goal as u16,
+            horizon: config.horizon as u16,
+            eps: config.eps,
+            goal_reward: config.goal_reward,
+            colours,
+        })
+    }
+
+    /// The paper's world (MODEL.md §11) with the given 10 x 10 colour map:
+    /// goal bottom-right, `eps = 0.1`, `T = 25`, `R_goal = 0`.
+    pub fn paper(colours: &[u8; 100]) -> Self {
+        // A 10 x 10 map with in-range colours cannot fail; out-of-range colours are
+        // reduced modulo 4 so that this constructor is total.
+        let mut c = [0u8; 100];
+        for (d, s) in c.iter_mut().zip(colours) {
+            *d = s % COLOURS as u8;
+        }
+        let mut colours_full = [0u8; MAX_CELLS];
+        colours_full[..100].copy_from_slice(&c);
+        World {
+            width: 10,
+            height: 10,
+            goal: 99,
+            horizon: 25,
+            eps: 0.1,
+            goal_reward: 0.0,
+            colours: colours_full,
+        }
+    }
+
+    /// Grid width.
+    pub fn width(&self) -> usize {
+        self.width as usize
+    }
+    /// Grid height.
+    pub fn height(&self) -> usize {
+        self.height as usize
+    }
+    /// Number of cells `S = W * H`.
+    pub fn cells(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+    /// The goal cell.
+    pub fn goal(&self) -> usize {
+        self.goal as usize
+    }
+    /// The horizon `T`.
+    pub fn horizon(&self) -> usize {
+        self.horizon as usize
+    }
+    /// Transition noise `eps`.
+    pub fn eps(&self) -> f32 {
+        self.eps
+    }
+    /// Reward for entering the goal.
+    pub fn goal_reward(&self) -> f32 {
+        self.goal_reward
+    }
+    /// The colour map, one entry per cell.
+    pub fn colours(&self) -> &[u8] {
+        &self.colours[..self.cells()]
+    }
+    /// Colour of a cell (0 for a cell outside the grid).
+    pub fn colour(&self, cell: usize) -> usize {
+        self.colours.get(cell).copied().unwrap_or(0) as usize
+    }
+
+    /// The cell that a move in direction `dir` leads to from `cell`; a move off
+    /// the grid stays put. `dir` is taken modulo 4.
+    #[inline]
+    pub fn step_cell(&self, cell: usize, dir: usize) -> usize {
+        let w = self.width as usize;
+        let h = self.height as usize;
+        let (x, y) = (cell % w, cell / w);
+        match dir & 3 {
+            0 if y > 0 => cell - w,
+            1 if y + 1 < h => cell + w,
+            2 if x > 0 => cell - 1,
+            3 if x + 1 < w => cell + 1,
+            _ => cell,
+        }
+    }
+
+    /// The four move destinations from `cell`, in action order. From the goal
+    /// every move leads back to the goal (it is absorbing).
+    #[inline]
+    pub fn moves(&self, cell: usize) -> [usize; ACTIONS] {
+        if cell == self.goal as usize {
+            return [cell; ACTIONS];
+        }
+        [
+            self.step_cell(cell, 0),
+            self.step_cell(cell, 1),
+            self.step_cell(cell, 2),
+            self.step_cell(cell, 3),
+        ]
+    }
+
+    /// The move destinations of every cell, for loops that visit all cells
+    /// many times (no division per visit).
+    pub fn move_table(&self) -> [[u16; ACTIONS]; MAX_CELLS] {
+        let mut table = [[0u16; ACTIONS]; MAX_CELLS];
+        for (cell, row) in table.iter_mut().enumerate().take(self.cells()) {
+            *row = self.moves(cell).map(|n| n as u16);
+        }
+        table
+    }
+
+    /// Probability that action `a` results in move `b`.
+    #[inline]
+    pub fn move_prob(&self, a: usize, b: usize) -> f32 {
+        if a == b {
+            1.0 - self.eps
+        } else {
+            self.eps / 3.0
+        }
+    }
+
+    /// The successors of `(cell, action)` with merged probabilities (§1).
+    /// Out-of-range input is taken modulo the grid and the actions.
+    pub fn successors(&self, cell: usize, action: usize) -> Successors {
+        let cell = cell % self.cells();
+        let mut out = Successors {
+            cells: [0; ACTIONS],
+            probs: [0.0; ACTIONS],
+            len: 0,
+        };
+        for (b, next) in self.moves(cell).into_iter().enumerate() {
+            let p = self.move_prob(action & 3, b);
+            let n = out.len as usize;
+            match out.cells[..n].iter().position(|&c| c as usize == next) {
+                Some(i) => out.probs[i] += p,
+                None => {
+                    out.cells[n] = next as u16;
+                    out.probs[n] = p;
+                    out.len += 1;
+                }
+            }
+        }
+        out
+    }
+
+    /// Reward of the landing `from -> to` under weights `theta` (§2): 0 out of
+    /// the goal, `R_goal` into the goal, else the colour weight of `to`.
+    #[inline]
+    pub fn landing_reward(&self, theta: Vec4, from: usize, to: usize) -> f32 {
+        if from == self.goal as usize {
+            0.0
+        } else if to == self.goal as usize {
+            self.goal_reward
+        } else {
+            theta[self.colour(to)]
+        }
+    }
+
+    /// Check that a trajectory is one that this world can produce (§3).
+    pub fn check(&self, traj: &Trajectory) -> Result<(), Error> {
+        let l = traj.len();
+        if l > self.horizon() {
+            return Err(Error::TrajectoryTooLong {
+                transitions: l,
+                horizon: self.horizon(),
+            });
+        }
+        let cells = self.cells();
+        for (index, &s) in traj.states().iter().enumerate() {
+            if s as usize >= cells {
+                return Err(Error::CellOutOfRange {
+                    index,
+                    cell: s as usize,
+                });
+            }
+        }
+        for (step, &a) in traj.actions().iter().enumerate() {
+            if a as usize >= ACTIONS {
+                return Err(Error::ActionOutOfRange { step, action: a });
+            }
+        }
+        for step in 0..l {
+            let (from, to, a) = traj.step(step);
+            if from == self.goal() {
+                return Err(Error::StepAfterGoal { step });
+            }
+            if !self.moves(from).contains(&to) {
+                return Err(Error::ImpossibleTransition {
+                    step,
+                    from,
+                    action: a as u8,
+                    to,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Features of a trajectory with discount `gamma` (§2): the discounted count
+    /// of landings on each colour, and the discounted goal flag. The trajectory
+    /// must have passed [`World::check`].
+    pub fn features(&self, traj: &Trajectory, gamma: f32) -> Features {
+        let mut phi = Vec4::ZERO;
+        let mut goal = 0.0;
+        let mut weight = 1.0;
+        for step in 0..traj.len() {
+            let (_, to, _) = traj.step(step);
+            if to == self.goal() {
+                goal += weight;
+            } else {
+                phi[self.colour(to)] += weight;
+            }
+            weight *= gamma;
+        }
+        Features { phi, goal }
+    }
+
+    /// Features of every prefix `xi_{0:t}`, `t = 0..=L`, into `out` (the first
+    /// `L + 1` entries). Returns the number written.
+    pub fn prefix_features(
+        &self,
+        traj: &Trajectory,
+        gamma: f32,
+        out: &mut [Features],
+    ) -> Result<usize, Error> {
+        let n = traj.len() + 1;
+        let out_len = out.len();
+        let out = out.get_mut(..n).ok_or(Error::BufferTooSmall {
+            needed: n,
+            got: out_len,
+        })?;
+        let mut acc = Features::ZERO;
+        let mut weight = 1.0;
+        let mut slots = out.iter_mut();
+        if let Some(first) = slots.next() {
+            *first = acc;
+        }
+        for (step, slot) in slots.enumerate() {
+            let (_, to, _) = traj.step(step);
+            if to == self.goal() {
+                acc.goal += weight;
+            } else {
+                acc.phi[self.colour(to)] += weight;
+            }
+            weight *= gamma;
+            *slot = acc;
+        }
+        Ok(n)
+    }
+}
+
+/// Features of a trajectory: colour landing counts and the goal flag (§2).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Features {
+    /// Landings on each colour (discounted when a discount was given).
+    pub phi: Vec4,
+    /// 1 if the trajectory entered the goal (discounted likewise), else 0.
+    pub goal: f32,
+}
+
+impl Features {
+    /// No landings.
+    pub const ZERO: Features = Features {
+        phi: Vec4::ZERO,
+        goal: 0.0,
+    };
+
+    /// The return `theta . Phi + R_goal * k`.
+    #[inline]
+    pub fn ret(&self, theta: Vec4, goal_reward: f32) -> f32 {
+        theta.dot(self.phi) + goal_reward * self.goal
+    }
+
+    /// Whether every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.phi.is_finite() && self.goal.is_finite()
+    }
+}
+
+/// A trajectory `(s_0, a_0, ..., s_L)` with `L <= MAX_HORIZON`, stored inline.
+/// Its shape is checked on construction; whether a world can produce it is
+/// checked by [`World::check`].
+#[derive(Clone, Copy, Debug)]
+pub struct Trajectory {
+    states: [u16; MAX_HORIZON + 1],
+    actions: [u8; MAX_HORIZON],
+    len: u8,
+}
+
+impl Trajectory {
+    /// A trajectory of no transitions, at `start`.
+    pub const fn at(start: u16) -> Self {
+        let mut states = [0u16; MAX_HORIZON + 1];
+        states[0] = start;
+        Trajectory {
+            states,
+            actions: [0; MAX_HORIZON],
+            len: 0,
+        }
+    }
+
+    /// A trajectory from its states (`L + 1`) and actions (`L`).
+    pub fn new(states: &[u16], actions: &[u8]) -> Result<Self, Error> {
+        if states.is_empty() || states.len() != actions.len() + 1 {
+            return Err(Error::TrajectoryShape {
+                states: states.len(),
+                actions: actions.len(),
+            });
+        }
+        if actions.len() > MAX_HORIZON {
+            return Err(Error::TrajectoryTooLong {
+                transitions: actions.len(),
+                horizon: MAX_HORIZON,
+            });
+        }
+        let mut t = Trajectory::at(states[0]);
+        t.states[..states.len()].copy_from_slice(states);
+        t.actions[..actions.len()].copy_from_slice(actions);
+        t.len = actions.len() as u8;
+        Ok(t)
+    }
+
+    /// Append a transition; fails when the trajectory is full.
+    pub fn push(&mut self, action: u8, next: u16) -> Result<(), Error> {
+        let l = self.len as usize;
+        if l >= MAX_HORIZON {
+            return Err(Error::Capacity { max: MAX_HORIZON });
+        }
+        self.actions[l] = action;
+        self.states[l + 1] = next;
+        self.len += 1;
+        Ok(())
+    }
+
+    /// Number of transitions `L`.
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+    /// True when there is no transition.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// The states `s_0 .. s_L`.
+    pub fn states(&self) -> &[u16] {
+        &self.states[..self.len as usize + 1]
+    }
+    /// The actions `a_0 .. a_{L-1}`.
+    pub fn actions(&self) -> &[u8] {
+        &self.actions[..self.len as usize]
+    }
+    /// The start cell.
+    pub fn start(&self) -> usize {
+        self.states[0] as usize
+    }
+    /// Step `t` as `(s_t, s_{t+1}, a_t)`; `t` is taken modulo the capacity.
+    #[inline]
+    pub fn step(&self, t: usize) -> (usize, usize, usize) {
+        let t = t % MAX_HORIZON;
+        (
+            self.states[t] as usize,
+            self.states[t + 1] as usize,
+            self.actions[t] as usize,
+        )
+    }
+    /// The first `t` transitions (clipped to the length).
+    pub fn prefix(&self, t: usize) -> Trajectory {
+        let mut p = *self;
+        p.len = t.min(self.len as usize) as u8;
+        p
+    }
+}
+
+impl PartialEq for Trajectory {
+    fn eq(&self, other: &Self) -> bool {
+        self.states() == other.states() && self.actions() == other.actions()
+    }
+}
+
+impl Eq for Trajectory {}
+
+/// A random colour map from a seed (a convenience, not part of the contract).
+pub fn random_colours(seed: u64, out: &mut [u8]) {
+    let mut rng = crate::rng::SplitMix64::new(seed);
+    for c in out.iter_mut() {
+        *c = (rand_core::RngCore::next_u32(&mut rng) % COLOURS as u32) as u8;
+    }
+}
