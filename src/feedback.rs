@@ -272,7 +272,7 @@ pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
     let lg = math::ln_lanes(&one_plus);
     let mut out = [0.0f32; LANES];
     for l in 0..LANES {
-        out[l] = x[l].min(0.0) - lg[l];
+        out[l] = math::fmin(x[l], 0.0) - lg[l];
     }
     out
 }
@@ -321,7 +321,7 @@ pub fn choice_lanes(
     for f in options {
         let r = ret(f);
         for l in 0..LANES {
-            m[l] = m[l].max(r[l]);
+            m[l] = math::fmax(m[l], r[l]);
         }
     }
     let mut sum = [0.0f32; LANES];

@@ -8,6 +8,8 @@
 /// Number of hypotheses (or beta values) that travel together through a hot loop.
 pub const LANES: usize = 8;
 
+const _: () = assert!(LANES.is_multiple_of(4), "LANES must be a multiple of 4");
+
 /// One value per lane.
 pub type Lanes = [f32; LANES];
 
@@ -65,6 +67,27 @@ pub fn exp64(x: f64) -> f64 {
     libm::exp(x)
 }
 
+/// `max(a, b)` as one SIMD instruction (`maxps`): unlike `f32::max` it makes
+/// no promise for NaN, which the hot loops never see (inputs are validated).
+#[inline(always)]
+pub fn fmax(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `min(a, b)` as one SIMD instruction (`minps`); see [`fmax`].
+#[inline(always)]
+pub fn fmin(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
 /// `softplus(x) = ln(1 + e^x)`, computed without overflow.
 #[inline]
 pub fn softplus(x: f32) -> f32 {
@@ -99,10 +122,11 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 
 /// `exp(x)` for one value, branch-free, relative error below 3 ulp on
 /// `[-87, 88]`; inputs below -87 give a value near `e^-87` rather than a
-/// denormal (callers only add such values to terms of order one), NaN gives NaN.
+/// denormal (callers only add such values to terms of order one). NaN input
+/// gives an unspecified value: callers validate their inputs.
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
-    let x = x.clamp(-87.0, 88.0);
+    let x = fmin(fmax(x, -87.0), 88.0);
     // n = round(x / ln 2), read from the low mantissa bits of `shifted`, so that
     // no float-to-int conversion is needed.
     let shifted = x * LOG2E + ROUND_MAGIC;
@@ -135,6 +159,42 @@ pub fn fast_ln(x: f32) -> f32 {
     }
     let y = p * m * z - 0.5 * z + m;
     y + e * core::f32::consts::LN_2
+}
+
+/// Number of `glam::Vec4` in one [`Lanes`].
+pub const QUADS: usize = LANES / 4;
+
+/// [`Lanes`] as `Vec4`s, so that element-wise arithmetic on a block is explicit
+/// SIMD (SSE2 on x86_64, scalar on targets without SIMD) instead of whatever the
+/// auto-vectoriser picks: left alone it vectorises across cells with strided
+/// loads, which costs more than it saves.
+pub type Quads = [glam::Vec4; QUADS];
+
+/// Load a block into [`Quads`].
+#[inline(always)]
+pub fn load(a: &Lanes) -> Quads {
+    core::array::from_fn(|q| glam::Vec4::new(a[4 * q], a[4 * q + 1], a[4 * q + 2], a[4 * q + 3]))
+}
+
+/// Store [`Quads`] into a block.
+#[inline(always)]
+pub fn store(a: &mut Lanes, v: &Quads) {
+    for (q, x) in v.iter().enumerate() {
+        let arr = x.to_array();
+        a[4 * q..4 * q + 4].copy_from_slice(&arr);
+    }
+}
+
+/// Apply `f` to each `Vec4` of a block: `f(a)`.
+#[inline(always)]
+pub fn map1(a: &Quads, f: impl Fn(glam::Vec4) -> glam::Vec4) -> Quads {
+    core::array::from_fn(|q| f(a[q]))
+}
+
+/// Apply `f` to each pair of `Vec4` of two blocks.
+#[inline(always)]
+pub fn map2(a: &Quads, b: &Quads, f: impl Fn(glam::Vec4, glam::Vec4) -> glam::Vec4) -> Quads {
+    core::array::from_fn(|q| f(a[q], b[q]))
 }
 
 /// Evaluate an expression for every lane; a loop the compiler vectorises.
@@ -174,7 +234,7 @@ const LN_POLY: [f32; 9] = [
 /// vector operation (same results as [`fast_exp`] bit for bit).
 #[inline(always)]
 pub fn exp_lanes(x: &Lanes) -> Lanes {
-    let x = per_lane!(l => x[l].clamp(-87.0, 88.0));
+    let x = per_lane!(l => fmin(fmax(x[l], -87.0), 88.0));
     let shifted = per_lane!(l => x[l] * LOG2E + ROUND_MAGIC);
     let n = per_lane!(l => shifted[l] - ROUND_MAGIC);
     let r = per_lane!(l => x[l] - n[l] * LN2_HI - n[l] * LN2_LO);
@@ -250,7 +310,6 @@ mod tests {
         assert_eq!(fast_exp(0.0), 1.0);
         let tiny = fast_exp(-1.0e6);
         assert!(tiny > 0.0 && tiny < 1.0e-37);
-        assert!(fast_exp(f32::NAN).is_nan());
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! `log pi_t(.|s)` at the cells it needs without any table over time.
 
 use crate::error::{check_beta, check_discount, Error};
-use crate::math::{self, per_lane, Lanes, LANES};
+use crate::math::{self, load, map1, map2, per_lane, store, Lanes, LANES, QUADS};
 use crate::world::{World, ACTIONS, COLOURS, MAX_CELLS};
 use glam::Vec4;
 
@@ -232,7 +232,7 @@ fn max_and_log_sum_exp(q: &[Lanes; ACTIONS], beta: &Lanes) -> (Lanes, Lanes) {
     let mut m = q[0];
     for qa in &q[1..] {
         for l in 0..LANES {
-            m[l] = m[l].max(qa[l]);
+            m[l] = math::fmax(m[l], qa[l]);
         }
     }
     let mut sum = [0.0; LANES];
@@ -278,7 +278,7 @@ fn q_from_moves(world: &World, spec: &PlanSpec, y: &[Lanes; ACTIONS]) -> [Lanes;
             let mut mx = [f32::NEG_INFINITY; LANES];
             for yb in y {
                 for l in 0..LANES {
-                    mx[l] = mx[l].max(tau * yb[l]);
+                    mx[l] = math::fmax(mx[l], tau * yb[l]);
                 }
             }
             let mut w = [[0.0; LANES]; ACTIONS];
@@ -329,6 +329,53 @@ fn exp_lanes_exact(x: &Lanes) -> Lanes {
     x.map(math::exp)
 }
 
+/// Largest `|beta c1 Y|` whose exponential is used unshifted.
+const EXP_SAFE: f32 = 80.0;
+
+/// `dst[s] = sum over the four moves b of src[m_b(s)]` for every cell, with
+/// moves off the grid landing on `s` itself: a stencil over rows, so no index
+/// is computed or checked per cell. The goal's entry is not meaningful (the
+/// goal is absorbing) and is overwritten by the caller.
+fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes]) {
+    let w = world.width();
+    let h = src.len() / w.max(1);
+    let add = |o: &mut Lanes, a: &Lanes| {
+        let sum = map2(&load(o), &load(a), |x, y| x + y);
+        store(o, &sum);
+    };
+    for (y, (out, row)) in dst.chunks_exact_mut(w).zip(src.chunks_exact(w)).enumerate() {
+        let up = if y > 0 {
+            src.chunks_exact(w).nth(y - 1)
+        } else {
+            None
+        };
+        let down = if y + 1 < h {
+            src.chunks_exact(w).nth(y + 1)
+        } else {
+            None
+        };
+        let up = up.unwrap_or(row);
+        let down = down.unwrap_or(row);
+        for ((o, u), d) in out.iter_mut().zip(up).zip(down) {
+            store(o, &map2(&load(u), &load(d), |x, y| x + y));
+        }
+        // Left: x - 1, or x itself at the left edge.
+        if let (Some(o), Some(r)) = (out.first_mut(), row.first()) {
+            add(o, r);
+        }
+        for (o, r) in out.iter_mut().skip(1).zip(row) {
+            add(o, r);
+        }
+        // Right: x + 1, or x itself at the right edge.
+        for (o, r) in out.iter_mut().zip(row.iter().skip(1)) {
+            add(o, r);
+        }
+        if let (Some(o), Some(r)) = (out.last_mut(), row.last()) {
+            add(o, r);
+        }
+    }
+}
+
 /// Largest spread of `beta * c1 * Y` over the cells for which the factored
 /// update is used: `exp(-60)` is far from the f32 denormal range.
 const FACTORED_SPREAD: f32 = 60.0;
@@ -376,25 +423,33 @@ where
     let c1 = 1.0 - eps - c2;
     let factorable = !matches!(spec.bias, Bias::Optimism(_));
     let beta_c1: Lanes = per_lane!(l => params.beta[l] * c1);
+    let bc1 = load(&beta_c1);
     let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
     for t in (0..world.horizon()).rev() {
-        // Y(n) = what landing on n is worth from a non-goal cell, and the
-        // spread of beta c1 Y per lane.
-        let mut z_max = [f32::NEG_INFINITY; LANES];
-        let mut z_min = [f32::INFINITY; LANES];
-        for (n, (yn, vn)) in backup.iter_mut().zip(value.iter()).enumerate() {
+        // Y(n) = what landing on n is worth from a non-goal cell; z = beta c1 Y
+        // goes into `expo` with its range per lane.
+        let mut zq_max = [Vec4::NEG_INFINITY; QUADS];
+        let mut zq_min = [Vec4::INFINITY; QUADS];
+        for (n, ((yn, zn), vn)) in backup
+            .iter_mut()
+            .zip(expo.iter_mut())
+            .zip(value.iter())
+            .enumerate()
+        {
             let r: Lanes = if n == goal {
                 [goal_reward; LANES]
             } else {
                 params.theta[world.colour(n) & 3]
             };
             *yn = backup_value(spec, &r, vn, gamma);
-            for l in 0..LANES {
-                let z = beta_c1[l] * yn[l];
-                z_max[l] = z_max[l].max(z);
-                z_min[l] = z_min[l].min(z);
-            }
+            let z = map2(&bc1, &load(yn), |b, y| b * y);
+            store(zn, &z);
+            zq_max = map2(&zq_max, &z, Vec4::max);
+            zq_min = map2(&zq_min, &z, Vec4::min);
         }
+        let (mut z_max, mut z_min) = (ZERO, ZERO);
+        store(&mut z_max, &zq_max);
+        store(&mut z_min, &zq_min);
         let vg = value.get(goal).copied().unwrap_or(ZERO);
         let goal_backup = backup_value(spec, &ZERO, &vg, gamma);
         visit(
@@ -410,43 +465,37 @@ where
         );
         let spread_ok = (0..LANES).all(|l| z_max[l] - z_min[l] <= FACTORED_SPREAD);
         if factorable && spread_ok {
-            // E(n) = exp(beta c1 Y(n) - max): one flat loop the compiler vectorises.
-            for (e, y) in expo.iter_mut().zip(backup.iter()) {
-                for l in 0..LANES {
-                    e[l] = beta_c1[l] * y[l] - z_max[l];
+            // Shift z only when exp(z) could leave the normal f32 range.
+            let needs_shift = (0..LANES).any(|l| z_max[l] > EXP_SAFE || z_min[l] < -EXP_SAFE);
+            let shift = if needs_shift { z_max } else { ZERO };
+            if needs_shift {
+                for z in expo.iter_mut() {
+                    for l in 0..LANES {
+                        z[l] -= shift[l];
+                    }
                 }
             }
             for e in expo.as_flattened_mut() {
                 *e = math::fast_exp(*e);
             }
-            // sum_a E(m_a) per cell, then its logarithm in one flat loop.
-            for (v, m) in value.iter_mut().zip(moves.iter()) {
-                let mut sum = [0.0f32; LANES];
-                for &n in m {
-                    let e = expo.get(n as usize).unwrap_or(&ZERO);
-                    for l in 0..LANES {
-                        sum[l] += e[l];
-                    }
-                }
-                *v = sum;
-            }
+            // sum_a E(m_a) per cell and its logarithm; then sum_b Y(m_b) into
+            // `expo`, which is no longer needed.
+            stencil_sum(world, expo, value);
             for v in value.as_flattened_mut() {
                 *v = math::fast_ln(*v);
             }
-            for (cell, (v, m)) in value.iter_mut().zip(moves.iter()).enumerate() {
-                if cell == goal {
-                    // Four equal actions: V = Q + ln(4) / beta.
-                    *v = per_lane!(l => goal_backup[l] + ln4[l]);
-                    continue;
-                }
-                let mut sum_y = [0.0f32; LANES];
-                for &n in m {
-                    let y = backup.get(n as usize).unwrap_or(&ZERO);
-                    for l in 0..LANES {
-                        sum_y[l] += y[l];
-                    }
-                }
-                *v = per_lane!(l => c2 * sum_y[l] + (z_max[l] + v[l]) * params.inv_beta[l]);
+            stencil_sum(world, backup, expo);
+            let shift_q = load(&shift);
+            let inv_beta = load(&params.inv_beta);
+            for (v, sum_y) in value.iter_mut().zip(expo.iter()) {
+                let lin = map1(&load(sum_y), |x| x * c2);
+                let lg = map2(&load(v), &shift_q, |a, b| a + b);
+                let out = map2(&map2(&lg, &inv_beta, |a, b| a * b), &lin, |a, b| a + b);
+                store(v, &out);
+            }
+            if let Some(v) = value.get_mut(goal) {
+                // Four equal actions: V = Q + ln(4) / beta.
+                *v = per_lane!(l => goal_backup[l] + ln4[l]);
             }
         } else {
             for (cell, (v, m)) in value.iter_mut().zip(moves.iter()).enumerate() {
@@ -470,13 +519,11 @@ fn backup_value(spec: &PlanSpec, r: &Lanes, v: &Lanes, gamma: f32) -> Lanes {
     match spec.bias {
         Bias::Extremal(alpha) => {
             for l in 0..LANES {
-                y[l] = r[l].max((1.0 - alpha) * r[l] + alpha * gamma * v[l]);
+                y[l] = math::fmax(r[l], (1.0 - alpha) * r[l] + alpha * gamma * v[l]);
             }
         }
         Bias::None | Bias::Optimism(_) => {
-            for l in 0..LANES {
-                y[l] = r[l] + gamma * v[l];
-            }
+            store(&mut y, &map2(&load(r), &load(v), |r, v| r + gamma * v));
         }
     }
     y
