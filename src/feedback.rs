@@ -7,7 +7,7 @@
 //! time: a demonstration streams over hypotheses, one backward pass per block.
 
 use crate::error::{check_beta, Error};
-use crate::math::{self, Lanes, LANES};
+use crate::math::{self, load, map2, store, Lanes, Quads, LANES, QUADS};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::world::{Features, Trajectory, World, MAX_HORIZON};
 use glam::Vec4;
@@ -202,6 +202,24 @@ pub(crate) fn demonstrations(
     ws: &mut [Lanes],
     out: &mut [f32],
 ) {
+    #[cfg(feature = "std")]
+    {
+        if crate::parallel::demonstrations(world, thetas, beta, demos, out) {
+            return;
+        }
+    }
+    demonstrations_serial(world, thetas, beta, demos, ws, out);
+}
+
+/// [`demonstrations`] on the calling thread.
+pub(crate) fn demonstrations_serial(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) {
     for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let params = LaneParams::block(block, beta);
         let acc = demonstrations_lanes(world, &params, &PlanSpec::UNBIASED, demos, ws);
@@ -301,7 +319,8 @@ pub(crate) fn choice(
     }
 }
 
-/// Log-probability of option `pick` among `options` for a block of hypotheses.
+/// Log-probability of option `pick` among `options` (at most
+/// [`MAX_OPTIONS`]; more are ignored) for a block of hypotheses.
 #[inline]
 pub fn choice_lanes(
     th: &[Vec4; LANES],
@@ -310,38 +329,50 @@ pub fn choice_lanes(
     pick: &Features,
     goal_reward: f32,
 ) -> Lanes {
-    let ret = |f: &Features| -> Lanes {
-        let mut r = [0.0f32; LANES];
-        for (rl, t) in r.iter_mut().zip(th) {
-            *rl = beta * f.ret(*t, goal_reward);
+    // Colour weights as rows over the block (structure of arrays).
+    let mut rows = [[0.0f32; LANES]; 4];
+    for (l, t) in th.iter().enumerate() {
+        for (c, row) in rows.iter_mut().enumerate() {
+            row[l] = t[c];
         }
-        r
+    }
+    let rows = rows.map(|r| load(&r));
+    let ret = |f: &Features| -> Quads {
+        let g = beta * goal_reward * f.goal;
+        let mut acc = [Vec4::splat(g); QUADS];
+        for (c, row) in rows.iter().enumerate() {
+            let w = beta * f.phi[c];
+            acc = map2(&acc, row, |a, r| a + r * w);
+        }
+        acc
     };
-    let mut m = [f32::NEG_INFINITY; LANES];
-    for f in options {
+    let n = options.len().min(MAX_OPTIONS);
+    let mut scaled = [[0.0f32; LANES]; MAX_OPTIONS];
+    let mut m = [Vec4::NEG_INFINITY; QUADS];
+    for (slot, f) in scaled.iter_mut().zip(options) {
         let r = ret(f);
-        for l in 0..LANES {
-            m[l] = math::fmax(m[l], r[l]);
-        }
+        m = map2(&m, &r, Vec4::max);
+        store(slot, &r);
     }
-    let mut sum = [0.0f32; LANES];
-    for f in options {
-        let r = ret(f);
-        let mut x = [0.0f32; LANES];
-        for l in 0..LANES {
-            x[l] = r[l] - m[l];
-        }
-        let e = math::exp_lanes(&x);
-        for l in 0..LANES {
-            sum[l] += e[l];
-        }
+    for slot in scaled.iter_mut().take(n) {
+        store(slot, &map2(&load(slot), &m, |r, m| r - m));
     }
-    let lse = math::ln_lanes(&sum);
+    let flat = scaled.as_flattened_mut();
+    let used = flat.len().min(n * LANES);
+    for x in flat.iter_mut().take(used) {
+        *x = math::fast_exp(*x);
+    }
+    let mut sum = [Vec4::ZERO; QUADS];
+    for slot in scaled.iter().take(n) {
+        sum = map2(&sum, &load(slot), |a, b| a + b);
+    }
+    let mut sum_l = [0.0f32; LANES];
+    store(&mut sum_l, &sum);
+    let lse = load(&math::ln_lanes(&sum_l));
     let rp = ret(pick);
+    let lp = map2(&map2(&rp, &m, |a, b| a - b), &lse, |a, b| a - b);
     let mut out = [0.0f32; LANES];
-    for l in 0..LANES {
-        out[l] = rp[l] - m[l] - lse[l];
-    }
+    store(&mut out, &lp);
     out
 }
 

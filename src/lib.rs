@@ -38,6 +38,8 @@ pub mod error;
 pub mod feedback;
 pub mod math;
 pub mod metrics;
+#[cfg(feature = "std")]
+pub mod parallel;
 pub mod plan;
 pub mod posterior;
 pub mod rng;

@@ -392,7 +392,116 @@ const FACTORED_SPREAD: f32 = 60.0;
 /// give `V_t`. This factored form is used while `beta c1 Y` spans less than
 /// [`FACTORED_SPREAD`] over the grid in every lane (no underflow); otherwise
 /// the max-subtracted log-sum-exp over the four actions is used.
+///
+/// With the `std` feature on x86_64, the pass runs in a copy of this code
+/// compiled for AVX-512 or AVX2 when the CPU has them (checked at run time);
+/// the results are the same bit for bit, since every operation is
+/// element-wise and nothing is fused or reordered.
 pub fn soft_backward<F>(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    ws: &mut [Lanes],
+    visit: F,
+) -> Result<(), Error>
+where
+    F: FnMut(usize, &StepView<'_>),
+{
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    {
+        if simd::has_avx512() {
+            return simd::soft_backward_avx512(world, params, spec, ws, visit);
+        }
+        if simd::has_avx2() {
+            return simd::soft_backward_avx2(world, params, spec, ws, visit);
+        }
+    }
+    soft_backward_portable(world, params, spec, ws, visit)
+}
+
+/// Run-time selected copies of the backward pass for wider SIMD.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+mod simd {
+    use super::*;
+
+    /// Whether the CPU runs AVX-512F (cached by std).
+    pub(super) fn has_avx512() -> bool {
+        std::is_x86_feature_detected!("avx512f")
+    }
+
+    /// Whether the CPU runs AVX2 (cached by std).
+    pub(super) fn has_avx2() -> bool {
+        std::is_x86_feature_detected!("avx2")
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn avx512<F>(
+        world: &World,
+        params: &LaneParams,
+        spec: &PlanSpec,
+        ws: &mut [Lanes],
+        visit: F,
+    ) -> Result<(), Error>
+    where
+        F: FnMut(usize, &StepView<'_>),
+    {
+        soft_backward_portable(world, params, spec, ws, visit)
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn avx2<F>(
+        world: &World,
+        params: &LaneParams,
+        spec: &PlanSpec,
+        ws: &mut [Lanes],
+        visit: F,
+    ) -> Result<(), Error>
+    where
+        F: FnMut(usize, &StepView<'_>),
+    {
+        soft_backward_portable(world, params, spec, ws, visit)
+    }
+
+    /// The AVX-512 copy; the caller has checked [`has_avx512`].
+    #[allow(unsafe_code)]
+    pub(super) fn soft_backward_avx512<F>(
+        world: &World,
+        params: &LaneParams,
+        spec: &PlanSpec,
+        ws: &mut [Lanes],
+        visit: F,
+    ) -> Result<(), Error>
+    where
+        F: FnMut(usize, &StepView<'_>),
+    {
+        debug_assert!(has_avx512());
+        // SAFETY: only called after `has_avx512()` returned true, so the CPU
+        // executes every instruction the AVX-512F copy may contain.
+        unsafe { avx512(world, params, spec, ws, visit) }
+    }
+
+    /// The AVX2 copy; the caller has checked [`has_avx2`].
+    #[allow(unsafe_code)]
+    pub(super) fn soft_backward_avx2<F>(
+        world: &World,
+        params: &LaneParams,
+        spec: &PlanSpec,
+        ws: &mut [Lanes],
+        visit: F,
+    ) -> Result<(), Error>
+    where
+        F: FnMut(usize, &StepView<'_>),
+    {
+        debug_assert!(has_avx2());
+        // SAFETY: only called after `has_avx2()` returned true.
+        unsafe { avx2(world, params, spec, ws, visit) }
+    }
+}
+
+/// [`soft_backward`] for the target's default features, with no run-time
+/// dispatch: what a C host or a firmware gets.
+#[inline(always)]
+pub fn soft_backward_portable<F>(
     world: &World,
     params: &LaneParams,
     spec: &PlanSpec,
@@ -821,6 +930,32 @@ mod tests {
         assert_eq!(g[1], 2);
         assert_eq!(v[1], 2.0);
         assert_eq!(gr[1], 2.0);
+    }
+
+    #[test]
+    fn dispatched_pass_equals_the_portable_pass_bit_for_bit() {
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(9, &mut colours);
+        let w = World::paper(&colours);
+        let thetas: [Vec4; 8] =
+            core::array::from_fn(|i| Vec4::new(1.0, -0.5, 0.25 * i as f32, -1.0).normalize());
+        for beta in [0.001f32, 0.7, 30.0] {
+            let params = LaneParams::new(&thetas, &[beta]).unwrap();
+            let mut a = std::boxed::Box::new(workspace());
+            let mut b = std::boxed::Box::new(workspace());
+            let mut lp_a = std::vec::Vec::new();
+            let mut lp_b = std::vec::Vec::new();
+            soft_backward(&w, &params, &PlanSpec::UNBIASED, &mut a[..], |_, v| {
+                lp_a.push(v.log_policy(42))
+            })
+            .unwrap();
+            soft_backward_portable(&w, &params, &PlanSpec::UNBIASED, &mut b[..], |_, v| {
+                lp_b.push(v.log_policy(42))
+            })
+            .unwrap();
+            assert_eq!(lp_a, lp_b);
+            assert_eq!(a[..100], b[..100]);
+        }
     }
 
     #[test]

@@ -1,0 +1,105 @@
+//! Threads for hosts (`std` feature only): demonstration likelihoods split
+//! over hypothesis blocks.
+//!
+//! Every hypothesis' log-likelihood is computed by the same code whichever
+//! thread runs it, so the results are identical bit for bit to the
+//! single-threaded ones for any number of threads. std's threads allocate
+//! their stacks; the core without this feature never allocates.
+
+use crate::feedback::demonstrations_serial;
+use crate::math::LANES;
+use crate::plan;
+use crate::world::{Trajectory, World};
+use glam::Vec4;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Hypotheses below which one thread is faster than spawning more.
+const MIN_PARALLEL_HYPOTHESES: usize = 64;
+
+/// Requested number of threads; 0 = all available cores.
+static THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Set the number of threads used by demonstration updates (0 = all cores,
+/// 1 = the calling thread only).
+pub fn set_threads(n: usize) {
+    THREADS.store(n, Ordering::Relaxed);
+}
+
+/// The number of threads demonstration updates will use.
+pub fn threads() -> usize {
+    match THREADS.load(Ordering::Relaxed) {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+}
+
+/// Add demonstration log-likelihoods on several threads, each with its own
+/// workspace on its stack. Returns false (and does nothing) when one thread
+/// would do; inputs are validated by the caller.
+pub(crate) fn demonstrations(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    out: &mut [f32],
+) -> bool {
+    let n_threads = threads().min(thetas.len() / MIN_PARALLEL_HYPOTHESES.max(1));
+    if n_threads <= 1 {
+        return false;
+    }
+    // Whole blocks per thread, so that each hypothesis sits in the same lane
+    // block arrangement as in the serial pass.
+    let blocks = thetas.len().div_ceil(LANES);
+    let per_thread = blocks.div_ceil(n_threads) * LANES;
+    std::thread::scope(|scope| {
+        for (th, o) in thetas.chunks(per_thread).zip(out.chunks_mut(per_thread)) {
+            scope.spawn(move || {
+                let mut ws = plan::workspace();
+                demonstrations_serial(world, th, beta, demos, &mut ws, o);
+            });
+        }
+    });
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::posterior::super_fibonacci;
+    use crate::rng::SplitMix64;
+    use crate::world::random_colours;
+    use crate::{plan::Agent, sample};
+
+    #[test]
+    fn threaded_demonstration_likelihoods_equal_the_serial_ones_bit_for_bit() {
+        let mut colours = [0u8; 100];
+        random_colours(3, &mut colours);
+        let world = World::paper(&colours);
+        let mut thetas = std::vec![Vec4::ZERO; 203];
+        super_fibonacci(&mut thetas);
+        let mut ws = std::boxed::Box::new(plan::workspace());
+        let mut table = std::vec![0.0f32; plan::value_table_len(&world)];
+        let mut rng = SplitMix64::new(11);
+        let demo = sample::demonstration(
+            &world,
+            &Agent::new(thetas[5], 2.0),
+            17,
+            &mut ws[..],
+            &mut table,
+            &mut rng,
+        )
+        .unwrap();
+        let demos = [demo];
+        let mut serial = std::vec![0.0f32; thetas.len()];
+        demonstrations_serial(&world, &thetas, 1.5, &demos, &mut ws[..], &mut serial);
+        for n in [2, 3, 4] {
+            set_threads(n);
+            let mut par = std::vec![0.0f32; thetas.len()];
+            assert!(demonstrations(&world, &thetas, 1.5, &demos, &mut par));
+            for (a, b) in serial.iter().zip(&par) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
+    }
+}
