@@ -179,11 +179,7 @@ pub fn add_log_likelihoods(
             };
             comparison(thetas, beta, &win, &lose, world.goal_reward(), out);
         }
-        Observation::EStop { traj, stop } => {
-            let mut prefix = [Features::ZERO; MAX_OPTIONS];
-            let n = world.prefix_features(traj, 1.0, &mut prefix)?;
-            choice(thetas, beta, &prefix[..n], stop, world.goal_reward(), out);
-        }
+        Observation::EStop { traj, stop } => estop(world, thetas, beta, traj, stop, out),
         Observation::Choice { options, chosen } => {
             choice(thetas, beta, options, chosen, world.goal_reward(), out);
         }
@@ -295,6 +291,94 @@ pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
     out
 }
 
+/// Largest `|beta r|` of a prefix return for which e-stops use products of
+/// per-colour exponentials (no overflow or denormals in f32).
+const ESTOP_PRODUCT_LIMIT: f32 = 80.0;
+
+/// E-stop: `beta r(xi_{0:stop}) - log sum_t exp(beta r(xi_{0:t}))`.
+///
+/// Prefix returns grow by one landing per step, so with `z_c = exp(beta theta_c)`
+/// every term is the previous one times the `z` of the colour landed on: four
+/// exponentials per hypothesis instead of `L + 1`. Used while `beta` times the
+/// largest possible prefix return stays below [`ESTOP_PRODUCT_LIMIT`];
+/// otherwise the max-subtracted general choice. Inputs validated by the caller.
+pub(crate) fn estop(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    traj: &Trajectory,
+    stop: usize,
+    out: &mut [f32],
+) {
+    let mut prefix = [Features::ZERO; MAX_OPTIONS];
+    let Ok(n) = world.prefix_features(traj, 1.0, &mut prefix) else {
+        return;
+    };
+    let Some(pick) = prefix.get(stop).copied() else {
+        return;
+    };
+    let goal_reward = world.goal_reward();
+    // Landing code per step: colour 0..4, or 4 for the goal.
+    let mut codes = [0u8; MAX_HORIZON];
+    for (t, c) in codes.iter_mut().enumerate().take(traj.len()) {
+        let (_, to, _) = traj.step(t);
+        *c = if to == world.goal() {
+            4
+        } else {
+            world.colour(to) as u8 & 3
+        };
+    }
+    let codes = &codes[..traj.len()];
+    let steps = traj.len() as f32;
+    let z_goal = Vec4::splat(math::exp(beta * goal_reward));
+    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let mut th = [Vec4::ZERO; LANES];
+        let last = block.len().saturating_sub(1);
+        for (l, t) in th.iter_mut().enumerate() {
+            *t = block.get(l.min(last)).copied().unwrap_or(Vec4::ZERO);
+        }
+        let largest = th
+            .iter()
+            .map(|t| t.abs().max_element())
+            .fold(goal_reward.abs(), math::fmax);
+        let lp = if beta * steps * largest <= ESTOP_PRODUCT_LIMIT {
+            let mut z = [[0.0f32; LANES]; 4];
+            for (l, t) in th.iter().enumerate() {
+                for (c, row) in z.iter_mut().enumerate() {
+                    row[l] = beta * t[c];
+                }
+            }
+            for x in z.as_flattened_mut() {
+                *x = math::fast_exp(*x);
+            }
+            let z = z.map(|r| load(&r));
+            let mut term = [Vec4::ONE; QUADS];
+            let mut sum = [Vec4::ONE; QUADS];
+            for &c in codes {
+                let zc = match c {
+                    0..=3 => z[c as usize],
+                    _ => [z_goal; QUADS],
+                };
+                term = map2(&term, &zc, |a, b| a * b);
+                sum = map2(&sum, &term, |a, b| a + b);
+            }
+            let mut sum_l = [0.0f32; LANES];
+            store(&mut sum_l, &sum);
+            let lse = math::ln_lanes(&sum_l);
+            let mut lp = [0.0f32; LANES];
+            for (l, t) in th.iter().enumerate() {
+                lp[l] = beta * pick.ret(*t, goal_reward) - lse[l];
+            }
+            lp
+        } else {
+            choice_lanes(&th, beta, &prefix[..n], &pick, goal_reward)
+        };
+        for (o, v) in out_block.iter_mut().zip(lp) {
+            *o += v;
+        }
+    }
+}
+
 /// General choice: `beta r_j - log sum_k exp(beta r_k)` per hypothesis.
 pub(crate) fn choice(
     thetas: &[Vec4],
@@ -391,4 +475,66 @@ pub fn choice_log_prob(beta: f32, returns: &[f32], j: usize) -> f32 {
     returns
         .get(j)
         .map_or(f32::NEG_INFINITY, |&r| beta * r - m - math::ln(s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::posterior::super_fibonacci;
+    use crate::world::random_colours;
+
+    fn paper() -> World {
+        let mut colours = [0u8; 100];
+        random_colours(5, &mut colours);
+        World::paper(&colours)
+    }
+
+    fn walk(world: &World, start: usize, actions: &[u8]) -> Trajectory {
+        let mut t = Trajectory::at(start as u16);
+        let mut s = start;
+        for &a in actions {
+            if s == world.goal() {
+                break;
+            }
+            s = world.moves(s)[a as usize];
+            t.push(a, s as u16).unwrap();
+        }
+        t
+    }
+
+    #[test]
+    fn estop_products_equal_the_f64_softmax_over_prefix_returns() {
+        let world = paper();
+        let mut thetas = [Vec4::ZERO; 37];
+        super_fibonacci(&mut thetas);
+        let traj = walk(
+            &world,
+            0,
+            &[3, 1, 3, 3, 1, 1, 2, 3, 1, 1, 3, 3, 1, 3, 3, 1, 1, 3],
+        );
+        for beta in [0.0f32, 0.4, 2.0, 50.0] {
+            for stop in [0, 7, traj.len()] {
+                let mut out = [0.0f32; 37];
+                estop(&world, &thetas, beta, &traj, stop, &mut out);
+                for (th, got) in thetas.iter().zip(out) {
+                    let mut r = [0.0f64; MAX_OPTIONS];
+                    let mut acc = 0.0f64;
+                    for t in 0..traj.len() {
+                        let (from, to, _) = traj.step(t);
+                        acc += f64::from(world.landing_reward(*th, from, to));
+                        r[t + 1] = acc;
+                    }
+                    let r = &r[..traj.len() + 1];
+                    let b = f64::from(beta);
+                    let m = r.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(b * x));
+                    let lse = m + r.iter().map(|&x| (b * x - m).exp()).sum::<f64>().ln();
+                    let want = b * r[stop] - lse;
+                    assert!(
+                        (f64::from(got) - want).abs() < 1e-4 * want.abs().max(1.0),
+                        "beta {beta} stop {stop}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
 }
