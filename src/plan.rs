@@ -8,7 +8,7 @@
 //! `log pi_t(.|s)` at the cells it needs without any table over time.
 
 use crate::error::{check_beta, check_discount, Error};
-use crate::math::{self, load, map1, map2, per_lane, store, Lanes, LANES, QUADS};
+use crate::math::{self, load, map1, map2, per_lane, store, Lanes, Quads, LANES, QUADS};
 use crate::world::{World, ACTIONS, COLOURS, MAX_CELLS};
 use glam::Vec4;
 
@@ -337,11 +337,11 @@ const EXP_SAFE: f32 = 80.0;
 /// is computed or checked per cell. The goal's entry is not meaningful (the
 /// goal is absorbing) and is overwritten by the caller.
 fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes]) {
-    let w = world.width();
-    let h = src.len() / w.max(1);
-    let add = |o: &mut Lanes, a: &Lanes| {
-        let sum = map2(&load(o), &load(a), |x, y| x + y);
-        store(o, &sum);
+    let w = world.width().max(1);
+    let h = src.len() / w;
+    let sum4 = |a: &Lanes, b: &Lanes, c: &Lanes, d: &Lanes| -> Quads {
+        let (a, b, c, d) = (load(a), load(b), load(c), load(d));
+        core::array::from_fn(|q| (a[q] + b[q]) + (c[q] + d[q]))
     };
     for (y, (out, row)) in dst.chunks_exact_mut(w).zip(src.chunks_exact(w)).enumerate() {
         let up = if y > 0 {
@@ -356,22 +356,44 @@ fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes]) {
         };
         let up = up.unwrap_or(row);
         let down = down.unwrap_or(row);
-        for ((o, u), d) in out.iter_mut().zip(up).zip(down) {
-            store(o, &map2(&load(u), &load(d), |x, y| x + y));
+        if w == 1 {
+            if let (Some(o), Some(u), Some(d), Some(r)) =
+                (out.first_mut(), up.first(), down.first(), row.first())
+            {
+                store(o, &sum4(u, d, r, r));
+            }
+            continue;
         }
-        // Left: x - 1, or x itself at the left edge.
-        if let (Some(o), Some(r)) = (out.first_mut(), row.first()) {
-            add(o, r);
+        // Interior columns: left is x - 1, right is x + 1.
+        let interior = out
+            .iter_mut()
+            .skip(1)
+            .zip(up.iter().skip(1))
+            .zip(down.iter().skip(1))
+            .zip(row.iter())
+            .zip(row.iter().skip(2));
+        for ((((o, u), d), l), r) in interior {
+            store(o, &sum4(u, d, l, r));
         }
-        for (o, r) in out.iter_mut().skip(1).zip(row) {
-            add(o, r);
+        // Edges: a move off the grid stays on the cell itself.
+        if let (Some(o), Some(u), Some(d), Some(x), Some(r)) = (
+            out.first_mut(),
+            up.first(),
+            down.first(),
+            row.first(),
+            row.get(1),
+        ) {
+            store(o, &sum4(u, d, x, r));
         }
-        // Right: x + 1, or x itself at the right edge.
-        for (o, r) in out.iter_mut().zip(row.iter().skip(1)) {
-            add(o, r);
-        }
-        if let (Some(o), Some(r)) = (out.last_mut(), row.last()) {
-            add(o, r);
+        let last = w - 1;
+        if let (Some(o), Some(u), Some(d), Some(l), Some(x)) = (
+            out.get_mut(last),
+            up.get(last),
+            down.get(last),
+            row.get(last - 1),
+            row.get(last),
+        ) {
+            store(o, &sum4(u, d, l, x));
         }
     }
 }
