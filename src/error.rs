@@ -59,6 +59,14 @@ pub enum Error {
     Capacity { max: usize },
     /// A parameter outside its documented range.
     Parameter,
+    /// A calibration set with no observations (§7: nothing to fit beta from).
+    EmptyCalibration,
+    /// A calibration set mixing feedback types (beta is fitted per type).
+    MixedFeedback,
+    /// Beta bounds with `beta_min <= 0`, `beta_min >= beta_max`, or not finite.
+    BetaBounds,
+    /// A beta grid of fewer than two points.
+    BetaGridPoints { points: usize },
 }
 
 impl fmt::Display for Error {
@@ -129,6 +137,16 @@ impl fmt::Display for Error {
             Error::StartOutOfRange { cell } => write!(f, "start cell {cell} is outside the grid"),
             Error::Capacity { max } => write!(f, "capacity of {max} exceeded"),
             Error::Parameter => f.write_str("parameter out of its documented range"),
+            Error::EmptyCalibration => f.write_str("the calibration set is empty"),
+            Error::MixedFeedback => {
+                f.write_str("a calibration set must hold observations of one feedback type")
+            }
+            Error::BetaBounds => f.write_str(
+                "beta bounds must be finite with 0 < beta_min < beta_max",
+            ),
+            Error::BetaGridPoints { points } => {
+                write!(f, "a beta grid needs at least 2 points, {points} given")
+            }
         }
     }
 }

@@ -13,6 +13,9 @@
 //!   lane block, `O(S)` workspace (§4);
 //! - [`feedback`]: log-likelihoods of each feedback type (§5);
 //! - [`posterior`]: hypothesis space and the exact posterior (§6);
+//! - [`fit`]: each feedback type's beta from calibration feedback, or
+//!   marginalised without it (§7);
+//! - [`sim`]: simulated people, optionally biased, answering any query (§8);
 //! - [`metrics`]: regret and reward error (§10).
 //!
 //! [`math`] is the only caller of `libm`; [`rng`] holds a small seeded PRNG.
@@ -36,6 +39,7 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 
 pub mod error;
 pub mod feedback;
+pub mod fit;
 pub mod math;
 pub mod metrics;
 #[cfg(feature = "std")]
@@ -44,13 +48,19 @@ pub mod plan;
 pub mod posterior;
 pub mod rng;
 pub mod sample;
+pub mod sim;
 pub mod world;
 
 pub use error::Error;
 pub use feedback::{FeedbackType, Observation, Preference, MAX_OPTIONS};
+pub use fit::{
+    BayesFit, BetaGrid, BetaPosterior, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
+    MarginalLearner, MleFit,
+};
 pub use glam::Vec4;
 pub use math::{Lanes, LANES};
 pub use posterior::{Posterior, Summary, MAX_HYPOTHESES};
+pub use sim::SimulatedHuman;
 pub use world::{
     Features, Trajectory, World, WorldConfig, ACTIONS, COLOURS, MAX_CELLS, MAX_HEIGHT, MAX_HORIZON,
     MAX_WIDTH,

@@ -1,0 +1,1201 @@
+//! Fitting each feedback type's rationality `beta` (MODEL.md §7).
+//!
+//! - [`fit_mle`]: maximum likelihood from calibration feedback (§7a), with the
+//!   61-point scan, golden-section refinement and bound rule of the spec;
+//! - [`fit_bayes`]: the grid posterior with a normal prior on `log beta`
+//!   (§7b), summarised by quantiles of its piecewise-linear CDF;
+//! - [`MarginalLearner`]: no calibration at all (§7c): per type an `N x B`
+//!   table of summed log-likelihoods, and the reward posterior with each
+//!   type's beta marginalised exactly.
+//!
+//! Calibration observations are owned, `Copy` records ([`CalibrationObservation`]):
+//! the caller keeps them in any slice. Demonstrations evaluate up to [`LANES`]
+//! beta values in one backward pass (beta is the lane dimension), and
+//! demonstrations given under the same calibration reward share that pass.
+
+use crate::error::Error;
+use crate::feedback::{self, FeedbackType, Observation, Preference};
+use crate::math::{self, Lanes, LANES};
+use crate::plan::{self, LaneParams, PlanSpec};
+use crate::posterior::{self, Summary};
+use crate::world::{Features, Trajectory, World, MAX_HORIZON};
+use glam::Vec4;
+
+/// Number of points of the §7a scan.
+pub const SCAN_POINTS: usize = 61;
+
+/// Golden-section stopping width in `log beta`: `ln(1 + 1e-4)`.
+const GOLDEN_TOL: f64 = 9.999_500_033_330_834e-5;
+/// `1 / phi = (sqrt(5) - 1) / 2`.
+const INV_PHI: f64 = 0.618_033_988_749_894_8;
+
+/// Largest number of options of a calibration choice (kept small so that a
+/// [`CalibrationAnswer`] stays a few hundred bytes).
+pub const MAX_CALIBRATION_OPTIONS: usize = 8;
+
+/// The interval `[beta_min, beta_max]` searched for beta.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BetaRange {
+    min: f32,
+    max: f32,
+}
+
+impl Default for BetaRange {
+    fn default() -> Self {
+        BetaRange::DEFAULT
+    }
+}
+
+impl BetaRange {
+    /// The spec's default `[0.001, 1000]`.
+    pub const DEFAULT: BetaRange = BetaRange {
+        min: 0.001,
+        max: 1000.0,
+    };
+
+    /// A range with finite `0 < min < max`.
+    pub fn new(min: f32, max: f32) -> Result<Self, Error> {
+        if !(min.is_finite() && max.is_finite() && min > 0.0 && min < max) {
+            return Err(Error::BetaBounds);
+        }
+        Ok(BetaRange { min, max })
+    }
+
+    /// `beta_min`.
+    pub fn min(&self) -> f32 {
+        self.min
+    }
+
+    /// `beta_max`.
+    pub fn max(&self) -> f32 {
+        self.max
+    }
+
+    /// `log beta` of point `k` of an `n`-point log-spaced grid over the range.
+    fn log_point(&self, k: usize, n: usize) -> f64 {
+        let lo = math::ln64(f64::from(self.min));
+        let hi = math::ln64(f64::from(self.max));
+        if k + 1 >= n {
+            hi
+        } else {
+            lo + (hi - lo) * k as f64 / (n - 1) as f64
+        }
+    }
+}
+
+/// What the person answered to one calibration query, owned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CalibrationAnswer {
+    /// A demonstration.
+    Demonstration(Trajectory),
+    /// A comparison of two trajectories and the preferred one.
+    Comparison {
+        /// First trajectory.
+        a: Trajectory,
+        /// Second trajectory.
+        b: Trajectory,
+        /// The preferred one.
+        preferred: Preference,
+    },
+    /// An e-stop: the robot's trajectory and the stop time `0..=L`.
+    EStop {
+        /// The robot's trajectory.
+        traj: Trajectory,
+        /// Transitions completed before the stop.
+        stop: usize,
+    },
+    /// A general choice among up to [`MAX_CALIBRATION_OPTIONS`] options (build
+    /// it with [`CalibrationAnswer::choice`]).
+    Choice {
+        /// The options; the first `len` are used.
+        options: [Features; MAX_CALIBRATION_OPTIONS],
+        /// Number of options.
+        len: usize,
+        /// Index of the chosen option.
+        chosen: usize,
+    },
+}
+
+impl CalibrationAnswer {
+    /// A general choice; fails on an empty or too large set or an index out of range.
+    pub fn choice(options: &[Features], chosen: usize) -> Result<Self, Error> {
+        if options.is_empty() || options.len() > MAX_CALIBRATION_OPTIONS {
+            return Err(Error::OptionCount {
+                options: options.len(),
+                max: MAX_CALIBRATION_OPTIONS,
+            });
+        }
+        if chosen >= options.len() {
+            return Err(Error::ChoiceOutOfRange {
+                choice: chosen,
+                options: options.len(),
+            });
+        }
+        let mut o = [Features::ZERO; MAX_CALIBRATION_OPTIONS];
+        o[..options.len()].copy_from_slice(options);
+        Ok(CalibrationAnswer::Choice {
+            options: o,
+            len: options.len(),
+            chosen,
+        })
+    }
+
+    /// The feedback type of this answer.
+    pub fn kind(&self) -> FeedbackType {
+        match self {
+            CalibrationAnswer::Demonstration(_) => FeedbackType::Demonstration,
+            CalibrationAnswer::Comparison { .. } => FeedbackType::Comparison,
+            CalibrationAnswer::EStop { .. } => FeedbackType::EStop,
+            CalibrationAnswer::Choice { .. } => FeedbackType::Choice,
+        }
+    }
+
+    /// The answer as a borrowed [`Observation`] (for the likelihoods of §5).
+    pub fn as_observation(&self) -> Observation<'_> {
+        match self {
+            CalibrationAnswer::Demonstration(t) => {
+                Observation::Demonstrations(core::slice::from_ref(t))
+            }
+            CalibrationAnswer::Comparison { a, b, preferred } => Observation::Comparison {
+                a,
+                b,
+                preferred: *preferred,
+            },
+            CalibrationAnswer::EStop { traj, stop } => Observation::EStop { traj, stop: *stop },
+            CalibrationAnswer::Choice {
+                options,
+                len,
+                chosen,
+            } => Observation::Choice {
+                options: options.get(..*len).unwrap_or(&[]),
+                chosen: *chosen,
+            },
+        }
+    }
+}
+
+/// One calibration observation: the answer and the known reward `theta'` the
+/// person was asked to optimise (it need not be in the hypothesis space).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CalibrationObservation {
+    /// The calibration reward.
+    pub reward: Vec4,
+    /// What the person answered.
+    pub answer: CalibrationAnswer,
+}
+
+/// Validate a calibration set: non-empty, one feedback type, finite rewards,
+/// every answer possible in `world`. Returns the type.
+pub fn check_calibration(
+    world: &World,
+    calibration: &[CalibrationObservation],
+) -> Result<FeedbackType, Error> {
+    let first = calibration.first().ok_or(Error::EmptyCalibration)?;
+    let kind = first.answer.kind();
+    for c in calibration {
+        if c.answer.kind() != kind {
+            return Err(Error::MixedFeedback);
+        }
+        if !c.reward.is_finite() {
+            return Err(Error::NotFinite);
+        }
+        c.answer.as_observation().check(world)?;
+    }
+    Ok(kind)
+}
+
+fn check_workspace(world: &World, kind: FeedbackType, ws: &[Lanes]) -> Result<(), Error> {
+    let needed = plan::workspace_len(world);
+    if kind == FeedbackType::Demonstration && ws.len() < needed {
+        return Err(Error::BufferTooSmall {
+            needed,
+            got: ws.len(),
+        });
+    }
+    Ok(())
+}
+
+/// `f(beta)` of a validated set for one block of lanes of beta values, in f64.
+fn eval_block(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    betas: &Lanes,
+    ws: &mut [Lanes],
+) -> [f64; LANES] {
+    let mut total = [0.0f64; LANES];
+    let goal_reward = world.goal_reward();
+    for (i, c) in calibration.iter().enumerate() {
+        match &c.answer {
+            CalibrationAnswer::Demonstration(_) => {
+                // One backward pass per distinct reward: skip a reward seen before.
+                let r = c.reward;
+                if calibration.iter().take(i).any(|e| same_reward(e.reward, r)) {
+                    continue;
+                }
+                let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
+                    continue;
+                };
+                let mut acc = [0.0f32; LANES];
+                let _ = plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
+                    for e in calibration.iter().skip(i) {
+                        let CalibrationAnswer::Demonstration(d) = &e.answer else {
+                            continue;
+                        };
+                        if t >= d.len() || !same_reward(e.reward, r) {
+                            continue;
+                        }
+                        let (s, _, a) = d.step(t);
+                        let la = view.log_policy(s)[a & 3];
+                        for l in 0..LANES {
+                            acc[l] += la[l];
+                        }
+                    }
+                });
+                for (t, a) in total.iter_mut().zip(acc) {
+                    *t += f64::from(a);
+                }
+            }
+            CalibrationAnswer::Comparison { a, b, preferred } => {
+                let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
+                let (win, lose) = match preferred {
+                    Preference::A => (fa, fb),
+                    Preference::B => (fb, fa),
+                };
+                let d = win.ret(c.reward, goal_reward) - lose.ret(c.reward, goal_reward);
+                for (t, &beta) in total.iter_mut().zip(betas) {
+                    *t += f64::from(math::log_sigmoid(beta * d));
+                }
+            }
+            CalibrationAnswer::EStop { traj, stop } => {
+                let mut prefix = [Features::ZERO; MAX_HORIZON + 1];
+                let n = world.prefix_features(traj, 1.0, &mut prefix).unwrap_or(0);
+                let mut returns = [0.0f32; MAX_HORIZON + 1];
+                for (r, p) in returns.iter_mut().zip(&prefix[..n]) {
+                    *r = p.ret(c.reward, goal_reward);
+                }
+                for (t, &beta) in total.iter_mut().zip(betas) {
+                    *t += f64::from(feedback::choice_log_prob(beta, &returns[..n], *stop));
+                }
+            }
+            CalibrationAnswer::Choice {
+                options,
+                len,
+                chosen,
+            } => {
+                let mut returns = [0.0f32; MAX_CALIBRATION_OPTIONS];
+                for (r, o) in returns.iter_mut().zip(options.iter().take(*len)) {
+                    *r = o.ret(c.reward, goal_reward);
+                }
+                let n = (*len).min(MAX_CALIBRATION_OPTIONS);
+                for (t, &beta) in total.iter_mut().zip(betas) {
+                    *t += f64::from(feedback::choice_log_prob(beta, &returns[..n], *chosen));
+                }
+            }
+        }
+    }
+    total
+}
+
+fn same_reward(a: Vec4, b: Vec4) -> bool {
+    a.to_array()
+        .iter()
+        .zip(b.to_array().iter())
+        .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// `f(beta) = sum log P(answer | theta', beta)` of a calibration set at each of
+/// `betas` (any number, evaluated [`LANES`] at a time), into `out`.
+/// `ws` is a [`plan::workspace_len`] workspace (used by demonstrations only).
+pub fn log_likelihood(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    betas: &[f32],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    let kind = check_calibration(world, calibration)?;
+    check_workspace(world, kind, ws)?;
+    if out.len() != betas.len() {
+        return Err(Error::LengthMismatch {
+            expected: betas.len(),
+            got: out.len(),
+        });
+    }
+    for &b in betas {
+        crate::error::check_beta(b)?;
+    }
+    for (bs, os) in betas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let lanes: Lanes =
+            core::array::from_fn(|l| bs.get(l.min(bs.len() - 1)).copied().unwrap_or(1.0));
+        let f = eval_block(world, calibration, &lanes, ws);
+        for (o, v) in os.iter_mut().zip(f) {
+            *o = v as f32;
+        }
+    }
+    Ok(())
+}
+
+/// Which bound an estimate sits at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Bound {
+    /// `beta_min`: the calibration answers look random.
+    Lower,
+    /// `beta_max`: every answer was (near) optimal; the MLE does not exist.
+    Upper,
+}
+
+/// The result of [`fit_mle`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MleFit {
+    /// The estimate `beta_hat`.
+    pub beta: f32,
+    /// `f(beta_hat)`.
+    pub log_likelihood: f32,
+    /// `Some` when the estimate is a bound of the range (§7a's bound rule).
+    pub bound: Option<Bound>,
+}
+
+/// Golden-section geometry: bracket `[lo, hi]` and its interior points `c < d`.
+#[derive(Clone, Copy)]
+struct Golden {
+    lo: f64,
+    hi: f64,
+    c: f64,
+    d: f64,
+}
+
+impl Golden {
+    fn new(lo: f64, hi: f64) -> Self {
+        Golden {
+            lo,
+            hi,
+            c: hi - (hi - lo) * INV_PHI,
+            d: lo + (hi - lo) * INV_PHI,
+        }
+    }
+
+    /// Shrink towards the upper part (`keep_upper`, when `f(d) >= f(c)`) or the
+    /// lower part; returns the new geometry and the one new point to evaluate.
+    fn step(&self, keep_upper: bool) -> (Golden, f64) {
+        if keep_upper {
+            let lo = self.c;
+            let d = lo + (self.hi - lo) * INV_PHI;
+            (
+                Golden {
+                    lo,
+                    hi: self.hi,
+                    c: self.d,
+                    d,
+                },
+                d,
+            )
+        } else {
+            let hi = self.d;
+            let c = hi - (hi - self.lo) * INV_PHI;
+            (
+                Golden {
+                    lo: self.lo,
+                    hi,
+                    c,
+                    d: self.c,
+                },
+                c,
+            )
+        }
+    }
+
+    fn open(&self) -> bool {
+        self.hi - self.lo >= GOLDEN_TOL
+    }
+}
+
+/// `f` at points of `log beta`, with a cache filled [`LANES`] points per pass.
+struct Evaluator<'w, 'c, 's> {
+    world: &'w World,
+    calibration: &'c [CalibrationObservation],
+    ws: &'s mut [Lanes],
+    keys: [f64; LANES],
+    vals: [f64; LANES],
+    filled: usize,
+    passes: usize,
+}
+
+impl Evaluator<'_, '_, '_> {
+    fn batch(&mut self, xs: &[f64]) {
+        let n = xs.len().clamp(1, LANES);
+        let mut betas = [1.0f32; LANES];
+        for l in 0..LANES {
+            let x = xs.get(l.min(n - 1)).copied().unwrap_or(0.0);
+            betas[l] = math::exp64(x) as f32;
+            self.keys[l] = x;
+        }
+        self.vals = eval_block(self.world, self.calibration, &betas, self.ws);
+        self.filled = n;
+        self.passes += 1;
+    }
+
+    fn cached(&self, x: f64) -> Option<f64> {
+        self.keys
+            .iter()
+            .zip(&self.vals)
+            .take(self.filled)
+            .find(|(k, _)| k.to_bits() == x.to_bits())
+            .map(|(_, v)| *v)
+    }
+
+    /// `f(x)` for the golden section: on a miss, evaluate `x` together with
+    /// the points of the next two iterations for both outcomes of each
+    /// comparison (1 + 2 + 4 = 7 lanes), so one pass serves three iterations
+    /// with exactly the points the sequential search would visit.
+    fn golden(&mut self, after: &Golden, x: f64) -> f64 {
+        if let Some(v) = self.cached(x) {
+            return v;
+        }
+        let mut pts = [x; LANES];
+        let mut n = 1;
+        let mut level = [*after; 4];
+        let mut width = 1;
+        for _ in 0..2 {
+            let mut next = [*after; 4];
+            let mut m = 0;
+            for g in level.iter().take(width) {
+                if !g.open() {
+                    continue;
+                }
+                for up in [true, false] {
+                    let (g2, p) = g.step(up);
+                    if let (Some(slot), Some(ns)) = (pts.get_mut(n), next.get_mut(m)) {
+                        *slot = p;
+                        *ns = g2;
+                        n += 1;
+                        m += 1;
+                    }
+                }
+            }
+            level = next;
+            width = m;
+        }
+        self.batch(&pts[..n]);
+        self.cached(x).unwrap_or(f64::NEG_INFINITY)
+    }
+}
+
+/// Maximum-likelihood beta of a calibration set (§7a): the scan of
+/// [`SCAN_POINTS`] log-spaced points over `range` (ties to the larger beta),
+/// golden section on `[x_{k-1}, x_{k+1}]` (clipped to the grid) until the
+/// bracket is narrower than `ln(1 + 1e-4)`, its midpoint, then the bound rule
+/// (upper bound tested first). Demonstrations take about 16 backward passes
+/// per distinct calibration reward. `ws` is a [`plan::workspace_len`] workspace.
+pub fn fit_mle(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    range: BetaRange,
+    ws: &mut [Lanes],
+) -> Result<MleFit, Error> {
+    let kind = check_calibration(world, calibration)?;
+    check_workspace(world, kind, ws)?;
+    BetaRange::new(range.min, range.max)?;
+    let mut ev = Evaluator {
+        world,
+        calibration,
+        ws,
+        keys: [0.0; LANES],
+        vals: [0.0; LANES],
+        filled: 0,
+        passes: 0,
+    };
+    let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
+    let mut fs = [0.0f64; SCAN_POINTS];
+    for (xc, fc) in xs.chunks(LANES).zip(fs.chunks_mut(LANES)) {
+        ev.batch(xc);
+        fc.copy_from_slice(&ev.vals[..fc.len()]);
+    }
+    let mut best = 0;
+    for (k, &f) in fs.iter().enumerate() {
+        if f >= fs[best] {
+            best = k;
+        }
+    }
+    let lo = xs[best.saturating_sub(1)];
+    let hi = xs[(best + 1).min(SCAN_POINTS - 1)];
+    let mut g = Golden::new(lo, hi);
+    ev.batch(&[g.c, g.d]);
+    let (mut fc, mut fd) = (ev.vals[0], ev.vals[1]);
+    while g.open() {
+        let up = fd >= fc;
+        let (g2, x) = g.step(up);
+        let fx = ev.golden(&g2, x);
+        if up {
+            fc = fd;
+            fd = fx;
+        } else {
+            fd = fc;
+            fc = fx;
+        }
+        g = g2;
+    }
+    let mid = 0.5 * (g.lo + g.hi);
+    ev.batch(&[mid]);
+    let f_mid = ev.vals[0];
+    let (f_min, f_max) = (fs[0], fs[SCAN_POINTS - 1]);
+    Ok(if f_max >= f_mid {
+        MleFit {
+            beta: range.max,
+            log_likelihood: f_max as f32,
+            bound: Some(Bound::Upper),
+        }
+    } else if f_min >= f_mid {
+        MleFit {
+            beta: range.min,
+            log_likelihood: f_min as f32,
+            bound: Some(Bound::Lower),
+        }
+    } else {
+        MleFit {
+            beta: math::exp64(mid) as f32,
+            log_likelihood: f_mid as f32,
+            bound: None,
+        }
+    })
+}
+
+/// A log-spaced beta grid with a normal prior on `log beta` (§7b, §7c).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BetaGrid {
+    range: BetaRange,
+    points: usize,
+    prior_mean: f32,
+    prior_sd: f32,
+}
+
+impl Default for BetaGrid {
+    fn default() -> Self {
+        BetaGrid::DEFAULT
+    }
+}
+
+impl BetaGrid {
+    /// 61 points over `[0.001, 1000]`, prior mean `log 1`, sd 2.
+    pub const DEFAULT: BetaGrid = BetaGrid {
+        range: BetaRange::DEFAULT,
+        points: 61,
+        prior_mean: 0.0,
+        prior_sd: 2.0,
+    };
+
+    /// `points >= 2` log-spaced values over `range`; the prior on `log beta`
+    /// is normal with mean `prior_mean` and standard deviation `prior_sd > 0`.
+    pub fn new(
+        range: BetaRange,
+        points: usize,
+        prior_mean: f32,
+        prior_sd: f32,
+    ) -> Result<Self, Error> {
+        BetaRange::new(range.min, range.max)?;
+        if points < 2 {
+            return Err(Error::BetaGridPoints { points });
+        }
+        if !(prior_mean.is_finite() && prior_sd.is_finite() && prior_sd > 0.0) {
+            return Err(Error::Parameter);
+        }
+        Ok(BetaGrid {
+            range,
+            points,
+            prior_mean,
+            prior_sd,
+        })
+    }
+
+    /// Number of grid points `B`.
+    pub fn len(&self) -> usize {
+        self.points
+    }
+
+    /// Never true: a grid has at least two points.
+    pub fn is_empty(&self) -> bool {
+        self.points == 0
+    }
+
+    /// The range.
+    pub fn range(&self) -> BetaRange {
+        self.range
+    }
+
+    /// `log beta_b`.
+    pub fn log_beta(&self, b: usize) -> f64 {
+        self.range.log_point(b, self.points)
+    }
+
+    /// `beta_b`.
+    pub fn beta(&self, b: usize) -> f32 {
+        math::exp64(self.log_beta(b)) as f32
+    }
+
+    /// Log of the grid spacing in `log beta`.
+    fn step(&self) -> f64 {
+        (self.log_beta(self.points - 1) - self.log_beta(0)) / (self.points - 1) as f64
+    }
+
+    /// Unnormalised log prior of point `b`: `-0.5 ((log beta_b - mean) / sd)^2`.
+    fn raw_log_prior(&self, b: usize) -> f64 {
+        let z = (self.log_beta(b) - f64::from(self.prior_mean)) / f64::from(self.prior_sd);
+        -0.5 * z * z
+    }
+
+    /// `ln sum_b exp(raw_log_prior(b))`.
+    fn prior_norm(&self) -> f64 {
+        let m = (0..self.points)
+            .map(|b| self.raw_log_prior(b))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let s: f64 = (0..self.points)
+            .map(|b| math::exp64(self.raw_log_prior(b) - m))
+            .sum();
+        m + math::ln64(s)
+    }
+
+    /// Normalised log prior of point `b` over the grid.
+    pub fn log_prior(&self, b: usize) -> f32 {
+        (self.raw_log_prior(b) - self.prior_norm()) as f32
+    }
+}
+
+/// Estimates from a beta posterior.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BayesFit {
+    /// The posterior median.
+    pub median: f32,
+    /// The 5 % quantile.
+    pub q05: f32,
+    /// The 95 % quantile.
+    pub q95: f32,
+}
+
+/// A normalised posterior over a beta grid, in caller storage (§7b).
+#[derive(Debug)]
+pub struct BetaPosterior<'a> {
+    grid: BetaGrid,
+    logp: &'a [f32],
+}
+
+impl<'a> BetaPosterior<'a> {
+    /// A view of normalised log-probabilities over `grid` (one per point).
+    pub fn new(grid: BetaGrid, logp: &'a [f32]) -> Result<Self, Error> {
+        if logp.len() != grid.len() {
+            return Err(Error::LengthMismatch {
+                expected: grid.len(),
+                got: logp.len(),
+            });
+        }
+        if logp.iter().any(|x| x.is_nan() || *x == f32::INFINITY)
+            || logp.iter().all(|x| *x == f32::NEG_INFINITY)
+        {
+            return Err(Error::NotFinite);
+        }
+        Ok(BetaPosterior { grid, logp })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &BetaGrid {
+        &self.grid
+    }
+
+    /// Log-probabilities of the grid points.
+    pub fn log_probs(&self) -> &[f32] {
+        self.logp
+    }
+
+    /// The `q`-quantile, `q in [0, 1]`: each point's mass spread uniformly in
+    /// `log beta` over its cell (edges halfway between points, outer cells
+    /// half a step beyond the ends), the piecewise-linear CDF inverted, the
+    /// result clipped to the first and last grid points.
+    pub fn quantile(&self, q: f32) -> Result<f32, Error> {
+        if !(0.0..=1.0).contains(&q) {
+            return Err(Error::Parameter);
+        }
+        Ok(self.quantile_unchecked(f64::from(q)))
+    }
+
+    fn quantile_unchecked(&self, q: f64) -> f32 {
+        let m = self.logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let total: f64 = self
+            .logp
+            .iter()
+            .map(|&l| math::exp64(f64::from(l - m)))
+            .sum();
+        let h = self.grid.step();
+        let (x0, xl) = (
+            self.grid.log_beta(0),
+            self.grid.log_beta(self.grid.len() - 1),
+        );
+        let mut cum = 0.0f64;
+        let mut x = xl;
+        for (b, &l) in self.logp.iter().enumerate() {
+            let p = math::exp64(f64::from(l - m)) / total;
+            if p > 0.0 && cum + p >= q {
+                x = self.grid.log_beta(b) - 0.5 * h + h * ((q - cum) / p).clamp(0.0, 1.0);
+                break;
+            }
+            cum += p;
+        }
+        math::exp64(x.clamp(x0, xl)) as f32
+    }
+
+    /// The median.
+    pub fn median(&self) -> f32 {
+        self.quantile_unchecked(0.5)
+    }
+
+    /// Median and the 5 % / 95 % quantiles.
+    pub fn summary(&self) -> BayesFit {
+        BayesFit {
+            median: self.quantile_unchecked(0.5),
+            q05: self.quantile_unchecked(0.05),
+            q95: self.quantile_unchecked(0.95),
+        }
+    }
+}
+
+/// Normalise log values in place (f64 accumulation).
+fn normalise_f32(logp: &mut [f32]) {
+    let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !m.is_finite() {
+        return;
+    }
+    let s: f64 = logp.iter().map(|&l| math::exp64(f64::from(l - m))).sum();
+    let z = f64::from(m) + math::ln64(s);
+    for l in logp.iter_mut() {
+        *l = (f64::from(*l) - z) as f32;
+    }
+}
+
+/// Bayesian beta of a calibration set (§7b): `log p(b) = log prior(b) +
+/// f(beta_b)`, normalised, into `logp` (one per grid point). Always defined,
+/// also when every calibration answer was optimal and the MLE does not exist.
+pub fn fit_bayes<'a>(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    grid: &BetaGrid,
+    ws: &mut [Lanes],
+    logp: &'a mut [f32],
+) -> Result<BetaPosterior<'a>, Error> {
+    let kind = check_calibration(world, calibration)?;
+    check_workspace(world, kind, ws)?;
+    let grid = BetaGrid::new(grid.range, grid.points, grid.prior_mean, grid.prior_sd)?;
+    if logp.len() != grid.len() {
+        return Err(Error::LengthMismatch {
+            expected: grid.len(),
+            got: logp.len(),
+        });
+    }
+    let norm = grid.prior_norm();
+    for (chunk, out) in logp
+        .chunks_mut(LANES)
+        .enumerate()
+        .map(|(c, o)| (c * LANES, o))
+    {
+        let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
+        let f = eval_block(world, calibration, &betas, ws);
+        for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
+            *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+        }
+    }
+    normalise_f32(logp);
+    BetaPosterior::new(grid, logp)
+}
+
+/// Reward learning without calibration (§7c): per feedback type an `N x B`
+/// table `L_k[b][i]` of summed log-likelihoods (caller storage, laid out
+/// type-major, then grid point, then hypothesis), and the reward posterior
+/// with each type's beta marginalised exactly over the grid.
+#[derive(Debug)]
+pub struct MarginalLearner<'a> {
+    thetas: &'a [Vec4],
+    log_prior: Option<&'a [f32]>,
+    tables: &'a mut [f32],
+    grid: BetaGrid,
+    observed: [bool; FeedbackType::COUNT],
+}
+
+impl<'a> MarginalLearner<'a> {
+    /// Length of the table storage: `FeedbackType::COUNT * B * N`.
+    pub fn table_len(hypotheses: usize, grid: &BetaGrid) -> usize {
+        FeedbackType::COUNT * grid.len() * hypotheses
+    }
+
+    /// A learner with the uniform prior over `thetas`; `tables` holds
+    /// [`MarginalLearner::table_len`] values and is zeroed.
+    pub fn new(thetas: &'a [Vec4], grid: BetaGrid, tables: &'a mut [f32]) -> Result<Self, Error> {
+        Self::build(thetas, None, grid, tables)
+    }
+
+    /// A learner with a given log prior over `thetas` (normalisation not needed).
+    pub fn with_prior(
+        thetas: &'a [Vec4],
+        log_prior: &'a [f32],
+        grid: BetaGrid,
+        tables: &'a mut [f32],
+    ) -> Result<Self, Error> {
+        if log_prior.len() != thetas.len() {
+            return Err(Error::LengthMismatch {
+                expected: thetas.len(),
+                got: log_prior.len(),
+            });
+        }
+        if log_prior.iter().any(|x| x.is_nan() || *x == f32::INFINITY)
+            || log_prior.iter().all(|x| *x == f32::NEG_INFINITY)
+        {
+            return Err(Error::NotFinite);
+        }
+        Self::build(thetas, Some(log_prior), grid, tables)
+    }
+
+    fn build(
+        thetas: &'a [Vec4],
+        log_prior: Option<&'a [f32]>,
+        grid: BetaGrid,
+        tables: &'a mut [f32],
+    ) -> Result<Self, Error> {
+        posterior::check_hypotheses(thetas)?;
+        let grid = BetaGrid::new(grid.range, grid.points, grid.prior_mean, grid.prior_sd)?;
+        let needed = Self::table_len(thetas.len(), &grid);
+        if tables.len() < needed {
+            return Err(Error::BufferTooSmall {
+                needed,
+                got: tables.len(),
+            });
+        }
+        let tables = &mut tables[..needed];
+        tables.fill(0.0);
+        Ok(MarginalLearner {
+            thetas,
+            log_prior,
+            tables,
+            grid,
+            observed: [false; FeedbackType::COUNT],
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &BetaGrid {
+        &self.grid
+    }
+
+    /// Forget all observations.
+    pub fn reset(&mut self) {
+        self.tables.fill(0.0);
+        self.observed = [false; FeedbackType::COUNT];
+    }
+
+    fn table(&self, k: usize) -> &[f32] {
+        let n = self.thetas.len() * self.grid.len();
+        self.tables.get(k * n..(k + 1) * n).unwrap_or(&[])
+    }
+
+    /// `L_k[b][i]` for type `kind`, grid point `b`, hypothesis `i`.
+    pub fn log_likelihood(&self, kind: FeedbackType, b: usize, i: usize) -> Option<f32> {
+        self.table(kind.index())
+            .get(b * self.thetas.len() + i)
+            .copied()
+    }
+
+    /// Add one observation: `L_k[b][i] += log P(obs | theta_i, beta_b)` for
+    /// every grid point (a demonstration costs `B` value iterations per block
+    /// of hypotheses). On error nothing has changed.
+    pub fn update(
+        &mut self,
+        world: &World,
+        obs: &Observation<'_>,
+        ws: &mut [Lanes],
+    ) -> Result<(), Error> {
+        obs.check(world)?;
+        let k = obs.kind().index();
+        check_workspace(world, obs.kind(), ws)?;
+        let n = self.thetas.len();
+        let per_type = n * self.grid.len();
+        let grid = self.grid;
+        let Some(table) = self.tables.get_mut(k * per_type..(k + 1) * per_type) else {
+            return Err(Error::BufferTooSmall {
+                needed: (k + 1) * per_type,
+                got: 0,
+            });
+        };
+        for (b, row) in table.chunks_mut(n).enumerate() {
+            // Validated above: the grid betas are positive and finite.
+            feedback::add_log_likelihoods(world, self.thetas, grid.beta(b), obs, ws, row)?;
+        }
+        if let Some(o) = self.observed.get_mut(k) {
+            *o = true;
+        }
+        Ok(())
+    }
+
+    fn prior(&self, i: usize) -> f32 {
+        match self.log_prior {
+            Some(p) => p.get(i).copied().unwrap_or(f32::NEG_INFINITY),
+            None => 0.0,
+        }
+    }
+
+    /// `log sum_b exp(log p(b) + L_k[b][i])` (0 for a type without data).
+    fn marginal_term(&self, k: usize, i: usize, log_prior_b: &dyn Fn(usize) -> f32) -> f32 {
+        if !self.observed.get(k).copied().unwrap_or(false) {
+            return 0.0;
+        }
+        let n = self.thetas.len();
+        let t = self.table(k);
+        let mut m = f32::NEG_INFINITY;
+        for b in 0..self.grid.len() {
+            m = m.max(log_prior_b(b) + t.get(b * n + i).copied().unwrap_or(0.0));
+        }
+        let mut s = 0.0f32;
+        for b in 0..self.grid.len() {
+            s += math::exp(log_prior_b(b) + t.get(b * n + i).copied().unwrap_or(0.0) - m);
+        }
+        m + math::ln(s)
+    }
+
+    fn prior_fn(&self) -> impl Fn(usize) -> f32 {
+        let grid = self.grid;
+        let norm = grid.prior_norm();
+        move |b| (grid.raw_log_prior(b) - norm) as f32
+    }
+
+    /// The reward posterior with every type's beta marginalised:
+    /// `log w_i = log prior_i + sum_k log sum_b exp(log p(b) + L_k[b][i])`,
+    /// normalised, into `logw` (one per hypothesis); returns its summary.
+    pub fn reward_posterior(&self, logw: &mut [f32]) -> Result<Summary, Error> {
+        if logw.len() != self.thetas.len() {
+            return Err(Error::LengthMismatch {
+                expected: self.thetas.len(),
+                got: logw.len(),
+            });
+        }
+        let lp = self.prior_fn();
+        for (i, w) in logw.iter_mut().enumerate() {
+            let mut acc = self.prior(i);
+            for k in 0..FeedbackType::COUNT {
+                acc += self.marginal_term(k, i, &lp);
+            }
+            *w = acc;
+        }
+        normalise_f32(logw);
+        Ok(posterior::summarise(self.thetas, logw))
+    }
+
+    /// The marginal posterior of one type's beta over the grid, into `logp`
+    /// (one per grid point): `p(b) ∝ p(b) * sum_i exp(log prior_i + L_k[b][i]
+    /// + sum_{k' != k} log sum_b' exp(log p(b') + L_k'[b'][i]))`.
+    pub fn beta_posterior<'b>(
+        &self,
+        kind: FeedbackType,
+        logp: &'b mut [f32],
+    ) -> Result<BetaPosterior<'b>, Error> {
+        if logp.len() != self.grid.len() {
+            return Err(Error::LengthMismatch {
+                expected: self.grid.len(),
+                got: logp.len(),
+            });
+        }
+        let k = kind.index();
+        let n = self.thetas.len();
+        let lp = self.prior_fn();
+        let others = |i: usize| -> f32 {
+            let mut acc = self.prior(i);
+            for k2 in (0..FeedbackType::COUNT).filter(|&k2| k2 != k) {
+                acc += self.marginal_term(k2, i, &lp);
+            }
+            acc
+        };
+        let t = self.table(k);
+        // Pass 1: the global maximum of the summands; pass 2: sums per point.
+        let mut m = f32::NEG_INFINITY;
+        for i in 0..n {
+            let s = others(i);
+            for b in 0..self.grid.len() {
+                m = m.max(s + t.get(b * n + i).copied().unwrap_or(0.0));
+            }
+        }
+        logp.fill(0.0);
+        for i in 0..n {
+            let s = others(i);
+            for (b, o) in logp.iter_mut().enumerate() {
+                *o += math::exp(s + t.get(b * n + i).copied().unwrap_or(0.0) - m);
+            }
+        }
+        for (b, o) in logp.iter_mut().enumerate() {
+            *o = math::ln(*o) + m + lp(b);
+        }
+        normalise_f32(logp);
+        BetaPosterior::new(self.grid, logp)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line() -> World {
+        World::new(&crate::world::WorldConfig {
+            width: 3,
+            height: 1,
+            colours: &[0, 1, 0],
+            goal: 2,
+            eps: 0.0,
+            horizon: 2,
+            goal_reward: 0.0,
+        })
+        .unwrap()
+    }
+
+    fn traj(states: &[u16], actions: &[u8]) -> Trajectory {
+        Trajectory::new(states, actions).unwrap()
+    }
+
+    fn comparison(reward: Vec4, preferred: Preference) -> CalibrationObservation {
+        CalibrationObservation {
+            reward,
+            answer: CalibrationAnswer::Comparison {
+                a: traj(&[0, 0], &[0]),
+                b: traj(&[0, 1], &[3]),
+                preferred,
+            },
+        }
+    }
+
+    #[test]
+    fn bad_calibration_input_is_rejected_and_leaves_outputs_unchanged() {
+        let w = line();
+        let mut ws = [[0.0; LANES]; 9];
+        assert_eq!(
+            fit_mle(&w, &[], BetaRange::DEFAULT, &mut ws),
+            Err(Error::EmptyCalibration)
+        );
+        let bad = [comparison(
+            Vec4::new(f32::NAN, 0.0, 0.0, 0.0),
+            Preference::A,
+        )];
+        assert_eq!(
+            fit_mle(&w, &bad, BetaRange::DEFAULT, &mut ws),
+            Err(Error::NotFinite)
+        );
+        assert_eq!(BetaRange::new(1.0, 1.0), Err(Error::BetaBounds));
+        assert_eq!(BetaRange::new(0.0, 1.0), Err(Error::BetaBounds));
+        assert_eq!(BetaRange::new(-1.0, 1.0), Err(Error::BetaBounds));
+        assert_eq!(BetaRange::new(2.0, 1.0), Err(Error::BetaBounds));
+        assert_eq!(
+            BetaGrid::new(BetaRange::DEFAULT, 1, 0.0, 2.0),
+            Err(Error::BetaGridPoints { points: 1 })
+        );
+        let good = [comparison(Vec4::X, Preference::A)];
+        let mut logp = [7.0f32; 61];
+        let grid = BetaGrid::DEFAULT;
+        assert!(matches!(
+            fit_bayes(&w, &[], &grid, &mut ws, &mut logp),
+            Err(Error::EmptyCalibration)
+        ));
+        assert_eq!(logp, [7.0; 61]);
+        let mut short = [7.0f32; 60];
+        assert!(matches!(
+            fit_bayes(&w, &good, &grid, &mut ws, &mut short),
+            Err(Error::LengthMismatch { .. })
+        ));
+        assert_eq!(short, [7.0; 60]);
+        let mixed = [
+            good[0],
+            CalibrationObservation {
+                reward: Vec4::X,
+                answer: CalibrationAnswer::EStop {
+                    traj: traj(&[0, 1], &[3]),
+                    stop: 1,
+                },
+            },
+        ];
+        assert_eq!(
+            fit_mle(&w, &mixed, BetaRange::DEFAULT, &mut ws),
+            Err(Error::MixedFeedback)
+        );
+    }
+
+    /// §7a evaluated one point at a time, without speculation or caching.
+    fn fit_mle_sequential(
+        world: &World,
+        cal: &[CalibrationObservation],
+        range: BetaRange,
+        ws: &mut [Lanes],
+    ) -> (f64, f64) {
+        let mut f = |x: f64| eval_block(world, cal, &[math::exp64(x) as f32; LANES], ws)[0];
+        let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
+        let fs: [f64; SCAN_POINTS] = core::array::from_fn(|k| f(xs[k]));
+        let best = (0..SCAN_POINTS).fold(0, |b, k| if fs[k] >= fs[b] { k } else { b });
+        let mut g = Golden::new(xs[best.saturating_sub(1)], xs[(best + 1).min(60)]);
+        let (mut fc, mut fd) = (f(g.c), f(g.d));
+        while g.open() {
+            let up = fd >= fc;
+            let (g2, x) = g.step(up);
+            if up {
+                fc = fd;
+                fd = f(x);
+            } else {
+                fd = fc;
+                fc = f(x);
+            }
+            g = g2;
+        }
+        let mid = 0.5 * (g.lo + g.hi);
+        (mid, f(mid))
+    }
+
+    #[test]
+    fn speculative_golden_section_equals_the_sequential_search_exactly() {
+        // Demonstrations under two rewards on the 3 x 1 line: both searches
+        // must end on the same midpoint, bit for bit.
+        let w = line();
+        // Under r1 = (1, -1) staying on red is optimal: d1 is, d2 is not.
+        let d1 = traj(&[0, 0, 0], &[0, 1]);
+        let d2 = traj(&[0, 0, 1], &[2, 3]);
+        let r1 = Vec4::new(1.0, -1.0, 0.0, 0.0);
+        let r2 = Vec4::new(0.5, 0.2, 0.0, 0.0);
+        let cal = [
+            CalibrationObservation {
+                reward: r1,
+                answer: CalibrationAnswer::Demonstration(d1),
+            },
+            CalibrationObservation {
+                reward: r2,
+                answer: CalibrationAnswer::Demonstration(d2),
+            },
+            CalibrationObservation {
+                reward: r1,
+                answer: CalibrationAnswer::Demonstration(d2),
+            },
+        ];
+        let mut ws = [[0.0; LANES]; 9];
+        let fit = fit_mle(&w, &cal, BetaRange::DEFAULT, &mut ws).unwrap();
+        let (mid, f_mid) = fit_mle_sequential(&w, &cal, BetaRange::DEFAULT, &mut ws);
+        assert_eq!(fit.bound, None, "{fit:?}");
+        assert_eq!(fit.beta, math::exp64(mid) as f32);
+        assert_eq!(fit.log_likelihood, f_mid as f32);
+    }
+
+    #[test]
+    fn comparison_mle_matches_the_closed_form_logit_solution() {
+        // k of n answers prefer A with return difference d under one reward:
+        // f(beta) = k log sigma(beta d) + (n - k) log sigma(-beta d), maximised
+        // where sigma(beta d) = k / n, i.e. beta = logit(k / n) / d.
+        let w = line();
+        let reward = Vec4::new(1.0, -1.0, 0.0, 0.0); // r(A) - r(B) = 1 - (-1) = 2
+        let mut cal = [comparison(reward, Preference::A); 4];
+        cal[3] = comparison(reward, Preference::B);
+        let mut ws = [[0.0; LANES]; 9];
+        let fit = fit_mle(&w, &cal, BetaRange::DEFAULT, &mut ws).unwrap();
+        let want = (3.0f64).ln() / 2.0;
+        assert_eq!(fit.bound, None);
+        assert!(
+            (f64::from(fit.beta) / want - 1.0).abs() < 2e-4,
+            "{} vs {want}",
+            fit.beta
+        );
+        let ll = 3.0 * (0.75f64).ln() + (0.25f64).ln();
+        assert!((f64::from(fit.log_likelihood) - ll).abs() < 1e-5);
+    }
+}
