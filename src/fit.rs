@@ -424,10 +424,10 @@ impl Evaluator<'_, '_, '_> {
     fn batch(&mut self, xs: &[f64]) {
         let n = xs.len().clamp(1, LANES);
         let mut betas = [1.0f32; LANES];
-        for l in 0..LANES {
+        for (l, (beta, key)) in betas.iter_mut().zip(self.keys.iter_mut()).enumerate() {
             let x = xs.get(l.min(n - 1)).copied().unwrap_or(0.0);
-            betas[l] = math::exp64(x) as f32;
-            self.keys[l] = x;
+            *beta = math::exp64(x) as f32;
+            *key = x;
         }
         self.vals = eval_block(self.world, self.calibration, &betas, self.ws);
         self.filled = n;
