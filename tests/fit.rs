@@ -2,6 +2,9 @@
 //! soft value iteration written here from §4, brute-force grids and
 //! enumeration of (theta, beta_1, beta_2).
 
+// Index loops mirror the formulas of MODEL.md here.
+#![allow(clippy::needless_range_loop)]
+
 use betafit::feedback::{FeedbackType, Observation, Preference};
 use betafit::fit::{
     fit_bayes, fit_mle, log_likelihood, BetaGrid, BetaPosterior, BetaRange, Bound,

@@ -1,6 +1,9 @@
 //! Simulated humans (MODEL.md §8): neutral biases, the extremal/myopia
 //! identity, and sampled frequencies against their probabilities (chi-square).
 
+// Index loops mirror the formulas of MODEL.md here.
+#![allow(clippy::needless_range_loop)]
+
 use betafit::plan::{self, Bias, LaneParams, PlanSpec};
 use betafit::rng::SplitMix64;
 use betafit::sim::{Answer, Design, SimulatedHuman};
