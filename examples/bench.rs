@@ -5,8 +5,10 @@
 //! a readable table.
 
 use betafit::feedback::Observation;
+use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::rng::SplitMix64;
+use betafit::sim::{Design, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{plan, sample, Preference, Vec4, World};
 use std::time::Instant;
@@ -106,6 +108,59 @@ fn main() {
                     stop: 12,
                 },
                 &mut ws[..],
+            )
+            .unwrap();
+        }),
+    ));
+
+    // Beta fitting (§7a): 4 calibration rewards x 5 answers of a person with beta = 1.
+    let person = SimulatedHuman::rational(truth, [1.0; 4]).unwrap();
+    let rewards = [thetas[11], thetas[222], thetas[433], thetas[644]];
+    let mut demo_cal: Vec<CalibrationObservation> = Vec::new();
+    let mut comp_cal: Vec<CalibrationObservation> = Vec::new();
+    for (r, &reward) in rewards.iter().enumerate() {
+        for j in 0..5 {
+            let d = Design::Demonstration {
+                start: (r * 5 + j) * 4,
+            };
+            demo_cal.push(
+                person
+                    .calibrate(&world, reward, &d, &mut ws[..], &mut table, &mut rng)
+                    .unwrap(),
+            );
+            let c = Design::Comparison {
+                a: &demo,
+                b: &other,
+            };
+            comp_cal.push(
+                person
+                    .calibrate(&world, reward, &c, &mut ws[..], &mut table, &mut rng)
+                    .unwrap(),
+            );
+        }
+    }
+    results.push((
+        "fit_demos_20_ms",
+        median_ms(|| {
+            fit_mle(&world, &demo_cal, BetaRange::DEFAULT, &mut ws[..]).unwrap();
+        }),
+    ));
+    results.push((
+        "fit_comparisons_20_ms",
+        median_ms(|| {
+            fit_mle(&world, &comp_cal, BetaRange::DEFAULT, &mut ws[..]).unwrap();
+        }),
+    ));
+    let mut logp = [0.0f32; 61];
+    results.push((
+        "fit_demos_bayes_20_ms",
+        median_ms(|| {
+            fit_bayes(
+                &world,
+                &demo_cal,
+                &BetaGrid::DEFAULT,
+                &mut ws[..],
+                &mut logp,
             )
             .unwrap();
         }),

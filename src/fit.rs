@@ -262,8 +262,9 @@ fn eval_block(
                     Preference::B => (fb, fa),
                 };
                 let d = win.ret(c.reward, goal_reward) - lose.ret(c.reward, goal_reward);
-                for (t, &beta) in total.iter_mut().zip(betas) {
-                    *t += f64::from(math::log_sigmoid(beta * d));
+                let x: Lanes = core::array::from_fn(|l| betas[l] * d);
+                for (t, v) in total.iter_mut().zip(feedback::log_sigmoid_lanes(&x)) {
+                    *t += f64::from(v);
                 }
             }
             CalibrationAnswer::EStop { traj, stop } => {
