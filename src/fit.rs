@@ -1191,8 +1191,10 @@ mod tests {
         let fit = fit_mle(&w, &cal, BetaRange::DEFAULT, &mut ws).unwrap();
         let want = (3.0f64).ln() / 2.0;
         assert_eq!(fit.bound, None);
+        // f is flat at its maximum: an f32 rounding delta ~ 5e-7 of f moves the
+        // argmax by sqrt(2 delta / I) ~ 1e-3 in log beta (I = -f'' ~ 0.9 here).
         assert!(
-            (f64::from(fit.beta) / want - 1.0).abs() < 2e-4,
+            (f64::from(fit.beta) / want - 1.0).abs() < 2e-3,
             "{} vs {want}",
             fit.beta
         );
