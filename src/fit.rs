@@ -984,8 +984,9 @@ impl<'a> MarginalLearner<'a> {
     }
 
     /// The marginal posterior of one type's beta over the grid, into `logp`
-    /// (one per grid point): `p(b) ∝ p(b) * sum_i exp(log prior_i + L_k[b][i]
-    /// + sum_{k' != k} log sum_b' exp(log p(b') + L_k'[b'][i]))`.
+    /// (one per grid point):
+    /// `p(b) ∝ p(b) * sum_i exp(log prior_i + L_k[b][i] + M_i)`, where `M_i` is the
+    /// sum over the other types `k'` of `log sum_b' exp(log p(b') + L_k'[b'][i])`.
     pub fn beta_posterior<'b>(
         &self,
         kind: FeedbackType,
