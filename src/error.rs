@@ -67,6 +67,11 @@ pub enum Error {
     BetaBounds,
     /// A beta grid of fewer than two points.
     BetaGridPoints { points: usize },
+    /// The selector was offered no candidate design at all.
+    NoCandidates,
+    /// An answer of another feedback type than its question, or a
+    /// demonstration from another start cell.
+    AnswerMismatch,
 }
 
 impl fmt::Display for Error {
@@ -146,6 +151,10 @@ impl fmt::Display for Error {
             ),
             Error::BetaGridPoints { points } => {
                 write!(f, "a beta grid needs at least 2 points, {points} given")
+            }
+            Error::NoCandidates => f.write_str("no candidate design was offered"),
+            Error::AnswerMismatch => {
+                f.write_str("the answer does not fit the question (type or start cell)")
             }
         }
     }

@@ -16,6 +16,8 @@
 //! - [`fit`]: each feedback type's beta from calibration feedback, or
 //!   marginalised without it (§7);
 //! - [`sim`]: simulated people, optionally biased, answering any query (§8);
+//! - [`active`]: expected information gain and the choice of the next
+//!   question, across feedback types and for calibration (§9);
 //! - [`metrics`]: regret and reward error (§10).
 //!
 //! [`math`] is the only caller of `libm`; [`rng`] holds a small seeded PRNG.
@@ -37,6 +39,7 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     }
 }
 
+pub mod active;
 pub mod error;
 pub mod feedback;
 pub mod fit;

@@ -1,0 +1,1642 @@
+//! Choosing the next question (MODEL.md §9, §9b): the expected information
+//! gain (EIG) of a design under the current belief, for every feedback type,
+//! with each type's own rationality; candidate designs; a selector across
+//! types; active calibration of `beta`; and a select → ask → update loop.
+//!
+//! A [`Belief`] is a weighted set of hypotheses `(theta_i, beta_i)` laid out
+//! in [`LANES`]-wide blocks (structure of arrays), prepared once per round
+//! from a posterior (rewards, one beta per type) or from a grid posterior
+//! over `beta` with a known reward (calibration, §9b). Every EIG streams over
+//! the blocks:
+//!
+//! - comparisons, e-stops and general choices are exact, one pass over the
+//!   hypotheses with `O(outcomes)` accumulators:
+//!   `EIG = H(sum_i w_i P_i) - sum_i w_i H(P_i)`;
+//! - demonstrations use the Rao–Blackwellised Monte Carlo estimator of §9:
+//!   `M` draws `i_m ~ w`, `xi_m ~ pi_{theta_{i_m}}`, and the average of
+//!   `KL(p(.|xi_m) || w)`. One backward pass per block of hypotheses serves
+//!   every start state and every sample; each sample's KL is accumulated
+//!   online (a running log-sum-exp and a weighted sum of log-likelihoods,
+//!   rescaled like an online softmax), so nothing of size `N x samples` exists.
+
+use crate::error::{check_beta, Error};
+use crate::feedback::{self, FeedbackType, Observation, Preference, MAX_OPTIONS};
+use crate::math::{self, per_lane, Lanes, LANES};
+use crate::plan::{self, LaneParams, PlanSpec};
+use crate::posterior::{check_hypotheses, log_sum_exp_lanes, Posterior, MAX_HYPOTHESES};
+use crate::rng::{sample_log_weights, sample_weights, uniform64, SplitMix64};
+use crate::world::{Features, Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HORIZON};
+use glam::Vec4;
+use rand_core::RngCore;
+
+/// Samples per start state of the demonstration estimator unless told (§9).
+pub const DEFAULT_SAMPLES: usize = 8;
+
+/// Blocks whose lane accumulators are summed before they are added to the
+/// `f64` totals (keeps the f32 sums short).
+const FLUSH_BLOCKS: usize = 16;
+
+const ZERO: Lanes = [0.0; LANES];
+
+// ---------------------------------------------------------------------------
+// Belief
+// ---------------------------------------------------------------------------
+
+/// [`LANES`] hypotheses in the layout the EIG kernels read: per-lane reward
+/// weights, rationality, weight and log-weight. Padding lanes have weight 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HypBlock {
+    theta: [Lanes; COLOURS],
+    beta: Lanes,
+    w: Lanes,
+    logw: Lanes,
+}
+
+impl HypBlock {
+    /// An empty block (storage initialiser).
+    pub const EMPTY: HypBlock = HypBlock {
+        theta: [ZERO; COLOURS],
+        beta: ZERO,
+        w: ZERO,
+        logw: [f32::NEG_INFINITY; LANES],
+    };
+
+    fn thetas(&self) -> [Vec4; LANES] {
+        core::array::from_fn(|l| {
+            Vec4::new(
+                self.theta[0][l],
+                self.theta[1][l],
+                self.theta[2][l],
+                self.theta[3][l],
+            )
+        })
+    }
+
+    /// Lane parameters with rationality `scale * beta_l` (all finite, >= 0).
+    fn params(&self, scale: f32) -> Result<LaneParams, Error> {
+        let betas: [f32; LANES] = per_lane!(l => scale * self.beta[l]);
+        LaneParams::new(&self.thetas(), &betas)
+    }
+}
+
+/// Blocks needed for `n` hypotheses.
+pub const fn blocks_needed(n: usize) -> usize {
+    n.div_ceil(LANES)
+}
+
+/// A normalised weighted set of hypotheses `(theta_i, beta_i)`, prepared in
+/// caller storage. The rationality used for a feedback type is
+/// `betas[type] * beta_i`: a reward belief ([`Belief::rewards`]) has
+/// `beta_i = 1`, so the type's beta applies; a calibration belief
+/// ([`Belief::betas`]) carries the grid's betas and is used with
+/// [`UNIT_BETAS`].
+#[derive(Clone, Copy, Debug)]
+pub struct Belief<'a> {
+    blocks: &'a [HypBlock],
+    len: usize,
+    total: f64,
+}
+
+/// Type betas that leave a calibration belief's per-hypothesis betas as they are.
+pub const UNIT_BETAS: [f32; FeedbackType::COUNT] = [1.0; FeedbackType::COUNT];
+
+impl<'a> Belief<'a> {
+    /// A belief over reward hypotheses with log-weights `logw` (need not be
+    /// normalised), e.g. a [`Posterior`]'s. `storage` holds at least
+    /// [`blocks_needed`]`(thetas.len())` blocks.
+    pub fn rewards(
+        thetas: &[Vec4],
+        logw: &[f32],
+        storage: &'a mut [HypBlock],
+    ) -> Result<Self, Error> {
+        check_hypotheses(thetas)?;
+        prepare(
+            thetas.len(),
+            |i| thetas.get(i).copied().unwrap_or(Vec4::ZERO),
+            |_| 1.0,
+            logw,
+            storage,
+        )
+    }
+
+    /// A belief over rationality values `betas` with a known reward `theta`
+    /// (calibration, §9b), e.g. the grid of [`beta_grid`] with a grid posterior.
+    pub fn betas(
+        theta: Vec4,
+        betas: &[f32],
+        logw: &[f32],
+        storage: &'a mut [HypBlock],
+    ) -> Result<Self, Error> {
+        if betas.is_empty() || betas.len() > MAX_HYPOTHESES {
+            return Err(Error::HypothesisCount { count: betas.len() });
+        }
+        if !theta.is_finite() {
+            return Err(Error::NotFinite);
+        }
+        for &b in betas {
+            check_beta(b)?;
+        }
+        prepare(
+            betas.len(),
+            |_| theta,
+            |i| betas.get(i).copied().unwrap_or(0.0),
+            logw,
+            storage,
+        )
+    }
+
+    /// Number of hypotheses.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Never true: a belief has at least one hypothesis.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The prepared blocks.
+    pub fn blocks(&self) -> &[HypBlock] {
+        self.blocks
+    }
+
+    /// Weight of hypothesis `i` (0 outside the range).
+    pub fn weight(&self, i: usize) -> f32 {
+        self.blocks
+            .get(i / LANES)
+            .map_or(0.0, |b| b.w[i % LANES])
+    }
+}
+
+fn prepare<'a>(
+    n: usize,
+    theta_of: impl Fn(usize) -> Vec4,
+    beta_of: impl Fn(usize) -> f32,
+    logw: &[f32],
+    storage: &'a mut [HypBlock],
+) -> Result<Belief<'a>, Error> {
+    if logw.len() != n {
+        return Err(Error::LengthMismatch {
+            expected: n,
+            got: logw.len(),
+        });
+    }
+    if logw.iter().any(|w| w.is_nan() || *w == f32::INFINITY)
+        || logw.iter().all(|w| *w == f32::NEG_INFINITY)
+    {
+        return Err(Error::NotFinite);
+    }
+    let nb = blocks_needed(n);
+    let got = storage.len();
+    let blocks = storage.get_mut(..nb).ok_or(Error::BufferTooSmall {
+        needed: nb,
+        got,
+    })?;
+    let z = log_sum_exp_lanes(logw);
+    let mut total = 0.0f64;
+    for (bi, block) in blocks.iter_mut().enumerate() {
+        *block = HypBlock::EMPTY;
+        for l in 0..LANES {
+            let i = bi * LANES + l;
+            let src = i.min(n - 1);
+            let th = theta_of(src);
+            for c in 0..COLOURS {
+                block.theta[c][l] = th[c];
+            }
+            block.beta[l] = beta_of(src);
+            if i < n {
+                let lw = logw.get(i).copied().unwrap_or(f32::NEG_INFINITY) - z;
+                block.logw[l] = lw;
+                block.w[l] = math::exp(lw);
+                total += f64::from(block.w[l]);
+            }
+        }
+    }
+    Ok(Belief {
+        blocks,
+        len: n,
+        total: if total > 0.0 { total } else { 1.0 },
+    })
+}
+
+// ---------------------------------------------------------------------------
+// Exact EIG: comparisons, e-stops, general choices
+// ---------------------------------------------------------------------------
+
+/// `H(q) - hbar` for mixture masses `q` (scaled by `total`), clipped at 0.
+fn finish(mix: &[f64], hbar: f64, total: f64) -> f32 {
+    let mut h = 0.0f64;
+    for &q in mix {
+        let q = q / total;
+        if q > 0.0 {
+            h -= q * math::ln64(q);
+        }
+    }
+    ((h - hbar / total).max(0.0)) as f32
+}
+
+#[inline(always)]
+fn hsum(x: &Lanes) -> f32 {
+    x.iter().sum()
+}
+
+/// Exact EIG of a comparison whose return difference is
+/// `theta . d_phi + d_goal` (already multiplied by the goal reward).
+fn comparison_kernel(belief: &Belief<'_>, beta: f32, d_phi: Vec4, d_goal: f32) -> f32 {
+    let mut tot_p = 0.0f64;
+    let mut tot_h = 0.0f64;
+    for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
+        let mut acc_p = ZERO;
+        let mut acc_h = ZERO;
+        for b in chunk {
+            let x = per_lane!(l => beta * b.beta[l] * (b.theta[0][l] * d_phi.x
+                + b.theta[1][l] * d_phi.y
+                + b.theta[2][l] * d_phi.z
+                + b.theta[3][l] * d_phi.w
+                + d_goal));
+            let neg_abs = per_lane!(l => -x[l].abs());
+            let e = math::exp_lanes(&neg_abs);
+            let one_e = per_lane!(l => 1.0 + e[l]);
+            let lg = math::ln_lanes(&one_e);
+            let d = per_lane!(l => 1.0 / one_e[l]);
+            // sigma(x) = d for x >= 0, e * d otherwise; the binary entropy is
+            // ln(1 + e) + |x| e / (1 + e) for either sign.
+            let pa = per_lane!(l => if x[l] >= 0.0 { d[l] } else { e[l] * d[l] });
+            let h = per_lane!(l => lg[l] - neg_abs[l] * e[l] * d[l]);
+            for l in 0..LANES {
+                acc_p[l] += b.w[l] * pa[l];
+                acc_h[l] += b.w[l] * h[l];
+            }
+        }
+        tot_p += f64::from(hsum(&acc_p));
+        tot_h += f64::from(hsum(&acc_h));
+    }
+    let total = belief.total;
+    let pa = tot_p.clamp(0.0, total);
+    finish(&[pa, total - pa], tot_h, total)
+}
+
+/// Exact EIG of a softmax choice among `n` outcomes whose per-lane logits
+/// `fill` writes into its slice (`2 <= n <= MAX_OPTIONS`).
+fn softmax_kernel(
+    belief: &Belief<'_>,
+    n: usize,
+    mut fill: impl FnMut(&HypBlock, &mut [Lanes]),
+) -> f32 {
+    if n < 2 {
+        return 0.0;
+    }
+    let n = n.min(MAX_OPTIONS);
+    let mut x = [ZERO; MAX_OPTIONS];
+    let mut mix = [0.0f64; MAX_OPTIONS];
+    let mut tot_h = 0.0f64;
+    for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
+        let mut acc = [ZERO; MAX_OPTIONS];
+        let mut acc_h = ZERO;
+        for b in chunk {
+            let xs = &mut x[..n];
+            fill(b, xs);
+            let mut m = [f32::NEG_INFINITY; LANES];
+            for xj in xs.iter() {
+                for l in 0..LANES {
+                    m[l] = m[l].max(xj[l]);
+                }
+            }
+            let mut s = ZERO;
+            let mut sz = ZERO;
+            for xj in xs.iter_mut() {
+                let z = per_lane!(l => xj[l] - m[l]);
+                let e = math::exp_lanes(&z);
+                for l in 0..LANES {
+                    s[l] += e[l];
+                    sz[l] += e[l] * z[l];
+                }
+                *xj = e;
+            }
+            let lns = math::ln_lanes(&s);
+            let scale = per_lane!(l => b.w[l] / s[l]);
+            for l in 0..LANES {
+                // H(P_i) = ln S - sum_j e_j z_j / S.
+                acc_h[l] += b.w[l] * (lns[l] - sz[l] / s[l]);
+            }
+            for (a, e) in acc.iter_mut().zip(xs.iter()) {
+                for l in 0..LANES {
+                    a[l] += scale[l] * e[l];
+                }
+            }
+        }
+        for (t, a) in mix.iter_mut().zip(acc.iter()).take(n) {
+            *t += f64::from(hsum(a));
+        }
+        tot_h += f64::from(hsum(&acc_h));
+    }
+    finish(&mix[..n], tot_h, belief.total)
+}
+
+/// Landing codes of a trajectory's steps: the colour, or 4 for the goal.
+fn landing_codes(world: &World, traj: &Trajectory, out: &mut [u8; MAX_HORIZON]) -> usize {
+    let l = traj.len().min(MAX_HORIZON);
+    for (t, c) in out.iter_mut().enumerate().take(l) {
+        let (_, to, _) = traj.step(t);
+        *c = if to == world.goal() {
+            COLOURS as u8
+        } else {
+            world.colour(to) as u8
+        };
+    }
+    l
+}
+
+/// EIG of an e-stop on a validated trajectory.
+fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory) -> f32 {
+    let mut codes = [0u8; MAX_HORIZON];
+    let l = landing_codes(world, traj, &mut codes);
+    let goal_reward = world.goal_reward();
+    softmax_kernel(belief, l + 1, |b, xs| {
+        let eb = per_lane!(i => beta * b.beta[i]);
+        let mut r = ZERO;
+        let mut it = xs.iter_mut();
+        if let Some(first) = it.next() {
+            *first = ZERO;
+        }
+        for (xj, &c) in it.zip(codes.iter()) {
+            let v = b.theta.get(c as usize).copied().unwrap_or([goal_reward; LANES]);
+            for i in 0..LANES {
+                r[i] += v[i];
+            }
+            *xj = per_lane!(i => eb[i] * r[i]);
+        }
+    })
+}
+
+/// EIG of a general choice among validated options.
+fn choice_kernel(belief: &Belief<'_>, beta: f32, options: &[Features], goal_reward: f32) -> f32 {
+    softmax_kernel(belief, options.len(), |b, xs| {
+        let eb = per_lane!(i => beta * b.beta[i]);
+        for (xj, o) in xs.iter_mut().zip(options) {
+            let g = goal_reward * o.goal;
+            *xj = per_lane!(i => eb[i] * (b.theta[0][i] * o.phi.x
+                + b.theta[1][i] * o.phi.y
+                + b.theta[2][i] * o.phi.z
+                + b.theta[3][i] * o.phi.w
+                + g));
+        }
+    })
+}
+
+/// Exact EIG (nats) of a comparison of `a` and `b` with rationality `beta`.
+pub fn eig_comparison(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    a: &Trajectory,
+    b: &Trajectory,
+) -> Result<f32, Error> {
+    check_beta(beta)?;
+    world.check(a)?;
+    world.check(b)?;
+    Ok(comparison_eig(world, belief, beta, a, b))
+}
+
+fn comparison_eig(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    a: &Trajectory,
+    b: &Trajectory,
+) -> f32 {
+    let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
+    comparison_kernel(
+        belief,
+        beta,
+        fa.phi - fb.phi,
+        world.goal_reward() * (fa.goal - fb.goal),
+    )
+}
+
+/// Exact EIG of every pair `pairs[j] = [a, b]` of trajectories of `pool`, into `out[j]`.
+pub fn eig_comparisons(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    pool: &[Trajectory],
+    pairs: &[[u16; 2]],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    check_beta(beta)?;
+    check_pairs(world, pool, pairs)?;
+    let got = out.len();
+    let out = out.get_mut(..pairs.len()).ok_or(Error::BufferTooSmall {
+        needed: pairs.len(),
+        got,
+    })?;
+    for (o, p) in out.iter_mut().zip(pairs) {
+        if let (Some(a), Some(b)) = (pool.get(p[0] as usize), pool.get(p[1] as usize)) {
+            *o = comparison_eig(world, belief, beta, a, b);
+        }
+    }
+    Ok(())
+}
+
+fn check_pairs(world: &World, pool: &[Trajectory], pairs: &[[u16; 2]]) -> Result<(), Error> {
+    for t in pool {
+        world.check(t)?;
+    }
+    for p in pairs {
+        for &i in p {
+            if i as usize >= pool.len() {
+                return Err(Error::ChoiceOutOfRange {
+                    choice: i as usize,
+                    options: pool.len(),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Exact EIG of an e-stop on `traj` (`L + 1` outcomes) with rationality `beta`.
+pub fn eig_estop(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    traj: &Trajectory,
+) -> Result<f32, Error> {
+    check_beta(beta)?;
+    world.check(traj)?;
+    Ok(estop_kernel(world, belief, beta, traj))
+}
+
+/// Exact EIG of a general choice among `options` with rationality `beta`.
+pub fn eig_choice(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    options: &[Features],
+) -> Result<f32, Error> {
+    check_beta(beta)?;
+    check_options(options)?;
+    Ok(choice_kernel(belief, beta, options, world.goal_reward()))
+}
+
+fn check_options(options: &[Features]) -> Result<(), Error> {
+    if options.is_empty() || options.len() > MAX_OPTIONS {
+        return Err(Error::OptionCount {
+            options: options.len(),
+            max: MAX_OPTIONS,
+        });
+    }
+    if options.iter().any(|o| !o.is_finite()) {
+        return Err(Error::NotFinite);
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// Demonstrations: the Rao–Blackwellised Monte Carlo estimator
+// ---------------------------------------------------------------------------
+
+/// One Monte Carlo sample of the demonstration estimator (or one generated
+/// candidate): its hypothesis, start, length, and the running online-softmax
+/// state of its `KL(p(.|xi) || w)`. Caller storage; contents are scratch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DemoSample {
+    /// Log-likelihood of the trajectory for the lanes of the current block.
+    ll: Lanes,
+    /// `sum_i exp(log w_i + ll_i - ref - mx)` so far (also the sort key).
+    s: f64,
+    /// `sum_i exp(log w_i + ll_i - ref - mx) * (ll_i - ref)` so far.
+    u: f64,
+    /// Running maximum of `log w_i + ll_i - ref`.
+    mx: f32,
+    /// Log-likelihood under the generating hypothesis (a shift that keeps
+    /// the sums near 1 and makes `beta = 0` give exactly 0).
+    reference: f32,
+    hyp: u32,
+    slot: u16,
+    cell: u16,
+    len: u16,
+}
+
+impl DemoSample {
+    /// An empty sample (storage initialiser).
+    pub const EMPTY: DemoSample = DemoSample {
+        ll: ZERO,
+        s: 0.0,
+        u: 0.0,
+        mx: f32::NEG_INFINITY,
+        reference: 0.0,
+        hyp: 0,
+        slot: 0,
+        cell: 0,
+        len: 0,
+    };
+}
+
+/// EIG estimate of one start state, with its Monte Carlo standard error
+/// (`sd / sqrt(M)`; infinite when `M = 1`).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct DemoEig {
+    /// Mean of `KL(p(.|xi_m) || w)` over the samples, nats.
+    pub eig: f32,
+    /// Standard error of that mean.
+    pub std_error: f32,
+}
+
+/// Caller storage of the demonstration estimator and the trajectory generator.
+#[derive(Debug)]
+pub struct DemoScratch<'a> {
+    /// [`demo_lanes_len`] lanes: planning workspace, a lane value table and a
+    /// policy cache.
+    pub lanes: &'a mut [Lanes],
+    /// One per sample: `starts * M` for the estimator, `K` for the generator.
+    pub samples: &'a mut [DemoSample],
+    /// `T` per sample: each sampled step as `s_t | a_t << 8`.
+    pub steps: &'a mut [u16],
+    /// One per start state: the estimates (also read by [`select`]).
+    pub results: &'a mut [DemoEig],
+}
+
+/// Lanes a [`DemoScratch`] needs for a world: `3 S` (planning) `+ T S` (the
+/// values `V_{t+1}` of one block, for forward sampling) `+ 4 S` (`log pi_t`
+/// of one time step, per cell and action).
+pub fn demo_lanes_len(world: &World) -> usize {
+    plan::workspace_len(world) + world.horizon() * world.cells() + ACTIONS * world.cells()
+}
+
+/// Bytes of caller storage for demonstration EIG of `starts` start states
+/// with `m` samples each (what [`DemoScratch`] must hold), excluding the belief.
+pub fn demo_scratch_bytes(world: &World, starts: usize, m: usize) -> usize {
+    let k = starts * m;
+    demo_lanes_len(world) * core::mem::size_of::<Lanes>()
+        + k * core::mem::size_of::<DemoSample>()
+        + k * world.horizon() * core::mem::size_of::<u16>()
+        + starts * core::mem::size_of::<DemoEig>()
+}
+
+impl DemoScratch<'_> {
+    fn check(&self, world: &World, k: usize) -> Result<(), Error> {
+        let needed = demo_lanes_len(world);
+        if self.lanes.len() < needed {
+            return Err(Error::BufferTooSmall {
+                needed,
+                got: self.lanes.len(),
+            });
+        }
+        if self.samples.len() < k {
+            return Err(Error::BufferTooSmall {
+                needed: k,
+                got: self.samples.len(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Assign hypotheses to samples by inverse-CDF sampling of sorted uniforms
+/// (`samples[..].s` holds the uniforms); on return the samples are sorted by
+/// hypothesis, i.e. grouped by block.
+fn assign_hypotheses(belief: &Belief<'_>, samples: &mut [DemoSample]) {
+    samples.sort_unstable_by(|a, b| a.s.total_cmp(&b.s));
+    let mut it = samples.iter_mut().peekable();
+    let mut cum = 0.0f64;
+    let mut last_positive = 0u32;
+    'outer: for (bi, b) in belief.blocks.iter().enumerate() {
+        for l in 0..LANES {
+            let w = f64::from(b.w[l]);
+            if w <= 0.0 {
+                continue;
+            }
+            let i = (bi * LANES + l) as u32;
+            last_positive = i;
+            cum += w / belief.total;
+            while let Some(s) = it.peek_mut() {
+                if s.s < cum {
+                    s.hyp = i;
+                    it.next();
+                } else {
+                    break;
+                }
+            }
+            if it.peek().is_none() {
+                break 'outer;
+            }
+        }
+    }
+    // Rounding left the last uniforms above the cumulative sum.
+    for s in it {
+        s.hyp = last_positive;
+    }
+}
+
+/// Run one sampling pass: for every block that holds sampled hypotheses, a
+/// backward pass that records `V_{t+1}`, then every sample of that block
+/// drawn forward through the noisy dynamics; `emit(k, slot, t, s, a, next)`
+/// for every step of sample `k`. Samples must be sorted by hypothesis.
+fn sampling_pass(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    lanes: &mut [Lanes],
+    samples: &mut [DemoSample],
+    rng: &mut dyn RngCore,
+    mut emit: impl FnMut(usize, usize, usize, usize, usize, usize),
+) -> Result<(), Error> {
+    let s_cells = world.cells();
+    let horizon = world.horizon();
+    let (ws, rest) = lanes.split_at_mut(plan::workspace_len(world));
+    let table = rest.get_mut(..horizon * s_cells).ok_or(Error::BufferTooSmall {
+        needed: horizon * s_cells,
+        got: 0,
+    })?;
+    let mut k0 = 0usize;
+    while k0 < samples.len() {
+        let bi = samples.get(k0).map_or(0, |s| s.hyp as usize / LANES);
+        let k1 = samples
+            .iter()
+            .skip(k0)
+            .position(|s| s.hyp as usize / LANES != bi)
+            .map_or(samples.len(), |p| k0 + p);
+        let block = belief.blocks.get(bi).ok_or(Error::Parameter)?;
+        let params = block.params(beta)?;
+        plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
+            if let Some(row) = table.get_mut(t * s_cells..(t + 1) * s_cells) {
+                for (cell, v) in row.iter_mut().enumerate() {
+                    *v = view.next_value(cell);
+                }
+            }
+        })?;
+        for (k, smp) in samples.iter_mut().enumerate().take(k1).skip(k0) {
+            let lane = smp.hyp as usize % LANES;
+            let theta = Vec4::new(
+                block.theta[0][lane],
+                block.theta[1][lane],
+                block.theta[2][lane],
+                block.theta[3][lane],
+            );
+            let b = beta * block.beta[lane];
+            let slot = smp.slot as usize;
+            let (len, lp) =
+                sample_forward(world, table, lane, theta, b, smp.cell as usize, rng, |t, s, a, n| {
+                    emit(k, slot, t, s, a, n)
+                });
+            smp.len = len as u16;
+            smp.reference = lp;
+        }
+        k0 = k1;
+    }
+    Ok(())
+}
+
+/// Draw one trajectory of lane `lane` from `start` with the soft policy whose
+/// `V_{t+1}` is row `t` of `table`; returns its length and the summed
+/// `log pi_t(a_t | s_t)`.
+#[allow(clippy::too_many_arguments)]
+fn sample_forward(
+    world: &World,
+    table: &[Lanes],
+    lane: usize,
+    theta: Vec4,
+    beta: f32,
+    start: usize,
+    rng: &mut dyn RngCore,
+    mut emit: impl FnMut(usize, usize, usize, usize),
+) -> (usize, f32) {
+    let s_cells = world.cells();
+    let eps = world.eps();
+    let c2 = eps / 3.0;
+    let c1 = 1.0 - eps - c2;
+    let lane = lane % LANES;
+    let mut s = start;
+    let mut logp = 0.0f32;
+    let mut len = 0usize;
+    for t in 0..world.horizon() {
+        if s == world.goal() {
+            break;
+        }
+        let moves = world.moves(s);
+        let y = moves.map(|n| {
+            let v = table.get(t * s_cells + n).map_or(0.0, |v| v[lane]);
+            world.landing_reward(theta, s, n) + v
+        });
+        let sum_y: f32 = y.iter().sum();
+        let q = y.map(|ya| c1 * ya + c2 * sum_y);
+        let m = q.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let z = q.map(|qa| beta * (qa - m));
+        let lse = math::ln(z.iter().map(|&x| math::exp(x)).sum::<f32>());
+        let lp = z.map(|x| x - lse);
+        let a = sample_log_weights(&lp, rng) & 3;
+        let probs: [f32; ACTIONS] = core::array::from_fn(|b| world.move_prob(a, b));
+        let next = moves[sample_weights(&probs, rng) & 3];
+        emit(t, s, a, next);
+        logp += lp[a];
+        len += 1;
+        s = next;
+    }
+    (len, logp)
+}
+
+/// Estimated EIG of a demonstration from each of `starts` (§9), with `m`
+/// samples per start state, into `scratch.results[j]` for `starts[j]`.
+/// `beta` is the demonstration type's rationality (it multiplies the
+/// belief's per-hypothesis betas). Deterministic for a seeded `rng`.
+pub fn eig_demonstrations(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    starts: &[u16],
+    m: usize,
+    scratch: &mut DemoScratch<'_>,
+    rng: &mut dyn RngCore,
+) -> Result<(), Error> {
+    check_beta(beta)?;
+    if m == 0 || starts.is_empty() || starts.len() > u16::MAX as usize {
+        return Err(Error::Parameter);
+    }
+    for &s in starts {
+        if s as usize >= world.cells() {
+            return Err(Error::StartOutOfRange { cell: s as usize });
+        }
+    }
+    let k = starts.len() * m;
+    scratch.check(world, k)?;
+    let horizon = world.horizon();
+    let steps_needed = k * horizon;
+    if scratch.steps.len() < steps_needed {
+        return Err(Error::BufferTooSmall {
+            needed: steps_needed,
+            got: scratch.steps.len(),
+        });
+    }
+    if scratch.results.len() < starts.len() {
+        return Err(Error::BufferTooSmall {
+            needed: starts.len(),
+            got: scratch.results.len(),
+        });
+    }
+    // Everything is valid from here on.
+    let samples = &mut scratch.samples[..k];
+    for (j, &start) in starts.iter().enumerate() {
+        for smp in samples.iter_mut().skip(j * m).take(m) {
+            *smp = DemoSample::EMPTY;
+            smp.slot = j as u16;
+            smp.cell = start;
+            smp.s = uniform64(rng);
+        }
+    }
+    assign_hypotheses(belief, samples);
+    let steps = &mut scratch.steps[..steps_needed];
+    sampling_pass(world, belief, beta, scratch.lanes, samples, rng, |k, _, t, s, a, _| {
+        if let Some(x) = steps.get_mut(k * horizon + t) {
+            *x = (s as u16 & 0xff) | ((a as u16) << 8);
+        }
+    })?;
+    // Cells visited at each time by some sample: only their policy is read.
+    let mut visited = [[0u64; MAX_CELLS / 64]; MAX_HORIZON];
+    for (k, smp) in samples.iter().enumerate() {
+        for t in 0..smp.len as usize {
+            if let (Some(&x), Some(v)) = (steps.get(k * horizon + t), visited.get_mut(t)) {
+                let cell = (x & 0xff) as usize;
+                v[cell / 64] |= 1 << (cell % 64);
+            }
+        }
+    }
+    likelihood_pass(world, belief, beta, scratch.lanes, samples, steps, &visited)?;
+    // Per start: mean and standard error of the KL terms.
+    samples.sort_unstable_by_key(|s| s.slot);
+    let results = &mut scratch.results[..starts.len()];
+    let mut k0 = 0usize;
+    for (j, r) in results.iter_mut().enumerate() {
+        let (mut sum, mut sum2, mut count) = (0.0f64, 0.0f64, 0usize);
+        for smp in samples.iter().skip(k0).take_while(|s| s.slot as usize == j) {
+            let kl = sample_kl(smp);
+            sum += kl;
+            sum2 += kl * kl;
+            count += 1;
+        }
+        k0 += count;
+        let n = count.max(1) as f64;
+        let mean = sum / n;
+        let se = if count > 1 {
+            math::sqrt64(((sum2 - n * mean * mean) / (n - 1.0)).max(0.0) / n)
+        } else {
+            f64::INFINITY
+        };
+        *r = DemoEig {
+            eig: mean.max(0.0) as f32,
+            std_error: se as f32,
+        };
+    }
+    Ok(())
+}
+
+/// `KL(p(.|xi) || w) = E_p[ll - ref] - log sum_i w_i exp(ll_i - ref)`.
+fn sample_kl(s: &DemoSample) -> f64 {
+    if s.len == 0 || s.s <= 0.0 {
+        return 0.0;
+    }
+    (s.u / s.s - f64::from(s.mx) - math::ln64(s.s)).max(0.0)
+}
+
+/// One backward pass per block with positive weight; the visitor adds
+/// `log pi_t(a_t | s_t)` of every sample, and after the pass each sample's
+/// online-softmax state takes in the block's lanes.
+fn likelihood_pass(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    lanes: &mut [Lanes],
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &[[u64; MAX_CELLS / 64]; MAX_HORIZON],
+) -> Result<(), Error> {
+    let s_cells = world.cells();
+    let horizon = world.horizon();
+    let (ws, rest) = lanes.split_at_mut(plan::workspace_len(world));
+    let cache = rest
+        .get_mut(horizon * s_cells..horizon * s_cells + ACTIONS * s_cells)
+        .ok_or(Error::BufferTooSmall {
+            needed: ACTIONS * s_cells,
+            got: 0,
+        })?;
+    for block in belief.blocks {
+        if block.w.iter().all(|&w| w <= 0.0) {
+            continue;
+        }
+        let params = block.params(beta)?;
+        for smp in samples.iter_mut() {
+            smp.ll = ZERO;
+        }
+        plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
+            let Some(mask) = visited.get(t) else {
+                return;
+            };
+            for (word, &bits) in mask.iter().enumerate() {
+                let mut bits = bits;
+                while bits != 0 {
+                    let cell = word * 64 + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let lp = view.log_policy(cell);
+                    if let Some(c) = cache.get_mut(cell * ACTIONS..cell * ACTIONS + ACTIONS) {
+                        c.copy_from_slice(&lp);
+                    }
+                }
+            }
+            for (k, smp) in samples.iter_mut().enumerate() {
+                if t >= smp.len as usize {
+                    continue;
+                }
+                let x = steps.get(k * horizon + t).copied().unwrap_or(0);
+                let idx = (x & 0xff) as usize * ACTIONS + ((x >> 8) & 3) as usize;
+                if let Some(lp) = cache.get(idx) {
+                    for l in 0..LANES {
+                        smp.ll[l] += lp[l];
+                    }
+                }
+            }
+        })?;
+        // Online softmax over hypotheses, per sample.
+        for smp in samples.iter_mut() {
+            if smp.len == 0 {
+                continue;
+            }
+            let x = per_lane!(l => if block.w[l] > 0.0 {
+                block.logw[l] + (smp.ll[l] - smp.reference)
+            } else {
+                f32::NEG_INFINITY
+            });
+            let bm = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            if bm == f32::NEG_INFINITY {
+                continue;
+            }
+            if bm > smp.mx {
+                let scale = if smp.mx == f32::NEG_INFINITY {
+                    0.0
+                } else {
+                    math::exp64(f64::from(smp.mx - bm))
+                };
+                smp.s *= scale;
+                smp.u *= scale;
+                smp.mx = bm;
+            }
+            let z = per_lane!(l => x[l] - smp.mx);
+            let e = math::exp_lanes(&z);
+            let e = per_lane!(l => if block.w[l] > 0.0 { e[l] } else { 0.0 });
+            let eu = per_lane!(l => e[l] * (smp.ll[l] - smp.reference));
+            smp.s += f64::from(hsum(&e));
+            smp.u += f64::from(hsum(&eu));
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// Candidates
+// ---------------------------------------------------------------------------
+
+/// Fill `out` with trajectories sampled from the soft policies (rationality
+/// `beta_gen`) of hypotheses drawn from the belief, from `start` or, when
+/// `None`, from a uniformly drawn non-goal cell each. Uses the first
+/// `out.len()` samples of `scratch` and its lanes.
+pub fn generate_trajectories(
+    world: &World,
+    belief: &Belief<'_>,
+    beta_gen: f32,
+    start: Option<usize>,
+    scratch: &mut DemoScratch<'_>,
+    rng: &mut dyn RngCore,
+    out: &mut [Trajectory],
+) -> Result<(), Error> {
+    check_beta(beta_gen)?;
+    if let Some(s) = start {
+        if s >= world.cells() {
+            return Err(Error::StartOutOfRange { cell: s });
+        }
+    }
+    let k = out.len();
+    if k > u16::MAX as usize {
+        return Err(Error::Capacity {
+            max: u16::MAX as usize,
+        });
+    }
+    scratch.check(world, k)?;
+    let samples = &mut scratch.samples[..k];
+    for (j, smp) in samples.iter_mut().enumerate() {
+        *smp = DemoSample::EMPTY;
+        smp.slot = j as u16;
+        smp.cell = match start {
+            Some(s) => s as u16,
+            None => random_non_goal(world, rng) as u16,
+        };
+        smp.s = uniform64(rng);
+    }
+    assign_hypotheses(belief, samples);
+    for smp in samples.iter() {
+        if let Some(o) = out.get_mut(smp.slot as usize) {
+            *o = Trajectory::at(smp.cell);
+        }
+    }
+    sampling_pass(world, belief, beta_gen, scratch.lanes, samples, rng, |_, slot, _, _, a, next| {
+        if let Some(o) = out.get_mut(slot) {
+            let _ = o.push(a as u8, next as u16);
+        }
+    })
+}
+
+fn random_non_goal(world: &World, rng: &mut dyn RngCore) -> usize {
+    let cells = world.cells();
+    if cells <= 1 {
+        return 0;
+    }
+    // Uniform over the cells other than the goal.
+    let r = (uniform64(rng) * (cells - 1) as f64) as usize;
+    let r = r.min(cells - 2);
+    if r >= world.goal() {
+        r + 1
+    } else {
+        r
+    }
+}
+
+/// Pairs `(0,1), (2,3), ...` of `k` trajectories into `out`; returns the count.
+pub fn consecutive_pairs(k: usize, out: &mut [[u16; 2]]) -> usize {
+    let mut n = 0;
+    for (o, i) in out.iter_mut().zip((0..k.saturating_sub(1)).step_by(2)) {
+        *o = [i as u16, (i + 1) as u16];
+        n += 1;
+    }
+    n
+}
+
+/// All pairs `i < j` of `k` trajectories into `out` (as many as fit);
+/// returns the count.
+pub fn all_pairs(k: usize, out: &mut [[u16; 2]]) -> usize {
+    let mut it = out.iter_mut();
+    let mut n = 0;
+    for i in 0..k {
+        for j in i + 1..k {
+            match it.next() {
+                Some(o) => {
+                    *o = [i as u16, j as u16];
+                    n += 1;
+                }
+                None => return n,
+            }
+        }
+    }
+    n
+}
+
+// ---------------------------------------------------------------------------
+// Selector
+// ---------------------------------------------------------------------------
+
+/// The candidate designs of one feedback type.
+#[derive(Clone, Copy, Debug)]
+pub enum Candidates<'a> {
+    /// Demonstrations from these start states, `samples` Monte Carlo draws
+    /// each ([`DEFAULT_SAMPLES`] is the spec's default).
+    Demonstrations {
+        /// Start cells.
+        starts: &'a [u16],
+        /// Samples per start state (`M`).
+        samples: usize,
+    },
+    /// Comparisons of pairs of trajectories of a pool.
+    Comparisons {
+        /// The trajectories.
+        pool: &'a [Trajectory],
+        /// Index pairs into `pool`.
+        pairs: &'a [[u16; 2]],
+    },
+    /// E-stops of robot trajectories.
+    EStops {
+        /// The trajectories.
+        trajs: &'a [Trajectory],
+    },
+    /// General choices among option sets.
+    Choices {
+        /// The option sets.
+        sets: &'a [&'a [Features]],
+    },
+}
+
+impl<'a> Candidates<'a> {
+    /// The feedback type of these designs.
+    pub fn kind(&self) -> FeedbackType {
+        match self {
+            Candidates::Demonstrations { .. } => FeedbackType::Demonstration,
+            Candidates::Comparisons { .. } => FeedbackType::Comparison,
+            Candidates::EStops { .. } => FeedbackType::EStop,
+            Candidates::Choices { .. } => FeedbackType::Choice,
+        }
+    }
+
+    /// Number of designs.
+    pub fn len(&self) -> usize {
+        match self {
+            Candidates::Demonstrations { starts, .. } => starts.len(),
+            Candidates::Comparisons { pairs, .. } => pairs.len(),
+            Candidates::EStops { trajs } => trajs.len(),
+            Candidates::Choices { sets } => sets.len(),
+        }
+    }
+
+    /// True when there is no design.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Design `index` as a question to ask.
+    pub fn query(&self, index: usize) -> Option<Query<'a>> {
+        match *self {
+            Candidates::Demonstrations { starts, .. } => starts
+                .get(index)
+                .map(|&s| Query::Demonstration { start: s as usize }),
+            Candidates::Comparisons { pool, pairs } => {
+                let p = pairs.get(index)?;
+                Some(Query::Comparison {
+                    a: pool.get(p[0] as usize)?,
+                    b: pool.get(p[1] as usize)?,
+                })
+            }
+            Candidates::EStops { trajs } => trajs.get(index).map(|t| Query::EStop { traj: t }),
+            Candidates::Choices { sets } => sets.get(index).map(|o| Query::Choice { options: o }),
+        }
+    }
+
+    fn check(&self, world: &World) -> Result<(), Error> {
+        match *self {
+            Candidates::Demonstrations { starts, samples } => {
+                if samples == 0 || starts.len() > u16::MAX as usize {
+                    return Err(Error::Parameter);
+                }
+                for &s in starts {
+                    if s as usize >= world.cells() {
+                        return Err(Error::StartOutOfRange { cell: s as usize });
+                    }
+                }
+                Ok(())
+            }
+            Candidates::Comparisons { pool, pairs } => check_pairs(world, pool, pairs),
+            Candidates::EStops { trajs } => {
+                for t in trajs {
+                    world.check(t)?;
+                }
+                Ok(())
+            }
+            Candidates::Choices { sets } => {
+                for o in sets {
+                    check_options(o)?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The designs of one type offered to the selector, and what asking one costs
+/// (seconds or effort of the person; EIG per unit cost is maximised).
+#[derive(Clone, Copy, Debug)]
+pub struct Offer<'a> {
+    /// The designs.
+    pub candidates: Candidates<'a>,
+    /// Cost of one question, `> 0` (default 1).
+    pub cost: f32,
+}
+
+impl<'a> Offer<'a> {
+    /// An offer of unit cost.
+    pub fn new(candidates: Candidates<'a>) -> Self {
+        Offer {
+            candidates,
+            cost: 1.0,
+        }
+    }
+}
+
+/// The best design of one feedback type.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Best {
+    /// Index of the offer.
+    pub offer: usize,
+    /// Index of the design within the offer.
+    pub index: usize,
+    /// Its EIG, nats.
+    pub eig: f32,
+}
+
+/// What the selector chose, and why.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Selection {
+    /// Feedback type of the chosen design.
+    pub kind: FeedbackType,
+    /// Index of the offer it came from.
+    pub offer: usize,
+    /// Index of the design within the offer.
+    pub index: usize,
+    /// Its EIG, nats.
+    pub eig: f32,
+    /// Its EIG divided by the offer's cost (what was maximised).
+    pub score: f32,
+    /// Each type's best design by EIG (`None` when the type was not offered).
+    pub best: [Option<Best>; FeedbackType::COUNT],
+}
+
+impl Selection {
+    /// The chosen design as a question, from the offers it was chosen among.
+    pub fn query<'a>(&self, offers: &[Offer<'a>]) -> Option<Query<'a>> {
+        offers.get(self.offer)?.candidates.query(self.index)
+    }
+}
+
+/// Choose the design of largest EIG per unit cost among all offers (§9),
+/// with rationality `betas[type]` for each type (times the belief's
+/// per-hypothesis betas). Ties go to the earlier offer and design.
+/// Demonstration offers need `scratch`; its `results` then hold the last
+/// demonstration offer's estimates. Deterministic for a seeded `rng`.
+pub fn select(
+    world: &World,
+    belief: &Belief<'_>,
+    betas: &[f32; FeedbackType::COUNT],
+    offers: &[Offer<'_>],
+    mut scratch: Option<&mut DemoScratch<'_>>,
+    rng: &mut dyn RngCore,
+) -> Result<Selection, Error> {
+    for &b in betas {
+        check_beta(b)?;
+    }
+    for o in offers {
+        if !(o.cost.is_finite() && o.cost > 0.0) {
+            return Err(Error::Parameter);
+        }
+        o.candidates.check(world)?;
+        if let Candidates::Demonstrations { starts, samples } = o.candidates {
+            let k = starts.len() * samples;
+            let s = scratch.as_deref().ok_or(Error::BufferTooSmall { needed: k, got: 0 })?;
+            s.check(world, k)?;
+            if s.steps.len() < k * world.horizon() {
+                return Err(Error::BufferTooSmall {
+                    needed: k * world.horizon(),
+                    got: s.steps.len(),
+                });
+            }
+            if s.results.len() < starts.len() {
+                return Err(Error::BufferTooSmall {
+                    needed: starts.len(),
+                    got: s.results.len(),
+                });
+            }
+        }
+    }
+    let mut best: [Option<Best>; FeedbackType::COUNT] = [None; FeedbackType::COUNT];
+    let mut chosen: Option<Selection> = None;
+    for (oi, o) in offers.iter().enumerate() {
+        let kind = o.candidates.kind();
+        let beta = betas.get(kind.index()).copied().unwrap_or(1.0);
+        let mut consider = |index: usize, eig: f32| {
+            let slot = &mut best[kind.index() & 3];
+            if slot.is_none_or(|b| eig > b.eig) {
+                *slot = Some(Best {
+                    offer: oi,
+                    index,
+                    eig,
+                });
+            }
+            let score = eig / o.cost;
+            if chosen.is_none_or(|c| score > c.score) {
+                chosen = Some(Selection {
+                    kind,
+                    offer: oi,
+                    index,
+                    eig,
+                    score,
+                    best: [None; FeedbackType::COUNT],
+                });
+            }
+        };
+        match o.candidates {
+            Candidates::Demonstrations { starts, samples } => {
+                if starts.is_empty() {
+                    continue;
+                }
+                if let Some(s) = scratch.as_deref_mut() {
+                    eig_demonstrations(world, belief, beta, starts, samples, s, rng)?;
+                    for (j, r) in s.results.iter().take(starts.len()).enumerate() {
+                        consider(j, r.eig);
+                    }
+                }
+            }
+            Candidates::Comparisons { pool, pairs } => {
+                for (j, p) in pairs.iter().enumerate() {
+                    if let (Some(a), Some(b)) = (pool.get(p[0] as usize), pool.get(p[1] as usize))
+                    {
+                        consider(j, comparison_eig(world, belief, beta, a, b));
+                    }
+                }
+            }
+            Candidates::EStops { trajs } => {
+                for (j, t) in trajs.iter().enumerate() {
+                    consider(j, estop_kernel(world, belief, beta, t));
+                }
+            }
+            Candidates::Choices { sets } => {
+                for (j, opts) in sets.iter().enumerate() {
+                    consider(j, choice_kernel(belief, beta, opts, world.goal_reward()));
+                }
+            }
+        }
+    }
+    let mut sel = chosen.ok_or(Error::NoCandidates)?;
+    sel.best = best;
+    Ok(sel)
+}
+
+// ---------------------------------------------------------------------------
+// Asking: queries, answers, respondents
+// ---------------------------------------------------------------------------
+
+/// A question to put to the person.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Query<'a> {
+    /// Show how to do the task from this start cell.
+    Demonstration {
+        /// The start cell.
+        start: usize,
+    },
+    /// Which of the two trajectories is better?
+    Comparison {
+        /// First trajectory.
+        a: &'a Trajectory,
+        /// Second trajectory.
+        b: &'a Trajectory,
+    },
+    /// Stop the robot (or not) as it executes this trajectory.
+    EStop {
+        /// The robot's trajectory.
+        traj: &'a Trajectory,
+    },
+    /// Which of these options?
+    Choice {
+        /// The options.
+        options: &'a [Features],
+    },
+}
+
+impl Query<'_> {
+    /// The feedback type of the question.
+    pub fn kind(&self) -> FeedbackType {
+        match self {
+            Query::Demonstration { .. } => FeedbackType::Demonstration,
+            Query::Comparison { .. } => FeedbackType::Comparison,
+            Query::EStop { .. } => FeedbackType::EStop,
+            Query::Choice { .. } => FeedbackType::Choice,
+        }
+    }
+}
+
+/// The person's answer to a [`Query`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Answer {
+    /// A demonstration from the query's start cell.
+    Demonstration(Trajectory),
+    /// The preferred trajectory.
+    Comparison(Preference),
+    /// The stop time `t in 0..=L` (`L`: not stopped).
+    EStop(usize),
+    /// The chosen option.
+    Choice(usize),
+}
+
+impl Answer {
+    /// The observation this answer makes of `query`; an answer of another
+    /// type, or a demonstration from another start, is an error.
+    pub fn observation<'a>(
+        &'a self,
+        query: &Query<'a>,
+        demo: &'a mut [Trajectory; 1],
+    ) -> Result<Observation<'a>, Error> {
+        match (*query, self) {
+            (Query::Demonstration { start }, Answer::Demonstration(t)) => {
+                if t.start() != start {
+                    return Err(Error::AnswerMismatch);
+                }
+                demo[0] = *t;
+                Ok(Observation::Demonstrations(&demo[..]))
+            }
+            (Query::Comparison { a, b }, Answer::Comparison(p)) => Ok(Observation::Comparison {
+                a,
+                b,
+                preferred: *p,
+            }),
+            (Query::EStop { traj }, Answer::EStop(stop)) => {
+                Ok(Observation::EStop { traj, stop: *stop })
+            }
+            (Query::Choice { options }, Answer::Choice(c)) => Ok(Observation::Choice {
+                options,
+                chosen: *c,
+            }),
+            _ => Err(Error::AnswerMismatch),
+        }
+    }
+}
+
+/// Whoever answers the questions: a person behind a callback, or a simulated human.
+pub trait Respondent {
+    /// Answer one question.
+    fn answer(&mut self, world: &World, query: &Query<'_>) -> Result<Answer, Error>;
+}
+
+impl<F> Respondent for F
+where
+    F: FnMut(&World, &Query<'_>) -> Result<Answer, Error>,
+{
+    fn answer(&mut self, world: &World, query: &Query<'_>) -> Result<Answer, Error> {
+        self(world, query)
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The loop
+// ---------------------------------------------------------------------------
+
+/// Caller storage of one round: the belief's blocks and the demonstration
+/// scratch (whose lanes also serve as the planning workspace of the update).
+#[derive(Debug)]
+pub struct RoundScratch<'a> {
+    /// At least [`blocks_needed`]`(N)` blocks.
+    pub blocks: &'a mut [HypBlock],
+    /// Demonstration storage (its lanes: at least [`demo_lanes_len`]).
+    pub demo: DemoScratch<'a>,
+}
+
+/// One completed round.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Round {
+    /// What was asked, and each type's best EIG.
+    pub selection: Selection,
+    /// What the person answered.
+    pub answer: Answer,
+}
+
+/// Select → ask → update for a fixed number of rounds, one round per call
+/// to [`ActiveLearner::round`] (so that a firmware loop can interleave it
+/// with other work). Queries are scored with `select_betas` and answers are
+/// folded into the posterior with `infer_betas` (usually the same: the
+/// fitted betas of each type).
+#[derive(Clone, Copy, Debug)]
+pub struct ActiveLearner {
+    select_betas: [f32; FeedbackType::COUNT],
+    infer_betas: [f32; FeedbackType::COUNT],
+    rounds: usize,
+    done: usize,
+    rng: SplitMix64,
+}
+
+impl ActiveLearner {
+    /// A learner for `rounds` questions, deterministic for `seed`.
+    pub fn new(
+        rounds: usize,
+        select_betas: [f32; FeedbackType::COUNT],
+        infer_betas: [f32; FeedbackType::COUNT],
+        seed: u64,
+    ) -> Result<Self, Error> {
+        for &b in select_betas.iter().chain(&infer_betas) {
+            check_beta(b)?;
+        }
+        Ok(ActiveLearner {
+            select_betas,
+            infer_betas,
+            rounds,
+            done: 0,
+            rng: SplitMix64::new(seed),
+        })
+    }
+
+    /// Rounds still to run.
+    pub fn remaining(&self) -> usize {
+        self.rounds - self.done
+    }
+
+    /// Run one round: choose among `offers` under the posterior, ask, update
+    /// the posterior. `Ok(None)` once every round has run. On error the
+    /// posterior is unchanged and the round is not counted.
+    pub fn round(
+        &mut self,
+        world: &World,
+        posterior: &mut Posterior<'_>,
+        offers: &[Offer<'_>],
+        scratch: &mut RoundScratch<'_>,
+        respondent: &mut dyn Respondent,
+    ) -> Result<Option<Round>, Error> {
+        if self.done >= self.rounds {
+            return Ok(None);
+        }
+        let selection = {
+            let belief = Belief::rewards(
+                posterior.hypotheses(),
+                posterior.log_weights(),
+                scratch.blocks,
+            )?;
+            select(
+                world,
+                &belief,
+                &self.select_betas,
+                offers,
+                Some(&mut scratch.demo),
+                &mut self.rng,
+            )?
+        };
+        let query = selection.query(offers).ok_or(Error::NoCandidates)?;
+        let answer = respondent.answer(world, &query)?;
+        let mut demo = [Trajectory::at(0)];
+        let obs = answer.observation(&query, &mut demo)?;
+        let beta = self
+            .infer_betas
+            .get(query.kind().index())
+            .copied()
+            .unwrap_or(1.0);
+        posterior.update(world, beta, &obs, scratch.demo.lanes)?;
+        self.done += 1;
+        Ok(Some(Round { selection, answer }))
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Active calibration (§9b): a grid posterior over beta with a known reward
+// ---------------------------------------------------------------------------
+
+/// Smallest beta of the default grid (§7b).
+pub const BETA_MIN: f32 = 1.0e-3;
+/// Largest beta of the default grid (§7b).
+pub const BETA_MAX: f32 = 1.0e3;
+/// Points of the default grid (§7b).
+pub const BETA_GRID_POINTS: usize = 61;
+/// Standard deviation of the default prior on `ln beta` (§7b), mean `ln 1`.
+pub const BETA_PRIOR_SD: f32 = 2.0;
+
+/// `out.len() >= 2` log-spaced betas over `[BETA_MIN, BETA_MAX]`.
+pub fn beta_grid(out: &mut [f32]) -> Result<(), Error> {
+    let n = out.len();
+    if !(2..=MAX_HYPOTHESES).contains(&n) {
+        return Err(Error::HypothesisCount { count: n });
+    }
+    let (lo, hi) = (math::ln64(f64::from(BETA_MIN)), math::ln64(f64::from(BETA_MAX)));
+    for (i, b) in out.iter_mut().enumerate() {
+        *b = math::exp64(lo + (hi - lo) * i as f64 / (n - 1) as f64) as f32;
+    }
+    Ok(())
+}
+
+/// Normalised log-prior of a grid: normal on `ln beta` with mean 0 and
+/// standard deviation `sd`.
+pub fn beta_log_prior(grid: &[f32], sd: f32, out: &mut [f32]) -> Result<(), Error> {
+    if out.len() != grid.len() {
+        return Err(Error::LengthMismatch {
+            expected: grid.len(),
+            got: out.len(),
+        });
+    }
+    if !(sd.is_finite() && sd > 0.0) || grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) {
+        return Err(Error::Parameter);
+    }
+    for (o, &b) in out.iter_mut().zip(grid) {
+        let z = math::ln(b) / sd;
+        *o = -0.5 * z * z;
+    }
+    crate::posterior::normalise(out);
+    Ok(())
+}
+
+/// Add the log-likelihood of a calibration observation of reward `theta` to
+/// every grid point and renormalise. `ws` is a planning workspace (only
+/// demonstrations use it). On error nothing has changed.
+pub fn beta_grid_update(
+    world: &World,
+    theta: Vec4,
+    grid: &[f32],
+    logp: &mut [f32],
+    obs: &Observation<'_>,
+    ws: &mut [Lanes],
+) -> Result<(), Error> {
+    if logp.len() != grid.len() {
+        return Err(Error::LengthMismatch {
+            expected: grid.len(),
+            got: logp.len(),
+        });
+    }
+    for &b in grid {
+        check_beta(b)?;
+    }
+    if !theta.is_finite() {
+        return Err(Error::NotFinite);
+    }
+    obs.check(world)?;
+    if let Observation::Demonstrations(demos) = *obs {
+        let needed = plan::workspace_len(world);
+        if ws.len() < needed {
+            return Err(Error::BufferTooSmall {
+                needed,
+                got: ws.len(),
+            });
+        }
+        for (betas, out) in grid.chunks(LANES).zip(logp.chunks_mut(LANES)) {
+            let params = LaneParams::new(&[theta; LANES][..betas.len()], betas)?;
+            let ll = feedback::demonstrations_lanes(world, &params, &PlanSpec::UNBIASED, demos, ws);
+            for (o, v) in out.iter_mut().zip(ll) {
+                *o += v;
+            }
+        }
+    } else {
+        for (&b, o) in grid.iter().zip(logp.iter_mut()) {
+            let mut v = [0.0f32];
+            feedback::add_log_likelihoods(world, &[theta], b, obs, ws, &mut v)?;
+            *o += v[0];
+        }
+    }
+    crate::posterior::normalise(logp);
+    Ok(())
+}
+
+/// Quantile `q` of a grid posterior over beta (§7b): each point's mass spread
+/// uniformly in `ln beta` over its cell (edges halfway between neighbours, the
+/// outer cells half a step beyond the ends), clipped to the grid's ends.
+pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Error> {
+    let n = grid.len();
+    if n == 0 || logp.len() != n {
+        return Err(Error::LengthMismatch {
+            expected: n,
+            got: logp.len(),
+        });
+    }
+    if !(0.0..=1.0).contains(&q) || grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) {
+        return Err(Error::Parameter);
+    }
+    let x = |i: usize| math::ln64(f64::from(grid.get(i).copied().unwrap_or(1.0)));
+    if n == 1 {
+        return Ok(grid.first().copied().unwrap_or(1.0));
+    }
+    let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l))).sum();
+    let target = f64::from(q) * total;
+    let mut cum = 0.0f64;
+    for i in 0..n {
+        let lo = if i == 0 {
+            x(0) - 0.5 * (x(1) - x(0))
+        } else {
+            0.5 * (x(i - 1) + x(i))
+        };
+        let hi = if i + 1 == n {
+            x(n - 1) + 0.5 * (x(n - 1) - x(n - 2))
+        } else {
+            0.5 * (x(i) + x(i + 1))
+        };
+        let p = math::exp64(f64::from(logp.get(i).copied().unwrap_or(f32::NEG_INFINITY)));
+        if cum + p >= target && p > 0.0 {
+            let v = lo + (hi - lo) * ((target - cum) / p).clamp(0.0, 1.0);
+            let v = v.clamp(x(0), x(n - 1));
+            return Ok(math::exp64(v) as f32);
+        }
+        cum += p;
+    }
+    Ok(grid.last().copied().unwrap_or(1.0))
+}

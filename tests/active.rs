@@ -1,0 +1,877 @@
+//! Expected information gain and query selection (MODEL.md §9, §9b).
+
+use betafit::active::{
+    self, all_pairs, beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior,
+    blocks_needed, demo_lanes_len, eig_choice, eig_comparison, eig_comparisons,
+    eig_demonstrations, eig_estop, generate_trajectories, select, ActiveLearner, Answer, Belief,
+    Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer, Query, Respondent,
+    RoundScratch, UNIT_BETAS,
+};
+use betafit::feedback::Observation;
+use betafit::metrics::regret;
+use betafit::plan::{self, Agent};
+use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rng::{uniform64, SplitMix64};
+use betafit::{
+    sample, Error, FeedbackType, Features, Lanes, Preference, Trajectory, Vec4, World,
+    WorldConfig, LANES,
+};
+use rand_core::RngCore;
+use serde_json::Value;
+
+// ---------------------------------------------------------------------------
+// Helpers
+// ---------------------------------------------------------------------------
+
+fn vectors() -> Value {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/model-vectors.json"
+    ))
+    .unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn world_from(v: &Value) -> World {
+    let colours: Vec<u8> = v["colours"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap() as u8)
+        .collect();
+    World::new(&WorldConfig {
+        width: v["W"].as_u64().unwrap() as usize,
+        height: v["H"].as_u64().unwrap() as usize,
+        colours: &colours,
+        goal: v["goal"].as_u64().unwrap() as usize,
+        eps: v["eps"].as_f64().unwrap() as f32,
+        horizon: v["T"].as_u64().unwrap() as usize,
+        goal_reward: v["R_goal"].as_f64().unwrap() as f32,
+    })
+    .unwrap()
+}
+
+fn traj_from(v: &Value) -> Trajectory {
+    let states: Vec<u16> = v["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap() as u16)
+        .collect();
+    let actions: Vec<u8> = v["actions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap() as u8)
+        .collect();
+    Trajectory::new(&states, &actions).unwrap()
+}
+
+fn paper_world() -> World {
+    world_from(&vectors()["worlds"]["paper"])
+}
+
+fn hypotheses(n: usize) -> Vec<Vec4> {
+    let mut t = vec![Vec4::ZERO; n];
+    super_fibonacci(&mut t);
+    t
+}
+
+fn uniform_logw(n: usize) -> Vec<f32> {
+    vec![-(n as f32).ln(); n]
+}
+
+fn blocks(n: usize) -> Vec<HypBlock> {
+    vec![HypBlock::EMPTY; blocks_needed(n)]
+}
+
+/// Owned storage for a [`DemoScratch`].
+struct DemoStore {
+    lanes: Vec<Lanes>,
+    samples: Vec<DemoSample>,
+    steps: Vec<u16>,
+    results: Vec<DemoEig>,
+}
+
+impl DemoStore {
+    fn new(world: &World, starts: usize, m: usize) -> Self {
+        let k = starts * m;
+        DemoStore {
+            lanes: vec![[0.0; LANES]; demo_lanes_len(world)],
+            samples: vec![DemoSample::EMPTY; k],
+            steps: vec![0; k * world.horizon()],
+            results: vec![DemoEig::default(); starts],
+        }
+    }
+    fn scratch(&mut self) -> DemoScratch<'_> {
+        DemoScratch {
+            lanes: &mut self.lanes,
+            samples: &mut self.samples,
+            steps: &mut self.steps,
+            results: &mut self.results,
+        }
+    }
+}
+
+fn random_unit(rng: &mut SplitMix64) -> Vec4 {
+    loop {
+        let v = Vec4::from_array(core::array::from_fn(|_| {
+            (2.0 * uniform64(rng) - 1.0) as f32
+        }));
+        let n = v.length();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+fn random_logw(n: usize, rng: &mut SplitMix64) -> Vec<f32> {
+    (0..n).map(|_| (3.0 * uniform64(rng)) as f32).collect()
+}
+
+fn normalised_weights(logw: &[f32]) -> Vec<f64> {
+    let m = logw.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b)));
+    let w: Vec<f64> = logw.iter().map(|&l| (f64::from(l) - m).exp()).collect();
+    let z: f64 = w.iter().sum();
+    w.into_iter().map(|x| x / z).collect()
+}
+
+/// Mutual information from the definition: sum over outcomes of
+/// `P(y) KL(posterior(.|y) || prior)`, in f64, from per-hypothesis outcome
+/// probabilities `p[i][y]`.
+fn brute_force_eig(w: &[f64], p: &[Vec<f64>]) -> f64 {
+    let outcomes = p[0].len();
+    let mut eig = 0.0;
+    for y in 0..outcomes {
+        let py: f64 = w.iter().zip(p).map(|(wi, pi)| wi * pi[y]).sum();
+        if py <= 0.0 {
+            continue;
+        }
+        let mut kl = 0.0;
+        for (wi, pi) in w.iter().zip(p) {
+            let post = wi * pi[y] / py;
+            if post > 0.0 {
+                kl += post * (post / wi).ln();
+            }
+        }
+        eig += py * kl;
+    }
+    eig
+}
+
+fn softmax64(x: &[f64]) -> Vec<f64> {
+    let m = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let e: Vec<f64> = x.iter().map(|v| (v - m).exp()).collect();
+    let z: f64 = e.iter().sum();
+    e.into_iter().map(|v| v / z).collect()
+}
+
+fn ret64(f: &Features, theta: Vec4, goal_reward: f32) -> f64 {
+    (0..4)
+        .map(|c| f64::from(theta[c]) * f64::from(f.phi[c]))
+        .sum::<f64>()
+        + f64::from(goal_reward) * f64::from(f.goal)
+}
+
+// ---------------------------------------------------------------------------
+// Conformance vectors
+// ---------------------------------------------------------------------------
+
+#[test]
+fn eig_group_of_the_conformance_vectors_matches_within_1e5() {
+    let v = vectors();
+    let world = world_from(&v["worlds"]["paper"]);
+    let thetas = hypotheses(1000);
+    let e = &v["eig"];
+    let pairs: Vec<(Trajectory, Trajectory)> = e["comparison_pairs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (traj_from(&p["traj_a"]), traj_from(&p["traj_b"])))
+        .collect();
+    let estops: Vec<Trajectory> = e["estop_trajectories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(traj_from)
+        .collect();
+    let betas: Vec<f32> = e["betas"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b.as_f64().unwrap() as f32)
+        .collect();
+
+    // The final posterior of the 'posterior' group: replay its observations.
+    let mut logw_post = vec![0.0f32; 1000];
+    let mut ws = Box::new(plan::workspace());
+    {
+        let mut post = Posterior::uniform(&thetas, &mut logw_post).unwrap();
+        for o in v["posterior"]["observations"].as_array().unwrap() {
+            let beta = o["beta"].as_f64().unwrap() as f32;
+            match o["type"].as_str().unwrap() {
+                "demonstration" => {
+                    let d = [traj_from(&o["traj"])];
+                    post.update(&world, beta, &Observation::Demonstrations(&d), &mut ws[..])
+                        .unwrap();
+                }
+                "comparison" => {
+                    let (a, b) = (traj_from(&o["traj_a"]), traj_from(&o["traj_b"]));
+                    let preferred = if o["choice"].as_u64().unwrap() == 0 {
+                        Preference::A
+                    } else {
+                        Preference::B
+                    };
+                    post.update(
+                        &world,
+                        beta,
+                        &Observation::Comparison {
+                            a: &a,
+                            b: &b,
+                            preferred,
+                        },
+                        &mut ws[..],
+                    )
+                    .unwrap();
+                }
+                "estop" => {
+                    let t = traj_from(&o["traj"]);
+                    let stop = o["t_stop"].as_u64().unwrap() as usize;
+                    post.update(
+                        &world,
+                        beta,
+                        &Observation::EStop { traj: &t, stop },
+                        &mut ws[..],
+                    )
+                    .unwrap();
+                }
+                other => panic!("unknown observation type {other}"),
+            }
+        }
+    }
+    let mut storage = blocks(1000);
+    let mut worst = 0.0f64;
+    for (which, logw) in [("prior", uniform_logw(1000)), ("posterior", logw_post)] {
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        for (bi, &beta) in betas.iter().enumerate() {
+            for (i, (a, b)) in pairs.iter().enumerate() {
+                let want = e[format!("comparison_eig_{which}")][bi][i].as_f64().unwrap();
+                let got = f64::from(eig_comparison(&world, &belief, beta, a, b).unwrap());
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "{which} comparison {i} beta {beta}: {got} vs {want}"
+                );
+                worst = worst.max((got - want).abs());
+            }
+            for (i, t) in estops.iter().enumerate() {
+                let want = e[format!("estop_eig_{which}")][bi][i].as_f64().unwrap();
+                let got = f64::from(eig_estop(&world, &belief, beta, t).unwrap());
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "{which} e-stop {i} beta {beta}: {got} vs {want}"
+                );
+                worst = worst.max((got - want).abs());
+            }
+        }
+    }
+    println!("largest deviation from the eig vectors: {worst:.2e}");
+}
+
+// ---------------------------------------------------------------------------
+// Exact EIG against brute force, and its limits
+// ---------------------------------------------------------------------------
+
+/// Small random worlds' trajectories: sampled from the soft policy of a hypothesis.
+fn some_trajectories(world: &World, n: usize, seed: u64) -> Vec<Trajectory> {
+    let mut rng = SplitMix64::new(seed);
+    let mut ws = Box::new(plan::workspace());
+    let mut table = vec![0.0; plan::value_table_len(world)];
+    (0..n)
+        .map(|i| {
+            let theta = random_unit(&mut rng);
+            let start = (i * 7) % (world.cells() - 1);
+            sample::demonstration(
+                world,
+                &Agent::new(theta, 0.5),
+                start,
+                &mut ws[..],
+                &mut table,
+                &mut rng,
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn exact_eig_equals_the_brute_force_expected_kl_of_posterior_to_prior() {
+    let world = paper_world();
+    let mut rng = SplitMix64::new(11);
+    let n = 37; // not a multiple of the lane count
+    let thetas: Vec<Vec4> = (0..n).map(|_| random_unit(&mut rng)).collect();
+    let logw = random_logw(n, &mut rng);
+    let w = normalised_weights(&logw);
+    let mut storage = blocks(n);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let trajs = some_trajectories(&world, 6, 5);
+    let g = world.goal_reward();
+    for beta in [0.05f32, 0.7, 4.0] {
+        for pair in trajs.chunks(2) {
+            let (a, b) = (&pair[0], &pair[1]);
+            let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
+            let p: Vec<Vec<f64>> = thetas
+                .iter()
+                .map(|&t| {
+                    let beta = f64::from(beta);
+                    softmax64(&[beta * ret64(&fa, t, g), beta * ret64(&fb, t, g)])
+                })
+                .collect();
+            let want = brute_force_eig(&w, &p);
+            let got = f64::from(eig_comparison(&world, &belief, beta, a, b).unwrap());
+            assert!((got - want).abs() < 2e-6, "comparison beta {beta}: {got} vs {want}");
+        }
+        for t in &trajs {
+            let mut prefix = vec![Features::ZERO; t.len() + 1];
+            world.prefix_features(t, 1.0, &mut prefix).unwrap();
+            let p: Vec<Vec<f64>> = thetas
+                .iter()
+                .map(|&th| {
+                    let x: Vec<f64> = prefix
+                        .iter()
+                        .map(|f| f64::from(beta) * ret64(f, th, g))
+                        .collect();
+                    softmax64(&x)
+                })
+                .collect();
+            let want = brute_force_eig(&w, &p);
+            let got = f64::from(eig_estop(&world, &belief, beta, t).unwrap());
+            assert!((got - want).abs() < 5e-6, "e-stop beta {beta}: {got} vs {want}");
+            // A general choice among the same prefixes is the same experiment.
+            let gc = f64::from(eig_choice(&world, &belief, beta, &prefix).unwrap());
+            assert!((gc - want).abs() < 5e-6, "choice beta {beta}: {gc} vs {want}");
+        }
+    }
+}
+
+#[test]
+fn exact_eig_is_between_zero_and_log_outcomes_and_zero_when_nothing_can_be_learnt() {
+    let world = paper_world();
+    let thetas = hypotheses(200);
+    let mut rng = SplitMix64::new(3);
+    let logw = random_logw(200, &mut rng);
+    let trajs = some_trajectories(&world, 8, 9);
+    let mut storage = blocks(200);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    for beta in [0.01f32, 0.3, 1.0, 10.0, 1000.0] {
+        for pair in trajs.chunks(2) {
+            let e = eig_comparison(&world, &belief, beta, &pair[0], &pair[1]).unwrap();
+            assert!((0.0..=2f32.ln() + 1e-6).contains(&e), "{e}");
+        }
+        for t in &trajs {
+            let e = eig_estop(&world, &belief, beta, t).unwrap();
+            assert!(e >= 0.0 && e <= ((t.len() + 1) as f32).ln() + 1e-6, "{e}");
+        }
+    }
+    // beta = 0: every answer is a coin flip whatever the reward.
+    for t in &trajs {
+        assert!(eig_estop(&world, &belief, 0.0, t).unwrap() < 1e-6);
+        assert!(eig_comparison(&world, &belief, 0.0, t, &trajs[0]).unwrap() < 1e-6);
+    }
+    // A comparison of a trajectory with itself, and an e-stop of no steps,
+    // have outcome distributions that do not depend on theta.
+    assert!(eig_comparison(&world, &belief, 5.0, &trajs[1], &trajs[1]).unwrap() < 1e-6);
+    let empty = Trajectory::at(4);
+    assert_eq!(eig_estop(&world, &belief, 5.0, &empty).unwrap(), 0.0);
+    // A point-mass posterior: nothing left to learn.
+    let mut point = vec![f32::NEG_INFINITY; 200];
+    point[17] = 0.0;
+    let mut storage2 = blocks(200);
+    let pm = Belief::rewards(&thetas, &point, &mut storage2).unwrap();
+    for t in &trajs {
+        assert!(eig_estop(&world, &pm, 2.0, t).unwrap() < 1e-6);
+        assert!(eig_comparison(&world, &pm, 2.0, t, &trajs[0]).unwrap() < 1e-6);
+    }
+}
+
+#[test]
+fn batch_comparisons_equal_single_comparisons_and_bad_pairs_are_rejected() {
+    let world = paper_world();
+    let thetas = hypotheses(100);
+    let logw = uniform_logw(100);
+    let mut storage = blocks(100);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let pool = some_trajectories(&world, 6, 2);
+    let mut pairs = vec![[0u16; 2]; 15];
+    assert_eq!(all_pairs(6, &mut pairs), 15);
+    let mut out = vec![0.0; 15];
+    eig_comparisons(&world, &belief, 1.0, &pool, &pairs, &mut out).unwrap();
+    for (p, e) in pairs.iter().zip(&out) {
+        let single =
+            eig_comparison(&world, &belief, 1.0, &pool[p[0] as usize], &pool[p[1] as usize])
+                .unwrap();
+        assert_eq!(*e, single);
+    }
+    let before = out.clone();
+    let bad = [[0u16, 6]];
+    assert_eq!(
+        eig_comparisons(&world, &belief, 1.0, &pool, &bad, &mut out),
+        Err(Error::ChoiceOutOfRange {
+            choice: 6,
+            options: 6
+        })
+    );
+    assert_eq!(out, before);
+    assert_eq!(
+        eig_comparisons(&world, &belief, -1.0, &pool, &pairs, &mut out),
+        Err(Error::Beta)
+    );
+}
+
+// ---------------------------------------------------------------------------
+// Demonstrations
+// ---------------------------------------------------------------------------
+
+/// `log pi_t(a|s)` of the §4 soft policy, in f64, independently of the library.
+fn soft_policy64(world: &World, theta: Vec4, beta: f64) -> Vec<Vec<[f64; 4]>> {
+    let (s_n, t_n) = (world.cells(), world.horizon());
+    let mut v_next = vec![0.0f64; s_n];
+    let mut pi = vec![vec![[0.0; 4]; s_n]; t_n];
+    for t in (0..t_n).rev() {
+        let mut v = vec![0.0; s_n];
+        for s in 0..s_n {
+            let mut q = [0.0f64; 4];
+            for (a, qa) in q.iter_mut().enumerate() {
+                for (b, &n) in world.moves(s).iter().enumerate() {
+                    let r = f64::from(world.landing_reward(theta, s, n));
+                    *qa += f64::from(world.move_prob(a, b)) * (r + v_next[n]);
+                }
+            }
+            let m = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let lse = q.iter().map(|x| (beta * (x - m)).exp()).sum::<f64>().ln();
+            v[s] = m + lse / beta;
+            for a in 0..4 {
+                pi[t][s][a] = beta * (q[a] - m) - lse;
+            }
+        }
+        v_next = v;
+    }
+    pi
+}
+
+/// Exact mutual information between the hypothesis and a demonstration from
+/// `start`, enumerating every (action, move) branch of every trajectory.
+fn exact_demo_eig(world: &World, thetas: &[Vec4], w: &[f64], beta: f64, start: usize) -> f64 {
+    let pis: Vec<_> = thetas
+        .iter()
+        .map(|&t| soft_policy64(world, t, beta))
+        .collect();
+    // (log-likelihood per hypothesis, transition probability) per branch.
+    fn walk(
+        world: &World,
+        pis: &[Vec<Vec<[f64; 4]>>],
+        t: usize,
+        s: usize,
+        ll: Vec<f64>,
+        p_trans: f64,
+        out: &mut Vec<(Vec<f64>, f64)>,
+    ) {
+        if t == world.horizon() || s == world.goal() {
+            out.push((ll, p_trans));
+            return;
+        }
+        for a in 0..4 {
+            for (b, &n) in world.moves(s).iter().enumerate() {
+                let pb = f64::from(world.move_prob(a, b));
+                if pb == 0.0 {
+                    continue;
+                }
+                let ll2: Vec<f64> = ll.iter().zip(pis).map(|(l, pi)| l + pi[t][s][a]).collect();
+                walk(world, pis, t + 1, n, ll2, p_trans * pb, out);
+            }
+        }
+    }
+    let mut branches = Vec::new();
+    walk(world, &pis, 0, start, vec![0.0; thetas.len()], 1.0, &mut branches);
+    let mut eig = 0.0;
+    for (ll, pt) in &branches {
+        let mix: f64 = w.iter().zip(ll).map(|(wi, l)| wi * l.exp()).sum();
+        for (wi, l) in w.iter().zip(ll) {
+            let p = l.exp();
+            eig += wi * pt * p * (p / mix).ln();
+        }
+    }
+    eig
+}
+
+fn two_by_two() -> World {
+    World::new(&WorldConfig {
+        width: 2,
+        height: 2,
+        colours: &[0, 1, 2, 3],
+        goal: 3,
+        eps: 0.2,
+        horizon: 2,
+        goal_reward: 0.5,
+    })
+    .unwrap()
+}
+
+#[test]
+fn demonstration_eig_on_a_2x2_world_matches_enumeration_within_three_standard_errors() {
+    let world = two_by_two();
+    let n = 13;
+    let thetas = hypotheses(n);
+    let mut rng = SplitMix64::new(21);
+    let logw = random_logw(n, &mut rng);
+    let w = normalised_weights(&logw);
+    let starts = [0u16, 1, 2];
+    let m = 3000;
+    let mut store = DemoStore::new(&world, starts.len(), m);
+    let mut storage = blocks(n);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    for beta in [0.3f32, 2.0] {
+        let mut scratch = store.scratch();
+        eig_demonstrations(&world, &belief, beta, &starts, m, &mut scratch, &mut rng).unwrap();
+        for (j, &s) in starts.iter().enumerate() {
+            let exact = exact_demo_eig(&world, &thetas, &w, f64::from(beta), s as usize);
+            let r = scratch.results[j];
+            println!(
+                "beta {beta} start {s}: estimate {:.5} +- {:.5}, exact {exact:.5}",
+                r.eig, r.std_error
+            );
+            assert!(r.std_error > 0.0 && r.std_error < 0.02);
+            assert!(
+                (f64::from(r.eig) - exact).abs() < 3.0 * f64::from(r.std_error) + 1e-5,
+                "beta {beta} start {s}: {} +- {} vs {exact}",
+                r.eig,
+                r.std_error
+            );
+        }
+    }
+}
+
+#[test]
+fn demonstration_eig_is_zero_at_beta_zero_for_a_point_mass_and_from_the_goal() {
+    let world = paper_world();
+    let thetas = hypotheses(64);
+    let mut rng = SplitMix64::new(8);
+    let logw = random_logw(64, &mut rng);
+    let starts = [0u16, 45, 99];
+    let mut store = DemoStore::new(&world, starts.len(), 8);
+    let mut storage = blocks(64);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let mut scratch = store.scratch();
+    eig_demonstrations(&world, &belief, 0.0, &starts, 8, &mut scratch, &mut rng).unwrap();
+    for r in scratch.results.iter() {
+        assert!(r.eig < 1e-5, "{r:?}");
+    }
+    eig_demonstrations(&world, &belief, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap();
+    assert!(scratch.results[0].eig > 0.1);
+    assert!(scratch.results[0].eig <= 64f32.ln());
+    // From the goal, the demonstration has no step.
+    assert_eq!(scratch.results[2].eig, 0.0);
+    let mut point = vec![f32::NEG_INFINITY; 64];
+    point[5] = 0.0;
+    let mut storage2 = blocks(64);
+    let pm = Belief::rewards(&thetas, &point, &mut storage2).unwrap();
+    eig_demonstrations(&world, &pm, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap();
+    for r in scratch.results.iter() {
+        assert!(r.eig < 1e-5, "{r:?}");
+    }
+}
+
+#[test]
+fn demonstration_eig_is_deterministic_for_a_seed_and_rejects_bad_input() {
+    let world = paper_world();
+    let thetas = hypotheses(40);
+    let logw = uniform_logw(40);
+    let starts = [3u16, 30];
+    let mut store = DemoStore::new(&world, 2, 4);
+    let mut storage = blocks(40);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let run = |store: &mut DemoStore, seed| {
+        let mut s = store.scratch();
+        eig_demonstrations(&world, &belief, 1.0, &starts, 4, &mut s, &mut SplitMix64::new(seed))
+            .unwrap();
+        s.results.to_vec()
+    };
+    let a = run(&mut store, 5);
+    let b = run(&mut store, 5);
+    let c = run(&mut store, 6);
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    let mut s = store.scratch();
+    let mut rng = SplitMix64::new(1);
+    assert_eq!(
+        eig_demonstrations(&world, &belief, 1.0, &[100], 4, &mut s, &mut rng),
+        Err(Error::StartOutOfRange { cell: 100 })
+    );
+    assert!(matches!(
+        eig_demonstrations(&world, &belief, 1.0, &starts, 5, &mut s, &mut rng),
+        Err(Error::BufferTooSmall { .. })
+    ));
+    assert_eq!(s.results.to_vec(), c, "a failed call changed the results");
+}
+
+// ---------------------------------------------------------------------------
+// Candidates
+// ---------------------------------------------------------------------------
+
+#[test]
+fn generated_trajectories_are_valid_and_their_first_actions_follow_the_soft_policy() {
+    let world = two_by_two();
+    let theta = Vec4::new(1.0, -0.5, 0.2, 0.0).normalize();
+    let beta = 1.5;
+    let mut storage = blocks(1);
+    let belief = Belief::rewards(&[theta], &[0.0], &mut storage).unwrap();
+    let k = 20_000;
+    let mut store = DemoStore::new(&world, 1, k);
+    let mut out = vec![Trajectory::at(0); k];
+    let mut rng = SplitMix64::new(4);
+    let mut s = store.scratch();
+    generate_trajectories(&world, &belief, beta, Some(0), &mut s, &mut rng, &mut out).unwrap();
+    let pi = soft_policy64(&world, theta, f64::from(beta));
+    let mut counts = [0usize; 4];
+    for t in &out {
+        world.check(t).unwrap();
+        assert_eq!(t.start(), 0);
+        counts[t.actions()[0] as usize] += 1;
+    }
+    for a in 0..4 {
+        let p = pi[0][0][a].exp();
+        let f = counts[a] as f64 / k as f64;
+        let sd = (p * (1.0 - p) / k as f64).sqrt();
+        assert!((f - p).abs() < 5.0 * sd, "action {a}: {f} vs {p}");
+    }
+    // Random starts avoid the goal.
+    let mut out = vec![Trajectory::at(0); 200];
+    generate_trajectories(&world, &belief, beta, None, &mut s, &mut rng, &mut out).unwrap();
+    assert!(out.iter().all(|t| t.start() != world.goal()));
+    assert!(out.iter().any(|t| t.start() == 2));
+}
+
+// ---------------------------------------------------------------------------
+// Selector and loop
+// ---------------------------------------------------------------------------
+
+#[test]
+fn selector_returns_each_types_best_eig_and_divides_by_cost() {
+    let world = paper_world();
+    let thetas = hypotheses(300);
+    let logw = uniform_logw(300);
+    let mut storage = blocks(300);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let pool = some_trajectories(&world, 10, 12);
+    let mut pairs = vec![[0u16; 2]; 45];
+    all_pairs(10, &mut pairs);
+    let starts = [0u16, 11, 55];
+    let mut store = DemoStore::new(&world, starts.len(), 8);
+    let betas = [1.0, 2.0, 0.5, 1.0];
+    let offers = [
+        Offer::new(Candidates::Demonstrations {
+            starts: &starts,
+            samples: 8,
+        }),
+        Offer::new(Candidates::Comparisons {
+            pool: &pool,
+            pairs: &pairs,
+        }),
+        Offer::new(Candidates::EStops { trajs: &pool }),
+    ];
+    let sel = select(
+        &world,
+        &belief,
+        &betas,
+        &offers,
+        Some(&mut store.scratch()),
+        &mut SplitMix64::new(1),
+    )
+    .unwrap();
+    let comp_best = pairs
+        .iter()
+        .map(|p| {
+            eig_comparison(&world, &belief, 2.0, &pool[p[0] as usize], &pool[p[1] as usize])
+                .unwrap()
+        })
+        .fold(0.0f32, f32::max);
+    let estop_best = pool
+        .iter()
+        .map(|t| eig_estop(&world, &belief, 0.5, t).unwrap())
+        .fold(0.0f32, f32::max);
+    let demo_best = store.results.iter().map(|r| r.eig).fold(0.0f32, f32::max);
+    let b = sel.best;
+    assert_eq!(b[FeedbackType::Comparison.index()].unwrap().eig, comp_best);
+    assert_eq!(b[FeedbackType::EStop.index()].unwrap().eig, estop_best);
+    assert_eq!(b[FeedbackType::Demonstration.index()].unwrap().eig, demo_best);
+    assert!(b[FeedbackType::Choice.index()].is_none());
+    let top = comp_best.max(estop_best).max(demo_best);
+    assert_eq!(sel.eig, top);
+    // Make the winner's type ten times as expensive: the choice moves when
+    // another type's best beats a tenth of the winner's EIG.
+    let mut costly = offers;
+    costly[sel.offer].cost = 10.0;
+    let sel2 = select(
+        &world,
+        &belief,
+        &betas,
+        &costly,
+        Some(&mut store.scratch()),
+        &mut SplitMix64::new(1),
+    )
+    .unwrap();
+    let others = [demo_best, comp_best, estop_best]
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != sel.offer)
+        .map(|(_, e)| *e)
+        .fold(0.0f32, f32::max);
+    if others > top / 10.0 {
+        assert_ne!(sel2.offer, sel.offer);
+        assert_eq!(sel2.score, others);
+    }
+    // Determinism and errors.
+    let again = select(
+        &world,
+        &belief,
+        &betas,
+        &offers,
+        Some(&mut store.scratch()),
+        &mut SplitMix64::new(1),
+    )
+    .unwrap();
+    assert_eq!(again, sel);
+    assert_eq!(
+        select(&world, &belief, &betas, &[], None, &mut SplitMix64::new(1)),
+        Err(Error::NoCandidates)
+    );
+    assert!(matches!(
+        select(&world, &belief, &betas, &offers, None, &mut SplitMix64::new(1)),
+        Err(Error::BufferTooSmall { .. })
+    ));
+}
+
+/// A Boltzmann-rational person (§8 without bias) built on the `sample` module.
+struct Boltzmann {
+    theta: Vec4,
+    betas: [f32; 4],
+    rng: SplitMix64,
+    ws: Box<plan::Workspace>,
+    table: Vec<f32>,
+}
+
+impl Boltzmann {
+    fn new(world: &World, theta: Vec4, betas: [f32; 4], seed: u64) -> Self {
+        Boltzmann {
+            theta,
+            betas,
+            rng: SplitMix64::new(seed),
+            ws: Box::new(plan::workspace()),
+            table: vec![0.0; plan::value_table_len(world)],
+        }
+    }
+}
+
+impl Respondent for Boltzmann {
+    fn answer(&mut self, world: &World, query: &Query<'_>) -> Result<Answer, Error> {
+        let g = world.goal_reward();
+        Ok(match *query {
+            Query::Demonstration { start } => Answer::Demonstration(sample::demonstration(
+                world,
+                &Agent::new(self.theta, self.betas[0]),
+                start,
+                &mut self.ws[..],
+                &mut self.table,
+                &mut self.rng,
+            )?),
+            Query::Comparison { a, b } => {
+                let ra = world.features(a, 1.0).ret(self.theta, g);
+                let rb = world.features(b, 1.0).ret(self.theta, g);
+                Answer::Comparison(sample::comparison(self.betas[1], ra, rb, &mut self.rng)?)
+            }
+            Query::EStop { traj } => Answer::EStop(sample::estop(
+                world,
+                traj,
+                self.theta,
+                self.betas[2],
+                1.0,
+                &mut self.rng,
+            )?),
+            Query::Choice { options } => Answer::Choice(sample::choice(
+                self.betas[3],
+                options,
+                self.theta,
+                g,
+                &mut self.rng,
+            )?),
+        })
+    }
+}
+
+#[test]
+fn loop_runs_its_rounds_one_per_call_and_updates_like_a_manual_update() {
+    let world = paper_world();
+    let thetas = hypotheses(200);
+    let mut logw = vec![0.0; 200];
+    let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+    let pool = some_trajectories(&world, 6, 3);
+    let mut pairs = vec![[0u16; 2]; 15];
+    all_pairs(6, &mut pairs);
+    let offers = [Offer::new(Candidates::Comparisons {
+        pool: &pool,
+        pairs: &pairs,
+    })];
+    let mut learner = ActiveLearner::new(3, [1.0; 4], [2.0; 4], 9).unwrap();
+    let mut blocks_store = blocks(200);
+    let mut store = DemoStore::new(&world, 1, 1);
+    let mut asked = Vec::new();
+    let mut callback = |_: &World, q: &Query<'_>| -> Result<Answer, Error> {
+        asked.push(*q == Query::Comparison { a: &pool[0], b: &pool[1] });
+        Ok(Answer::Comparison(Preference::B))
+    };
+    let mut manual_logw = vec![0.0; 200];
+    let mut manual = Posterior::uniform(&thetas, &mut manual_logw).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    for _ in 0..3 {
+        let mut scratch = RoundScratch {
+            blocks: &mut blocks_store,
+            demo: store.scratch(),
+        };
+        let round = learner
+            .round(&world, &mut post, &offers, &mut scratch, &mut callback)
+            .unwrap()
+            .unwrap();
+        let p = pairs[round.selection.index];
+        manual
+            .update(
+                &world,
+                2.0,
+                &Observation::Comparison {
+                    a: &pool[p[0] as usize],
+                    b: &pool[p[1] as usize],
+                    preferred: Preference::B,
+                },
+                &mut ws[..],
+            )
+            .unwrap();
+        assert_eq!(post.log_weights(), manual.log_weights());
+    }
+    assert_eq!(learner.remaining(), 0);
+    let mut scratch = RoundScratch {
+        blocks: &mut blocks_store,
+        demo: store.scratch(),
+    };
+    assert_eq!(
+        learner.round(&world, &mut post, &offers, &mut scratch, &mut callback),
+        Ok(None)
+    );
+    // An answer of the wrong type is refused and changes nothing.
+    let mut learner = ActiveLearner::new(1, [1.0; 4], [1.0; 4], 9).unwrap();
+    let before = post.log_weights().to_vec();
+    let mut wrong = |_: &World, _: &Query<'_>| -> Result<Answer, Error> { Ok(Answer::EStop(0)) };
+    assert_eq!(
+        learner.round(&world, &mut post, &offers, &mut scratch, &mut wrong),
+        Err(Error::AnswerMismatch)
+    );
+    assert_eq!(post.log_weights(), &before[..]);
+    assert_eq!(learner.remaining(), 1);
+}
