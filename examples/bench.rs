@@ -4,13 +4,17 @@
 //! median milliseconds (after a warm-up, at least 5 repeats); without `--json`
 //! a readable table.
 
+use betafit::active::{
+    blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
+    eig_estop, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
+};
 use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::rng::SplitMix64;
 use betafit::sim::{Design, SimulatedHuman};
 use betafit::world::random_colours;
-use betafit::{plan, sample, Preference, Vec4, World};
+use betafit::{plan, sample, Preference, Trajectory, Vec4, World, LANES};
 use std::time::Instant;
 
 /// Median milliseconds of `f` over repeats lasting at least ~0.3 s (>= 5).
@@ -163,6 +167,51 @@ fn main() {
                 &mut logp,
             )
             .unwrap();
+        }),
+    ));
+
+    // Expected information gain (MODEL.md §9) under the uniform prior over the
+    // 1000 hypotheses, beta = 1; the belief is prepared once (it is shared by
+    // every type in a round).
+    let uniform = vec![-(1000f32).ln(); 1000];
+    let mut blocks = vec![HypBlock::EMPTY; blocks_needed(1000)];
+    let belief = Belief::rewards(&thetas, &uniform, &mut blocks).unwrap();
+    let starts: Vec<u16> = (0..100).collect();
+    let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+    let mut samples = vec![DemoSample::EMPTY; 800];
+    let mut steps = vec![0u16; 800 * world.horizon()];
+    let mut demo_results = vec![DemoEig::default(); 100];
+    let mut scratch = DemoScratch {
+        lanes: &mut lanes,
+        samples: &mut samples,
+        steps: &mut steps,
+        results: &mut demo_results,
+    };
+    let mut pool = vec![Trajectory::at(0); 400];
+    generate_trajectories(&world, &belief, 1.0, None, &mut scratch, &mut rng, &mut pool).unwrap();
+    let full: Vec<Trajectory> = pool.iter().filter(|t| t.len() == 25).take(50).copied().collect();
+    assert_eq!(full.len(), 50, "not enough trajectories of 25 steps");
+    let mut pairs = vec![[0u16; 2]; 100];
+    consecutive_pairs(200, &mut pairs);
+    let mut comp = vec![0.0f32; 100];
+    results.push((
+        "eig_comparisons_100_ms",
+        median_ms(|| {
+            eig_comparisons(&world, &belief, 1.0, &pool, &pairs, &mut comp).unwrap();
+        }),
+    ));
+    results.push((
+        "eig_estops_50_ms",
+        median_ms(|| {
+            for t in &full {
+                std::hint::black_box(eig_estop(&world, &belief, 1.0, t).unwrap());
+            }
+        }),
+    ));
+    results.push((
+        "eig_demos_100x8_ms",
+        median_ms(|| {
+            eig_demonstrations(&world, &belief, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap();
         }),
     ));
 

@@ -24,7 +24,7 @@ use crate::feedback::{self, FeedbackType, Observation, Preference, MAX_OPTIONS};
 use crate::math::{self, per_lane, Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::{check_hypotheses, log_sum_exp_lanes, Posterior, MAX_HYPOTHESES};
-use crate::rng::{sample_log_weights, sample_weights, uniform64, SplitMix64};
+use crate::rng::{sample_weights, uniform64, SplitMix64};
 use crate::world::{Features, Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HORIZON};
 use glam::Vec4;
 use rand_core::RngCore;
@@ -160,6 +160,17 @@ impl<'a> Belief<'a> {
         self.blocks
     }
 
+    /// Reward and rationality of hypothesis `i` (zero outside the range).
+    pub fn hypothesis(&self, i: usize) -> (Vec4, f32) {
+        self.blocks.get(i / LANES).map_or((Vec4::ZERO, 0.0), |b| {
+            let l = i % LANES;
+            (
+                Vec4::new(b.theta[0][l], b.theta[1][l], b.theta[2][l], b.theta[3][l]),
+                b.beta[l],
+            )
+        })
+    }
+
     /// Weight of hypothesis `i` (0 outside the range).
     pub fn weight(&self, i: usize) -> f32 {
         self.blocks
@@ -240,32 +251,66 @@ fn hsum(x: &Lanes) -> f32 {
     x.iter().sum()
 }
 
+/// `fast_exp` over a flat slice. The loop vectoriser handles the clamp and
+/// selects that an eight-lane straight-line block would leave scalar on
+/// baseline x86-64, so every exponential of the kernels goes through here.
+fn exp_flat(xs: &mut [f32]) {
+    for x in xs {
+        *x = math::fast_exp(*x);
+    }
+}
+
+/// Hypotheses per chunk of the comparison kernel (a multiple of [`LANES`]).
+const CHUNK: usize = FLUSH_BLOCKS * LANES;
+
 /// Exact EIG of a comparison whose return difference is
-/// `theta . d_phi + d_goal` (already multiplied by the goal reward).
+/// `theta . d_phi + d_goal` (already multiplied by the goal reward). Works on
+/// chunks of [`CHUNK`] hypotheses with flat, vectorisable stages.
 fn comparison_kernel(belief: &Belief<'_>, beta: f32, d_phi: Vec4, d_goal: f32) -> f32 {
     let mut tot_p = 0.0f64;
     let mut tot_h = 0.0f64;
     for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
+        let n = chunk.len() * LANES;
+        let mut x = [0.0f32; CHUNK];
+        let mut w = [0.0f32; CHUNK];
+        for (b, (xb, wb)) in chunk
+            .iter()
+            .zip(x.chunks_exact_mut(LANES).zip(w.chunks_exact_mut(LANES)))
+        {
+            for l in 0..LANES {
+                xb[l] = beta
+                    * b.beta[l]
+                    * (b.theta[0][l] * d_phi.x
+                        + b.theta[1][l] * d_phi.y
+                        + b.theta[2][l] * d_phi.z
+                        + b.theta[3][l] * d_phi.w
+                        + d_goal);
+                wb[l] = b.w[l];
+            }
+        }
+        let (x, w) = (&x[..n], &w[..n]);
+        let mut e = [0.0f32; CHUNK];
+        let e = &mut e[..n];
+        for (ei, xi) in e.iter_mut().zip(x) {
+            *ei = -xi.abs();
+        }
+        exp_flat(e);
+        // sigma(x) = 1 / (1 + e) for x >= 0 and e / (1 + e) otherwise, with
+        // e = exp(-|x|); the binary entropy is ln(1 + e) + |x| e / (1 + e).
+        let mut wp = [0.0f32; CHUNK];
+        let mut wh = [0.0f32; CHUNK];
+        for ((((p, h), &xi), &ei), &wi) in wp.iter_mut().zip(wh.iter_mut()).zip(x).zip(&*e).zip(w) {
+            let d = 1.0 / (1.0 + ei);
+            let pa = if xi >= 0.0 { d } else { ei * d };
+            *p = wi * pa;
+            *h = wi * (math::fast_ln(1.0 + ei) + xi.abs() * ei * d);
+        }
         let mut acc_p = ZERO;
         let mut acc_h = ZERO;
-        for b in chunk {
-            let x = per_lane!(l => beta * b.beta[l] * (b.theta[0][l] * d_phi.x
-                + b.theta[1][l] * d_phi.y
-                + b.theta[2][l] * d_phi.z
-                + b.theta[3][l] * d_phi.w
-                + d_goal));
-            let neg_abs = per_lane!(l => -x[l].abs());
-            let e = math::exp_lanes(&neg_abs);
-            let one_e = per_lane!(l => 1.0 + e[l]);
-            let lg = math::ln_lanes(&one_e);
-            let d = per_lane!(l => 1.0 / one_e[l]);
-            // sigma(x) = d for x >= 0, e * d otherwise; the binary entropy is
-            // ln(1 + e) + |x| e / (1 + e) for either sign.
-            let pa = per_lane!(l => if x[l] >= 0.0 { d[l] } else { e[l] * d[l] });
-            let h = per_lane!(l => lg[l] - neg_abs[l] * e[l] * d[l]);
+        for (p, h) in wp[..n].chunks_exact(LANES).zip(wh[..n].chunks_exact(LANES)) {
             for l in 0..LANES {
-                acc_p[l] += b.w[l] * pa[l];
-                acc_h[l] += b.w[l] * h[l];
+                acc_p[l] += p[l];
+                acc_h[l] += h[l];
             }
         }
         tot_p += f64::from(hsum(&acc_p));
@@ -302,26 +347,33 @@ fn softmax_kernel(
                     m[l] = m[l].max(xj[l]);
                 }
             }
+            // z_j = x_j - m (kept in x), e_j = exp(z_j) in a flat pass.
+            let mut e = [ZERO; MAX_OPTIONS];
+            let es = &mut e[..n];
+            for (ej, xj) in es.iter_mut().zip(xs.iter_mut()) {
+                for l in 0..LANES {
+                    xj[l] -= m[l];
+                    ej[l] = xj[l];
+                }
+            }
+            exp_flat(es.as_flattened_mut());
             let mut s = ZERO;
             let mut sz = ZERO;
-            for xj in xs.iter_mut() {
-                let z = per_lane!(l => xj[l] - m[l]);
-                let e = math::exp_lanes(&z);
+            for (ej, zj) in es.iter().zip(xs.iter()) {
                 for l in 0..LANES {
-                    s[l] += e[l];
-                    sz[l] += e[l] * z[l];
+                    s[l] += ej[l];
+                    sz[l] += ej[l] * zj[l];
                 }
-                *xj = e;
             }
-            let lns = math::ln_lanes(&s);
+            let lns = s.map(math::fast_ln);
             let scale = per_lane!(l => b.w[l] / s[l]);
             for l in 0..LANES {
                 // H(P_i) = ln S - sum_j e_j z_j / S.
                 acc_h[l] += b.w[l] * (lns[l] - sz[l] / s[l]);
             }
-            for (a, e) in acc.iter_mut().zip(xs.iter()) {
+            for (a, ej) in acc.iter_mut().zip(es.iter()) {
                 for l in 0..LANES {
-                    a[l] += scale[l] * e[l];
+                    a[l] += scale[l] * ej[l];
                 }
             }
         }
@@ -347,26 +399,105 @@ fn landing_codes(world: &World, traj: &Trajectory, out: &mut [u8; MAX_HORIZON]) 
     l
 }
 
-/// EIG of an e-stop on a validated trajectory.
+/// Largest `|beta * theta_c|` and logit spread for which an e-stop's
+/// exponentials are built as running products (no underflow, no overflow).
+const PRODUCT_STEP: f32 = 40.0;
+const PRODUCT_SPREAD: f32 = 80.0;
+
+/// EIG of an e-stop on a validated trajectory. The outcomes are prefixes, so
+/// `exp(x_{j+1} - m) = exp(x_j - m) * exp(beta * v_{c_j})` with `v_c` the
+/// landing reward of code `c`: five exponentials per hypothesis instead of
+/// `L + 1`, where the products are safe; otherwise the general softmax path.
 fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory) -> f32 {
     let mut codes = [0u8; MAX_HORIZON];
     let l = landing_codes(world, traj, &mut codes);
+    let n = l + 1;
+    if n < 2 {
+        return 0.0;
+    }
+    let codes = &codes[..l];
     let goal_reward = world.goal_reward();
-    softmax_kernel(belief, l + 1, |b, xs| {
-        let eb = per_lane!(i => beta * b.beta[i]);
-        let mut r = ZERO;
-        let mut it = xs.iter_mut();
-        if let Some(first) = it.next() {
-            *first = ZERO;
-        }
-        for (xj, &c) in it.zip(codes.iter()) {
-            let v = b.theta.get(c as usize).copied().unwrap_or([goal_reward; LANES]);
-            for i in 0..LANES {
-                r[i] += v[i];
+    let mut mix = [0.0f64; MAX_OPTIONS];
+    let mut tot_h = 0.0f64;
+    let mut x = [ZERO; MAX_OPTIONS];
+    let mut e = [ZERO; MAX_OPTIONS];
+    for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
+        let mut acc = [ZERO; MAX_OPTIONS];
+        let mut acc_h = ZERO;
+        for b in chunk {
+            let eb = per_lane!(i => beta * b.beta[i]);
+            // Scaled landing rewards of the five codes, and the logits.
+            let mut step = [ZERO; COLOURS + 1];
+            for (c, sc) in step.iter_mut().enumerate() {
+                let v = b.theta.get(c).copied().unwrap_or([goal_reward; LANES]);
+                *sc = per_lane!(i => eb[i] * v[i]);
             }
-            *xj = per_lane!(i => eb[i] * r[i]);
+            let xs = &mut x[..n];
+            let mut r = ZERO;
+            let mut m = ZERO;
+            let mut lo = ZERO;
+            for (xj, &c) in xs.iter_mut().skip(1).zip(codes) {
+                let v = step.get(c as usize).copied().unwrap_or(ZERO);
+                for i in 0..LANES {
+                    r[i] += v[i];
+                    m[i] = m[i].max(r[i]);
+                    lo[i] = lo[i].min(r[i]);
+                }
+                *xj = r;
+            }
+            let safe = (0..LANES).all(|i| {
+                m[i] - lo[i] <= PRODUCT_SPREAD
+                    && step.iter().all(|sc| sc[i].abs() <= PRODUCT_STEP)
+            });
+            let es = &mut e[..n];
+            if safe {
+                let mut f = [ZERO; COLOURS + 2];
+                for (fc, sc) in f.iter_mut().zip(&step) {
+                    *fc = *sc;
+                }
+                f[COLOURS + 1] = per_lane!(i => -m[i]);
+                exp_flat(f.as_flattened_mut());
+                let mut cur = f[COLOURS + 1];
+                let mut it = es.iter_mut();
+                if let Some(e0) = it.next() {
+                    *e0 = cur;
+                }
+                for (ej, &c) in it.zip(codes) {
+                    let g = f.get(c as usize).copied().unwrap_or(ZERO);
+                    cur = per_lane!(i => cur[i] * g[i]);
+                    *ej = cur;
+                }
+            } else {
+                for (ej, xj) in es.iter_mut().zip(xs.iter()) {
+                    *ej = per_lane!(i => xj[i] - m[i]);
+                }
+                exp_flat(es.as_flattened_mut());
+            }
+            let mut s = ZERO;
+            let mut sz = ZERO;
+            for (ej, xj) in es.iter().zip(xs.iter()) {
+                for i in 0..LANES {
+                    s[i] += ej[i];
+                    sz[i] += ej[i] * (xj[i] - m[i]);
+                }
+            }
+            let lns = s.map(math::fast_ln);
+            let scale = per_lane!(i => b.w[i] / s[i]);
+            for i in 0..LANES {
+                acc_h[i] += b.w[i] * (lns[i] - sz[i] / s[i]);
+            }
+            for (a, ej) in acc.iter_mut().zip(es.iter()) {
+                for i in 0..LANES {
+                    a[i] += scale[i] * ej[i];
+                }
+            }
         }
-    })
+        for (t, a) in mix.iter_mut().zip(acc.iter()).take(n) {
+            *t += f64::from(hsum(a));
+        }
+        tot_h += f64::from(hsum(&acc_h));
+    }
+    finish(&mix[..n], tot_h, belief.total)
 }
 
 /// EIG of a general choice among validated options.
@@ -558,8 +689,8 @@ pub struct DemoScratch<'a> {
 }
 
 /// Lanes a [`DemoScratch`] needs for a world: `3 S` (planning) `+ T S` (the
-/// values `V_{t+1}` of one block, for forward sampling) `+ 4 S` (`log pi_t`
-/// of one time step, per cell and action).
+/// values `V_{t+1}` of one block, for forward sampling) `+ 4 S` (`Q_t` of
+/// one time step, per cell and action).
 pub fn demo_lanes_len(world: &World) -> usize {
     plan::workspace_len(world) + world.horizon() * world.cells() + ACTIONS * world.cells()
 }
@@ -649,16 +780,32 @@ fn sampling_pass(
         needed: horizon * s_cells,
         got: 0,
     })?;
+    // The distinct sampled hypotheses, packed densely into lanes: at most
+    // ceil(distinct / LANES) backward passes.
     let mut k0 = 0usize;
     while k0 < samples.len() {
-        let bi = samples.get(k0).map_or(0, |s| s.hyp as usize / LANES);
-        let k1 = samples
-            .iter()
-            .skip(k0)
-            .position(|s| s.hyp as usize / LANES != bi)
-            .map_or(samples.len(), |p| k0 + p);
-        let block = belief.blocks.get(bi).ok_or(Error::Parameter)?;
-        let params = block.params(beta)?;
+        let mut hyps = [0u32; LANES];
+        let mut count = 0usize;
+        let mut k1 = k0;
+        for smp in samples.iter().skip(k0) {
+            if count == 0 || hyps.get(count - 1) != Some(&smp.hyp) {
+                if count == LANES {
+                    break;
+                }
+                if let Some(h) = hyps.get_mut(count) {
+                    *h = smp.hyp;
+                }
+                count += 1;
+            }
+            k1 += 1;
+        }
+        let mut thetas = [Vec4::ZERO; LANES];
+        let mut betas = [0.0f32; LANES];
+        for ((t, b), &h) in thetas.iter_mut().zip(betas.iter_mut()).zip(&hyps).take(count) {
+            (*t, *b) = belief.hypothesis(h as usize);
+            *b *= beta;
+        }
+        let params = LaneParams::new(&thetas[..count], &betas[..count])?;
         plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
             if let Some(row) = table.get_mut(t * s_cells..(t + 1) * s_cells) {
                 for (cell, v) in row.iter_mut().enumerate() {
@@ -666,15 +813,15 @@ fn sampling_pass(
                 }
             }
         })?;
+        let mut lane = 0usize;
         for (k, smp) in samples.iter_mut().enumerate().take(k1).skip(k0) {
-            let lane = smp.hyp as usize % LANES;
-            let theta = Vec4::new(
-                block.theta[0][lane],
-                block.theta[1][lane],
-                block.theta[2][lane],
-                block.theta[3][lane],
+            while lane + 1 < count && hyps.get(lane) != Some(&smp.hyp) {
+                lane += 1;
+            }
+            let (theta, b) = (
+                thetas.get(lane).copied().unwrap_or(Vec4::ZERO),
+                betas.get(lane).copied().unwrap_or(0.0),
             );
-            let b = beta * block.beta[lane];
             let slot = smp.slot as usize;
             let (len, lp) =
                 sample_forward(world, table, lane, theta, b, smp.cell as usize, rng, |t, s, a, n| {
@@ -723,13 +870,13 @@ fn sample_forward(
         let q = y.map(|ya| c1 * ya + c2 * sum_y);
         let m = q.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let z = q.map(|qa| beta * (qa - m));
-        let lse = math::ln(z.iter().map(|&x| math::exp(x)).sum::<f32>());
-        let lp = z.map(|x| x - lse);
-        let a = sample_log_weights(&lp, rng) & 3;
+        let e = z.map(math::exp);
+        let lse = math::ln(e.iter().sum::<f32>());
+        let a = sample_weights(&e, rng) & 3;
         let probs: [f32; ACTIONS] = core::array::from_fn(|b| world.move_prob(a, b));
         let next = moves[sample_weights(&probs, rng) & 3];
         emit(t, s, a, next);
-        logp += lp[a];
+        logp += z[a] - lse;
         len += 1;
         s = next;
     }
@@ -838,9 +985,17 @@ fn sample_kl(s: &DemoSample) -> f64 {
     (s.u / s.s - f64::from(s.mx) - math::ln64(s.s)).max(0.0)
 }
 
-/// One backward pass per block with positive weight; the visitor adds
-/// `log pi_t(a_t | s_t)` of every sample, and after the pass each sample's
-/// online-softmax state takes in the block's lanes.
+/// A block's contribution is skipped for a sample when it lies this many nats
+/// below the sample's running maximum (its weight would be below `e^-40`).
+const KL_SKIP: f32 = 40.0;
+
+/// One backward pass per block with positive weight. A sample's
+/// log-likelihood needs no exponential: with
+/// `log pi_t(a|s) = beta (Q_t(s,a) - V_t(s))` the sum over its `L` steps
+/// telescopes to `sum_t beta (Q_t(s_t, a_t) - V_{t+1}(s_{t+1})) - beta V_0(s_0)`
+/// (no `V` term for the last step), and the visitor at `t` sees both `Q_t`
+/// (cached per visited cell) and `V_{t+1}`; `V_0` is in the workspace after
+/// the pass. Then each sample's online-softmax state takes in the block.
 fn likelihood_pass(
     world: &World,
     belief: &Belief<'_>,
@@ -859,11 +1014,31 @@ fn likelihood_pass(
             needed: ACTIONS * s_cells,
             got: 0,
         })?;
+    let cell_of = |x: u16| (x & 0xff) as usize;
+    let moves = world.move_table();
+    let eps = world.eps();
+    let c2 = eps / 3.0;
+    let c1 = 1.0 - eps - c2;
+    let goal = world.goal();
+    let goal_reward = [world.goal_reward(); LANES];
     for block in belief.blocks {
         if block.w.iter().all(|&w| w <= 0.0) {
             continue;
         }
         let params = block.params(beta)?;
+        // log pi = beta (Q - V) + c, with c = -ln 4 where beta = 0 (the
+        // uniform policy; there the product is 0 since V is finite).
+        let lane_beta = *params.beta();
+        let c0: Lanes =
+            per_lane!(l => if lane_beta[l] > 0.0 { 0.0 } else { -2.0 * core::f32::consts::LN_2 });
+        let valid: Lanes = per_lane!(l => if block.logw[l] > f32::NEG_INFINITY { 1.0 } else { 0.0 });
+        let reward = |n: usize| -> Lanes {
+            if n == goal {
+                goal_reward
+            } else {
+                block.theta[world.colour(n) & 3]
+            }
+        };
         for smp in samples.iter_mut() {
             smp.ll = ZERO;
         }
@@ -871,42 +1046,60 @@ fn likelihood_pass(
             let Some(mask) = visited.get(t) else {
                 return;
             };
+            // Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b), Y(n) = r(n) + V_{t+1}(n)
+            // (the unbiased planner of §4, as in `plan`).
             for (word, &bits) in mask.iter().enumerate() {
                 let mut bits = bits;
                 while bits != 0 {
                     let cell = word * 64 + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
-                    let lp = view.log_policy(cell);
+                    let m = moves.get(cell).copied().unwrap_or([0; ACTIONS]);
+                    let y = m.map(|n| {
+                        let n = n as usize;
+                        let (r, v) = (reward(n), view.next_value(n));
+                        per_lane!(l => r[l] + v[l])
+                    });
+                    let sum = per_lane!(l => y[0][l] + y[1][l] + y[2][l] + y[3][l]);
                     if let Some(c) = cache.get_mut(cell * ACTIONS..cell * ACTIONS + ACTIONS) {
-                        c.copy_from_slice(&lp);
+                        for (ca, ya) in c.iter_mut().zip(&y) {
+                            *ca = per_lane!(l => c1 * ya[l] + c2 * sum[l]);
+                        }
                     }
                 }
             }
-            for (k, smp) in samples.iter_mut().enumerate() {
-                if t >= smp.len as usize {
+            for (smp, row) in samples.iter_mut().zip(steps.chunks_exact(horizon)) {
+                let len = smp.len as usize;
+                if t >= len {
                     continue;
                 }
-                let x = steps.get(k * horizon + t).copied().unwrap_or(0);
-                let idx = (x & 0xff) as usize * ACTIONS + ((x >> 8) & 3) as usize;
-                if let Some(lp) = cache.get(idx) {
-                    for l in 0..LANES {
-                        smp.ll[l] += lp[l];
-                    }
+                let x = row.get(t).copied().unwrap_or(0);
+                let idx = cell_of(x) * ACTIONS + ((x >> 8) & 3) as usize;
+                let q = cache.get(idx).copied().unwrap_or(ZERO);
+                // beta (Q_t(s_t, a_t) - V_{t+1}(s_{t+1})); the last step has no V term.
+                let v = match row.get(t + 1).filter(|_| t + 1 < len) {
+                    Some(&nx) => view.next_value(cell_of(nx)),
+                    None => ZERO,
+                };
+                for l in 0..LANES {
+                    smp.ll[l] += lane_beta[l] * (q[l] - v[l]) + c0[l];
                 }
             }
         })?;
-        // Online softmax over hypotheses, per sample.
+        // Close the telescoping sum with -beta V_0(s_0), then the online
+        // softmax over hypotheses.
         for smp in samples.iter_mut() {
             if smp.len == 0 {
                 continue;
             }
-            let x = per_lane!(l => if block.w[l] > 0.0 {
-                block.logw[l] + (smp.ll[l] - smp.reference)
-            } else {
-                f32::NEG_INFINITY
-            });
+            let v0 = ws.get(smp.cell as usize).copied().unwrap_or(ZERO);
+            for l in 0..LANES {
+                smp.ll[l] -= lane_beta[l] * v0[l];
+            }
+            // Padding lanes have log w = -inf: they never set the maximum
+            // and `valid` removes their clamped exponential.
+            let x = per_lane!(l => block.logw[l] + (smp.ll[l] - smp.reference));
             let bm = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            if bm == f32::NEG_INFINITY {
+            if bm == f32::NEG_INFINITY || bm < smp.mx - KL_SKIP {
                 continue;
             }
             if bm > smp.mx {
@@ -921,7 +1114,7 @@ fn likelihood_pass(
             }
             let z = per_lane!(l => x[l] - smp.mx);
             let e = math::exp_lanes(&z);
-            let e = per_lane!(l => if block.w[l] > 0.0 { e[l] } else { 0.0 });
+            let e = per_lane!(l => e[l] * valid[l]);
             let eu = per_lane!(l => e[l] * (smp.ll[l] - smp.reference));
             smp.s += f64::from(hsum(&e));
             smp.u += f64::from(hsum(&eu));

@@ -1,7 +1,7 @@
 //! Expected information gain and query selection (MODEL.md §9, §9b).
 
 use betafit::active::{
-    self, all_pairs, beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior,
+    all_pairs, beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior,
     blocks_needed, demo_lanes_len, eig_choice, eig_comparison, eig_comparisons,
     eig_demonstrations, eig_estop, generate_trajectories, select, ActiveLearner, Answer, Belief,
     Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer, Query, Respondent,
@@ -315,7 +315,8 @@ fn exact_eig_equals_the_brute_force_expected_kl_of_posterior_to_prior() {
     let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
     let trajs = some_trajectories(&world, 6, 5);
     let g = world.goal_reward();
-    for beta in [0.05f32, 0.7, 4.0] {
+    // beta = 60 takes the e-stop kernel off its running-product path.
+    for beta in [0.05f32, 0.7, 4.0, 60.0] {
         for pair in trajs.chunks(2) {
             let (a, b) = (&pair[0], &pair[1]);
             let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
@@ -874,4 +875,254 @@ fn loop_runs_its_rounds_one_per_call_and_updates_like_a_manual_update() {
     );
     assert_eq!(post.log_weights(), &before[..]);
     assert_eq!(learner.remaining(), 1);
+}
+
+// ---------------------------------------------------------------------------
+// The paper's Fig. 4a
+// ---------------------------------------------------------------------------
+
+/// Best comparison and best demonstration EIG on the paper configuration with
+/// a uniform prior and a common beta (the setting of examples/infogain.rs).
+fn fig4a(betas: &[f32]) -> Vec<(f32, f32, DemoEig)> {
+    let world = paper_world();
+    let thetas = hypotheses(1000);
+    let logw = uniform_logw(1000);
+    let mut storage = blocks(1000);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let starts: Vec<u16> = (0..100).collect();
+    let mut store = DemoStore::new(&world, 100, 8);
+    let mut rng = SplitMix64::new(2023);
+    let mut pool = vec![Trajectory::at(0); 40];
+    generate_trajectories(&world, &belief, 1.0, None, &mut store.scratch(), &mut rng, &mut pool)
+        .unwrap();
+    let mut pairs = vec![[0u16; 2]; 780];
+    all_pairs(40, &mut pairs);
+    let mut comp = vec![0.0; 780];
+    betas
+        .iter()
+        .map(|&beta| {
+            eig_comparisons(&world, &belief, beta, &pool, &pairs, &mut comp).unwrap();
+            let c = comp.iter().copied().fold(0.0f32, f32::max);
+            let mut s = store.scratch();
+            eig_demonstrations(&world, &belief, beta, &starts, 8, &mut s, &mut rng).unwrap();
+            let d = s
+                .results
+                .iter()
+                .copied()
+                .fold(DemoEig::default(), |a, r| if r.eig > a.eig { r } else { a });
+            (beta, c, d)
+        })
+        .collect()
+}
+
+#[test]
+fn fig4a_comparisons_beat_demonstrations_at_low_beta_and_lose_at_high_beta() {
+    let curve = fig4a(&[0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0]);
+    println!("beta  best comparison  best demonstration (s.e.)");
+    for (beta, c, d) in &curve {
+        println!("{beta:>5} {c:>16.4} {:>12.4} ({:.4})", d.eig, d.std_error);
+    }
+    let at = |b: f32| curve.iter().find(|x| x.0 == b).unwrap();
+    let (_, c, d) = at(0.1);
+    assert!(*c > d.eig + 3.0 * d.std_error, "beta 0.1: {c} vs {d:?}");
+    let (_, c, d) = at(3.0);
+    assert!(*c < d.eig - 3.0 * d.std_error, "beta 3: {c} vs {d:?}");
+}
+
+// ---------------------------------------------------------------------------
+// Active study (the paper's Fig. 4b setting)
+// ---------------------------------------------------------------------------
+
+/// The simulated person's true betas: demonstrations, comparisons, e-stops, choices.
+const TRUE_BETAS: [f32; 4] = [0.1, 10.0, 1.0, 1.0];
+/// The assumed beta when none is known (§11).
+const DEFAULT_BETAS: [f32; 4] = [1.0; 4];
+
+/// The betas the learner uses when it "knows" them. Today the true betas;
+/// once fitting lands, the betas fitted from calibration feedback.
+fn known_betas(_seed: u64) -> [f32; 4] {
+    TRUE_BETAS
+}
+
+/// Normalised regret after `rounds` actively chosen queries.
+fn active_study(seed: u64, select_betas: [f32; 4], infer_betas: [f32; 4], rounds: usize) -> f32 {
+    let world = paper_world();
+    let n = 1000;
+    let thetas = hypotheses(n);
+    let mut rng = SplitMix64::new(seed);
+    let truth = random_unit(&mut rng);
+    let mut human = Boltzmann::new(&world, truth, TRUE_BETAS, seed ^ 0x5eed);
+    let mut logw = vec![0.0; n];
+    let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+    let mut learner = ActiveLearner::new(rounds, select_betas, infer_betas, seed).unwrap();
+    let mut block_store = blocks(n);
+    let n_starts = 10;
+    let k = 20;
+    let mut store = DemoStore::new(&world, n_starts, 8);
+    let mut pool = vec![Trajectory::at(0); k];
+    let mut pairs = vec![[0u16; 2]; k * (k - 1) / 2];
+    all_pairs(k, &mut pairs);
+    for _ in 0..rounds {
+        // Fresh candidates each round, from the current posterior.
+        {
+            let belief =
+                Belief::rewards(post.hypotheses(), post.log_weights(), &mut block_store).unwrap();
+            generate_trajectories(&world, &belief, 1.0, None, &mut store.scratch(), &mut rng, &mut pool)
+                .unwrap();
+        }
+        let starts: Vec<u16> = (0..n_starts)
+            .map(|_| (rng.next_u32() % (world.cells() as u32 - 1)) as u16)
+            .collect();
+        let offers = [
+            Offer::new(Candidates::Demonstrations {
+                starts: &starts,
+                samples: 8,
+            }),
+            Offer::new(Candidates::Comparisons {
+                pool: &pool,
+                pairs: &pairs,
+            }),
+            Offer::new(Candidates::EStops { trajs: &pool }),
+        ];
+        let mut scratch = RoundScratch {
+            blocks: &mut block_store,
+            demo: store.scratch(),
+        };
+        learner
+            .round(&world, &mut post, &offers, &mut scratch, &mut human)
+            .unwrap()
+            .unwrap();
+    }
+    let mut ws = Box::new(plan::workspace());
+    regret(&world, truth, post.summary().mean, 0, &mut ws[..])
+        .unwrap()
+        .normalised
+}
+
+#[test]
+fn active_learning_with_the_right_betas_has_lower_regret_than_with_the_default_beta() {
+    let seeds = 20u64;
+    let mut table = Vec::new();
+    for (sel_name, infer_name) in [
+        ("correct", "correct"),
+        ("correct", "default"),
+        ("default", "correct"),
+        ("default", "default"),
+    ] {
+        let mut total = 0.0f64;
+        for seed in 0..seeds {
+            let pick = |name: &str| {
+                if name == "correct" {
+                    known_betas(seed)
+                } else {
+                    DEFAULT_BETAS
+                }
+            };
+            total += f64::from(active_study(seed, pick(sel_name), pick(infer_name), 10));
+        }
+        table.push((sel_name, infer_name, total / seeds as f64));
+    }
+    println!("A.L. beta  R.I. beta  mean normalised regret ({seeds} seeds, 10 queries)");
+    for (s, i, r) in &table {
+        println!("{s:>9}  {i:>9}  {r:.4}");
+    }
+    assert!(
+        table[0].2 < table[3].2,
+        "correct {} vs default {}",
+        table[0].2,
+        table[3].2
+    );
+}
+
+// ---------------------------------------------------------------------------
+// Active calibration (§9b)
+// ---------------------------------------------------------------------------
+
+/// |ln(beta_hat / beta*)| after 10 calibration comparisons, chosen actively
+/// (largest information about beta) or at random among the same pairs.
+fn calibration_error(seed: u64, active_choice: bool) -> f64 {
+    let world = paper_world();
+    let mut rng = SplitMix64::new(seed);
+    let theta = random_unit(&mut rng);
+    let beta_star = (0.3f64.ln() + uniform64(&mut rng) * (30f64.ln() - 0.3f64.ln())).exp() as f32;
+    // Candidate pairs: trajectories of varied quality under the calibration reward.
+    let k = 20;
+    let mut pool = vec![Trajectory::at(0); k];
+    let mut store = DemoStore::new(&world, 1, k);
+    {
+        let mut b = blocks(1);
+        let belief = Belief::rewards(&[theta], &[0.0], &mut b).unwrap();
+        generate_trajectories(&world, &belief, 0.5, None, &mut store.scratch(), &mut rng, &mut pool)
+            .unwrap();
+    }
+    let mut pairs = vec![[0u16; 2]; k * (k - 1) / 2];
+    all_pairs(k, &mut pairs);
+    let mut grid = vec![0.0; 61];
+    beta_grid(&mut grid).unwrap();
+    let mut logp = vec![0.0; 61];
+    beta_log_prior(&grid, 2.0, &mut logp).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    let mut gb = blocks(61);
+    let g = world.goal_reward();
+    for _ in 0..10 {
+        let j = if active_choice {
+            let belief = Belief::betas(theta, &grid, &logp, &mut gb).unwrap();
+            let offers = [Offer::new(Candidates::Comparisons {
+                pool: &pool,
+                pairs: &pairs,
+            })];
+            select(&world, &belief, &UNIT_BETAS, &offers, None, &mut rng)
+                .unwrap()
+                .index
+        } else {
+            (rng.next_u32() as usize) % pairs.len()
+        };
+        let (a, b) = (&pool[pairs[j][0] as usize], &pool[pairs[j][1] as usize]);
+        let (ra, rb) = (world.features(a, 1.0).ret(theta, g), world.features(b, 1.0).ret(theta, g));
+        let preferred = sample::comparison(beta_star, ra, rb, &mut rng).unwrap();
+        beta_grid_update(
+            &world,
+            theta,
+            &grid,
+            &mut logp,
+            &Observation::Comparison { a, b, preferred },
+            &mut ws[..],
+        )
+        .unwrap();
+    }
+    let median = beta_grid_quantile(&grid, &logp, 0.5).unwrap();
+    (f64::from(median) / f64::from(beta_star)).ln().abs()
+}
+
+#[test]
+fn active_calibration_gives_a_smaller_median_beta_error_than_random_pairs() {
+    let seeds = 60u64;
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let act = median((0..seeds).map(|s| calibration_error(s, true)).collect());
+    let rnd = median((0..seeds).map(|s| calibration_error(s, false)).collect());
+    println!("median |ln(beta_hat / beta*)| over {seeds} seeds: active {act:.3}, random {rnd:.3}");
+    assert!(act < rnd, "active {act} vs random {rnd}");
+}
+
+#[test]
+fn beta_grid_quantiles_follow_the_cell_rule_of_section_7b() {
+    // A posterior with all its mass on one grid point: the median is that
+    // point, the 5 % and 95 % quantiles sit 0.45 cells to either side.
+    let mut grid = vec![0.0; 61];
+    beta_grid(&mut grid).unwrap();
+    assert!((grid[0] - 1e-3).abs() < 1e-9 && (grid[60] - 1e3).abs() < 1e-2);
+    assert!((grid[30] - 1.0).abs() < 1e-6);
+    let mut logp = vec![f32::NEG_INFINITY; 61];
+    logp[40] = 0.0;
+    let step = (grid[41] / grid[40]).ln();
+    let q50 = beta_grid_quantile(&grid, &logp, 0.5).unwrap();
+    assert!((q50 / grid[40] - 1.0).abs() < 1e-5);
+    let q05 = beta_grid_quantile(&grid, &logp, 0.05).unwrap();
+    assert!(((q05 / grid[40]).ln() + 0.45 * step).abs() < 1e-4);
+    // The prior is symmetric in ln beta around 0: its median is beta = 1.
+    beta_log_prior(&grid, 2.0, &mut logp).unwrap();
+    assert!((beta_grid_quantile(&grid, &logp, 0.5).unwrap() - 1.0).abs() < 1e-4);
 }
