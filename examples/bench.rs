@@ -188,8 +188,22 @@ fn main() {
         results: &mut demo_results,
     };
     let mut pool = vec![Trajectory::at(0); 400];
-    generate_trajectories(&world, &belief, 1.0, None, &mut scratch, &mut rng, &mut pool).unwrap();
-    let full: Vec<Trajectory> = pool.iter().filter(|t| t.len() == 25).take(50).copied().collect();
+    generate_trajectories(
+        &world,
+        &belief,
+        1.0,
+        None,
+        &mut scratch,
+        &mut rng,
+        &mut pool,
+    )
+    .unwrap();
+    let full: Vec<Trajectory> = pool
+        .iter()
+        .filter(|t| t.len() == 25)
+        .take(50)
+        .copied()
+        .collect();
     assert_eq!(full.len(), 50, "not enough trajectories of 25 steps");
     let mut pairs = vec![[0u16; 2]; 100];
     consecutive_pairs(200, &mut pairs);

@@ -9,8 +9,8 @@
 
 use betafit::active::{
     all_pairs, blocks_needed, demo_lanes_len, demo_scratch_bytes, eig_comparisons,
-    eig_demonstrations, eig_estop, generate_trajectories, Belief, DemoEig, DemoSample,
-    DemoScratch, HypBlock, DEFAULT_SAMPLES,
+    eig_demonstrations, eig_estop, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch,
+    HypBlock, DEFAULT_SAMPLES,
 };
 use betafit::posterior::super_fibonacci;
 use betafit::rng::SplitMix64;
@@ -51,7 +51,16 @@ fn main() {
     // rewards drawn from the prior, from random start cells; all 780 pairs.
     let mut pool = vec![Trajectory::at(0); 40];
     let mut rng = SplitMix64::new(2023);
-    generate_trajectories(&world, &belief, 1.0, None, &mut scratch, &mut rng, &mut pool).unwrap();
+    generate_trajectories(
+        &world,
+        &belief,
+        1.0,
+        None,
+        &mut scratch,
+        &mut rng,
+        &mut pool,
+    )
+    .unwrap();
     let mut pairs = vec![[0u16; 2]; 780];
     all_pairs(pool.len(), &mut pairs);
     let mut comp = vec![0.0f32; pairs.len()];

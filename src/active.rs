@@ -173,9 +173,7 @@ impl<'a> Belief<'a> {
 
     /// Weight of hypothesis `i` (0 outside the range).
     pub fn weight(&self, i: usize) -> f32 {
-        self.blocks
-            .get(i / LANES)
-            .map_or(0.0, |b| b.w[i % LANES])
+        self.blocks.get(i / LANES).map_or(0.0, |b| b.w[i % LANES])
     }
 }
 
@@ -199,10 +197,9 @@ fn prepare<'a>(
     }
     let nb = blocks_needed(n);
     let got = storage.len();
-    let blocks = storage.get_mut(..nb).ok_or(Error::BufferTooSmall {
-        needed: nb,
-        got,
-    })?;
+    let blocks = storage
+        .get_mut(..nb)
+        .ok_or(Error::BufferTooSmall { needed: nb, got })?;
     let z = log_sum_exp_lanes(logw);
     let mut total = 0.0f64;
     for (bi, block) in blocks.iter_mut().enumerate() {
@@ -351,10 +348,8 @@ fn softmax_kernel(
             let mut e = [ZERO; MAX_OPTIONS];
             let es = &mut e[..n];
             for (ej, xj) in es.iter_mut().zip(xs.iter_mut()) {
-                for l in 0..LANES {
-                    xj[l] -= m[l];
-                    ej[l] = xj[l];
-                }
+                *xj = per_lane!(l => xj[l] - m[l]);
+                *ej = *xj;
             }
             exp_flat(es.as_flattened_mut());
             let mut s = ZERO;
@@ -446,8 +441,7 @@ fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory
                 *xj = r;
             }
             let safe = (0..LANES).all(|i| {
-                m[i] - lo[i] <= PRODUCT_SPREAD
-                    && step.iter().all(|sc| sc[i].abs() <= PRODUCT_STEP)
+                m[i] - lo[i] <= PRODUCT_SPREAD && step.iter().all(|sc| sc[i].abs() <= PRODUCT_STEP)
             });
             let es = &mut e[..n];
             if safe {
@@ -776,10 +770,12 @@ fn sampling_pass(
     let s_cells = world.cells();
     let horizon = world.horizon();
     let (ws, rest) = lanes.split_at_mut(plan::workspace_len(world));
-    let table = rest.get_mut(..horizon * s_cells).ok_or(Error::BufferTooSmall {
-        needed: horizon * s_cells,
-        got: 0,
-    })?;
+    let table = rest
+        .get_mut(..horizon * s_cells)
+        .ok_or(Error::BufferTooSmall {
+            needed: horizon * s_cells,
+            got: 0,
+        })?;
     // The distinct sampled hypotheses, packed densely into lanes: at most
     // ceil(distinct / LANES) backward passes.
     let mut k0 = 0usize;
@@ -801,7 +797,12 @@ fn sampling_pass(
         }
         let mut thetas = [Vec4::ZERO; LANES];
         let mut betas = [0.0f32; LANES];
-        for ((t, b), &h) in thetas.iter_mut().zip(betas.iter_mut()).zip(&hyps).take(count) {
+        for ((t, b), &h) in thetas
+            .iter_mut()
+            .zip(betas.iter_mut())
+            .zip(&hyps)
+            .take(count)
+        {
             (*t, *b) = belief.hypothesis(h as usize);
             *b *= beta;
         }
@@ -823,10 +824,16 @@ fn sampling_pass(
                 betas.get(lane).copied().unwrap_or(0.0),
             );
             let slot = smp.slot as usize;
-            let (len, lp) =
-                sample_forward(world, table, lane, theta, b, smp.cell as usize, rng, |t, s, a, n| {
-                    emit(k, slot, t, s, a, n)
-                });
+            let (len, lp) = sample_forward(
+                world,
+                table,
+                lane,
+                theta,
+                b,
+                smp.cell as usize,
+                rng,
+                |t, s, a, n| emit(k, slot, t, s, a, n),
+            );
             smp.len = len as u16;
             smp.reference = lp;
         }
@@ -933,11 +940,19 @@ pub fn eig_demonstrations(
     }
     assign_hypotheses(belief, samples);
     let steps = &mut scratch.steps[..steps_needed];
-    sampling_pass(world, belief, beta, scratch.lanes, samples, rng, |k, _, t, s, a, _| {
-        if let Some(x) = steps.get_mut(k * horizon + t) {
-            *x = (s as u16 & 0xff) | ((a as u16) << 8);
-        }
-    })?;
+    sampling_pass(
+        world,
+        belief,
+        beta,
+        scratch.lanes,
+        samples,
+        rng,
+        |k, _, t, s, a, _| {
+            if let Some(x) = steps.get_mut(k * horizon + t) {
+                *x = (s as u16 & 0xff) | ((a as u16) << 8);
+            }
+        },
+    )?;
     // Cells visited at each time by some sample: only their policy is read.
     let mut visited = [[0u64; MAX_CELLS / 64]; MAX_HORIZON];
     for (k, smp) in samples.iter().enumerate() {
@@ -1031,7 +1046,8 @@ fn likelihood_pass(
         let lane_beta = *params.beta();
         let c0: Lanes =
             per_lane!(l => if lane_beta[l] > 0.0 { 0.0 } else { -2.0 * core::f32::consts::LN_2 });
-        let valid: Lanes = per_lane!(l => if block.logw[l] > f32::NEG_INFINITY { 1.0 } else { 0.0 });
+        let valid: Lanes =
+            per_lane!(l => if block.logw[l] > f32::NEG_INFINITY { 1.0 } else { 0.0 });
         let reward = |n: usize| -> Lanes {
             if n == goal {
                 goal_reward
@@ -1169,11 +1185,19 @@ pub fn generate_trajectories(
             *o = Trajectory::at(smp.cell);
         }
     }
-    sampling_pass(world, belief, beta_gen, scratch.lanes, samples, rng, |_, slot, _, _, a, next| {
-        if let Some(o) = out.get_mut(slot) {
-            let _ = o.push(a as u8, next as u16);
-        }
-    })
+    sampling_pass(
+        world,
+        belief,
+        beta_gen,
+        scratch.lanes,
+        samples,
+        rng,
+        |_, slot, _, _, a, next| {
+            if let Some(o) = out.get_mut(slot) {
+                let _ = o.push(a as u8, next as u16);
+            }
+        },
+    )
 }
 
 fn random_non_goal(world: &World, rng: &mut dyn RngCore) -> usize {
@@ -1406,7 +1430,9 @@ pub fn select(
         o.candidates.check(world)?;
         if let Candidates::Demonstrations { starts, samples } = o.candidates {
             let k = starts.len() * samples;
-            let s = scratch.as_deref().ok_or(Error::BufferTooSmall { needed: k, got: 0 })?;
+            let s = scratch
+                .as_deref()
+                .ok_or(Error::BufferTooSmall { needed: k, got: 0 })?;
             s.check(world, k)?;
             if s.steps.len() < k * world.horizon() {
                 return Err(Error::BufferTooSmall {
@@ -1462,8 +1488,7 @@ pub fn select(
             }
             Candidates::Comparisons { pool, pairs } => {
                 for (j, p) in pairs.iter().enumerate() {
-                    if let (Some(a), Some(b)) = (pool.get(p[0] as usize), pool.get(p[1] as usize))
-                    {
+                    if let (Some(a), Some(b)) = (pool.get(p[0] as usize), pool.get(p[1] as usize)) {
                         consider(j, comparison_eig(world, belief, beta, a, b));
                     }
                 }
@@ -1714,7 +1739,10 @@ pub fn beta_grid(out: &mut [f32]) -> Result<(), Error> {
     if !(2..=MAX_HYPOTHESES).contains(&n) {
         return Err(Error::HypothesisCount { count: n });
     }
-    let (lo, hi) = (math::ln64(f64::from(BETA_MIN)), math::ln64(f64::from(BETA_MAX)));
+    let (lo, hi) = (
+        math::ln64(f64::from(BETA_MIN)),
+        math::ln64(f64::from(BETA_MAX)),
+    );
     for (i, b) in out.iter_mut().enumerate() {
         *b = math::exp64(lo + (hi - lo) * i as f64 / (n - 1) as f64) as f32;
     }
@@ -1832,4 +1860,105 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
         cum += p;
     }
     Ok(grid.last().copied().unwrap_or(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pair_helpers_enumerate_the_expected_pairs_and_stop_when_full() {
+        let mut out = [[0u16; 2]; 10];
+        assert_eq!(consecutive_pairs(5, &mut out), 2);
+        assert_eq!(&out[..2], &[[0, 1], [2, 3]]);
+        assert_eq!(all_pairs(4, &mut out), 6);
+        assert_eq!(&out[..6], &[[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]);
+        let mut small = [[0u16; 2]; 2];
+        assert_eq!(all_pairs(4, &mut small), 2);
+    }
+
+    #[test]
+    fn hypotheses_are_drawn_with_their_weights() {
+        let thetas = [Vec4::X, Vec4::Y, Vec4::Z, Vec4::W, Vec4::ONE];
+        let w = [0.1f32, 0.0, 0.5, 0.15, 0.25];
+        let logw = w.map(|x| {
+            if x > 0.0 {
+                math::ln(x)
+            } else {
+                f32::NEG_INFINITY
+            }
+        });
+        let mut storage = [HypBlock::EMPTY; 1];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        let mut rng = SplitMix64::new(3);
+        let mut samples = [DemoSample::EMPTY; 4000];
+        for s in samples.iter_mut() {
+            s.s = uniform64(&mut rng);
+        }
+        assign_hypotheses(&belief, &mut samples);
+        let mut counts = [0usize; 5];
+        for s in &samples {
+            counts[s.hyp as usize] += 1;
+        }
+        assert_eq!(counts[1], 0);
+        for (c, p) in counts.iter().zip(w) {
+            let p = f64::from(p);
+            let sd = (p * (1.0 - p) / 4000.0).sqrt();
+            assert!((*c as f64 / 4000.0 - p).abs() <= 5.0 * sd + 1e-12);
+        }
+        assert!(samples.windows(2).all(|p| p[0].hyp <= p[1].hyp));
+    }
+
+    #[test]
+    fn random_starts_are_uniform_over_the_cells_other_than_the_goal() {
+        let colours = [0u8; 100];
+        let mut world = World::paper(&colours);
+        let mut rng = SplitMix64::new(5);
+        let mut counts = [0usize; 100];
+        for _ in 0..99_000 {
+            counts[random_non_goal(&world, &mut rng)] += 1;
+        }
+        assert_eq!(counts[99], 0);
+        assert!(counts[..99].iter().all(|&c| (800..1200).contains(&c)));
+        world = World::new(&crate::world::WorldConfig {
+            width: 3,
+            height: 1,
+            colours: &[0, 0, 0],
+            goal: 0,
+            eps: 0.0,
+            horizon: 2,
+            goal_reward: 0.0,
+        })
+        .unwrap();
+        assert!((0..100).all(|_| random_non_goal(&world, &mut rng) != 0));
+    }
+
+    #[test]
+    fn belief_normalises_weights_and_rejects_bad_log_weights() {
+        let thetas = [Vec4::X, Vec4::Y, Vec4::Z];
+        let mut storage = [HypBlock::EMPTY; 1];
+        let b = Belief::rewards(&thetas, &[0.0, 1.0, 2.0], &mut storage).unwrap();
+        let total: f32 = (0..3).map(|i| b.weight(i)).sum();
+        assert!((total - 1.0).abs() < 1e-6);
+        assert_eq!(b.hypothesis(1), (Vec4::Y, 1.0));
+        assert_eq!(b.weight(3), 0.0);
+        let mut storage = [HypBlock::EMPTY; 1];
+        assert_eq!(
+            Belief::rewards(&thetas, &[0.0, f32::NAN, 0.0], &mut storage).err(),
+            Some(Error::NotFinite)
+        );
+        assert_eq!(
+            Belief::rewards(&thetas, &[f32::NEG_INFINITY; 3], &mut storage).err(),
+            Some(Error::NotFinite)
+        );
+        let mut none: [HypBlock; 0] = [];
+        assert!(matches!(
+            Belief::rewards(&thetas, &[0.0; 3], &mut none),
+            Err(Error::BufferTooSmall { .. })
+        ));
+        assert_eq!(
+            Belief::betas(Vec4::X, &[1.0, -1.0], &[0.0, 0.0], &mut storage).err(),
+            Some(Error::Beta)
+        );
+    }
 }

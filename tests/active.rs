@@ -1,11 +1,10 @@
 //! Expected information gain and query selection (MODEL.md §9, §9b).
 
 use betafit::active::{
-    all_pairs, beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior,
-    blocks_needed, demo_lanes_len, eig_choice, eig_comparison, eig_comparisons,
-    eig_demonstrations, eig_estop, generate_trajectories, select, ActiveLearner, Answer, Belief,
-    Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer, Query, Respondent,
-    RoundScratch, UNIT_BETAS,
+    all_pairs, beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior, blocks_needed,
+    demo_lanes_len, eig_choice, eig_comparison, eig_comparisons, eig_demonstrations, eig_estop,
+    generate_trajectories, select, ActiveLearner, Answer, Belief, Candidates, DemoEig, DemoSample,
+    DemoScratch, HypBlock, Offer, Query, Respondent, RoundScratch, UNIT_BETAS,
 };
 use betafit::feedback::Observation;
 use betafit::metrics::regret;
@@ -13,8 +12,8 @@ use betafit::plan::{self, Agent};
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::rng::{uniform64, SplitMix64};
 use betafit::{
-    sample, Error, FeedbackType, Features, Lanes, Preference, Trajectory, Vec4, World,
-    WorldConfig, LANES,
+    sample, Error, Features, FeedbackType, Lanes, Preference, Trajectory, Vec4, World, WorldConfig,
+    LANES,
 };
 use rand_core::RngCore;
 use serde_json::Value;
@@ -130,7 +129,9 @@ fn random_logw(n: usize, rng: &mut SplitMix64) -> Vec<f32> {
 }
 
 fn normalised_weights(logw: &[f32]) -> Vec<f64> {
-    let m = logw.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b)));
+    let m = logw
+        .iter()
+        .fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b)));
     let w: Vec<f64> = logw.iter().map(|&l| (f64::from(l) - m).exp()).collect();
     let z: f64 = w.iter().sum();
     w.into_iter().map(|x| x / z).collect()
@@ -255,7 +256,9 @@ fn eig_group_of_the_conformance_vectors_matches_within_1e5() {
         let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
         for (bi, &beta) in betas.iter().enumerate() {
             for (i, (a, b)) in pairs.iter().enumerate() {
-                let want = e[format!("comparison_eig_{which}")][bi][i].as_f64().unwrap();
+                let want = e[format!("comparison_eig_{which}")][bi][i]
+                    .as_f64()
+                    .unwrap();
                 let got = f64::from(eig_comparison(&world, &belief, beta, a, b).unwrap());
                 assert!(
                     (got - want).abs() < 1e-5,
@@ -329,7 +332,10 @@ fn exact_eig_equals_the_brute_force_expected_kl_of_posterior_to_prior() {
                 .collect();
             let want = brute_force_eig(&w, &p);
             let got = f64::from(eig_comparison(&world, &belief, beta, a, b).unwrap());
-            assert!((got - want).abs() < 2e-6, "comparison beta {beta}: {got} vs {want}");
+            assert!(
+                (got - want).abs() < 2e-6,
+                "comparison beta {beta}: {got} vs {want}"
+            );
         }
         for t in &trajs {
             let mut prefix = vec![Features::ZERO; t.len() + 1];
@@ -346,10 +352,16 @@ fn exact_eig_equals_the_brute_force_expected_kl_of_posterior_to_prior() {
                 .collect();
             let want = brute_force_eig(&w, &p);
             let got = f64::from(eig_estop(&world, &belief, beta, t).unwrap());
-            assert!((got - want).abs() < 5e-6, "e-stop beta {beta}: {got} vs {want}");
+            assert!(
+                (got - want).abs() < 5e-6,
+                "e-stop beta {beta}: {got} vs {want}"
+            );
             // A general choice among the same prefixes is the same experiment.
             let gc = f64::from(eig_choice(&world, &belief, beta, &prefix).unwrap());
-            assert!((gc - want).abs() < 5e-6, "choice beta {beta}: {gc} vs {want}");
+            assert!(
+                (gc - want).abs() < 5e-6,
+                "choice beta {beta}: {gc} vs {want}"
+            );
         }
     }
 }
@@ -407,9 +419,14 @@ fn batch_comparisons_equal_single_comparisons_and_bad_pairs_are_rejected() {
     let mut out = vec![0.0; 15];
     eig_comparisons(&world, &belief, 1.0, &pool, &pairs, &mut out).unwrap();
     for (p, e) in pairs.iter().zip(&out) {
-        let single =
-            eig_comparison(&world, &belief, 1.0, &pool[p[0] as usize], &pool[p[1] as usize])
-                .unwrap();
+        let single = eig_comparison(
+            &world,
+            &belief,
+            1.0,
+            &pool[p[0] as usize],
+            &pool[p[1] as usize],
+        )
+        .unwrap();
         assert_eq!(*e, single);
     }
     let before = out.clone();
@@ -492,7 +509,15 @@ fn exact_demo_eig(world: &World, thetas: &[Vec4], w: &[f64], beta: f64, start: u
         }
     }
     let mut branches = Vec::new();
-    walk(world, &pis, 0, start, vec![0.0; thetas.len()], 1.0, &mut branches);
+    walk(
+        world,
+        &pis,
+        0,
+        start,
+        vec![0.0; thetas.len()],
+        1.0,
+        &mut branches,
+    );
     let mut eig = 0.0;
     for (ll, pt) in &branches {
         let mix: f64 = w.iter().zip(ll).map(|(wi, l)| wi * l.exp()).sum();
@@ -592,8 +617,16 @@ fn demonstration_eig_is_deterministic_for_a_seed_and_rejects_bad_input() {
     let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
     let run = |store: &mut DemoStore, seed| {
         let mut s = store.scratch();
-        eig_demonstrations(&world, &belief, 1.0, &starts, 4, &mut s, &mut SplitMix64::new(seed))
-            .unwrap();
+        eig_demonstrations(
+            &world,
+            &belief,
+            1.0,
+            &starts,
+            4,
+            &mut s,
+            &mut SplitMix64::new(seed),
+        )
+        .unwrap();
         s.results.to_vec()
     };
     let a = run(&mut store, 5);
@@ -691,8 +724,14 @@ fn selector_returns_each_types_best_eig_and_divides_by_cost() {
     let comp_best = pairs
         .iter()
         .map(|p| {
-            eig_comparison(&world, &belief, 2.0, &pool[p[0] as usize], &pool[p[1] as usize])
-                .unwrap()
+            eig_comparison(
+                &world,
+                &belief,
+                2.0,
+                &pool[p[0] as usize],
+                &pool[p[1] as usize],
+            )
+            .unwrap()
         })
         .fold(0.0f32, f32::max);
     let estop_best = pool
@@ -703,7 +742,10 @@ fn selector_returns_each_types_best_eig_and_divides_by_cost() {
     let b = sel.best;
     assert_eq!(b[FeedbackType::Comparison.index()].unwrap().eig, comp_best);
     assert_eq!(b[FeedbackType::EStop.index()].unwrap().eig, estop_best);
-    assert_eq!(b[FeedbackType::Demonstration.index()].unwrap().eig, demo_best);
+    assert_eq!(
+        b[FeedbackType::Demonstration.index()].unwrap().eig,
+        demo_best
+    );
     assert!(b[FeedbackType::Choice.index()].is_none());
     let top = comp_best.max(estop_best).max(demo_best);
     assert_eq!(sel.eig, top);
@@ -746,7 +788,14 @@ fn selector_returns_each_types_best_eig_and_divides_by_cost() {
         Err(Error::NoCandidates)
     );
     assert!(matches!(
-        select(&world, &belief, &betas, &offers, None, &mut SplitMix64::new(1)),
+        select(
+            &world,
+            &belief,
+            &betas,
+            &offers,
+            None,
+            &mut SplitMix64::new(1)
+        ),
         Err(Error::BufferTooSmall { .. })
     ));
 }
@@ -826,7 +875,12 @@ fn loop_runs_its_rounds_one_per_call_and_updates_like_a_manual_update() {
     let mut store = DemoStore::new(&world, 1, 1);
     let mut asked = Vec::new();
     let mut callback = |_: &World, q: &Query<'_>| -> Result<Answer, Error> {
-        asked.push(*q == Query::Comparison { a: &pool[0], b: &pool[1] });
+        asked.push(
+            *q == Query::Comparison {
+                a: &pool[0],
+                b: &pool[1],
+            },
+        );
         Ok(Answer::Comparison(Preference::B))
     };
     let mut manual_logw = vec![0.0; 200];
@@ -893,8 +947,16 @@ fn fig4a(betas: &[f32]) -> Vec<(f32, f32, DemoEig)> {
     let mut store = DemoStore::new(&world, 100, 8);
     let mut rng = SplitMix64::new(2023);
     let mut pool = vec![Trajectory::at(0); 40];
-    generate_trajectories(&world, &belief, 1.0, None, &mut store.scratch(), &mut rng, &mut pool)
-        .unwrap();
+    generate_trajectories(
+        &world,
+        &belief,
+        1.0,
+        None,
+        &mut store.scratch(),
+        &mut rng,
+        &mut pool,
+    )
+    .unwrap();
     let mut pairs = vec![[0u16; 2]; 780];
     all_pairs(40, &mut pairs);
     let mut comp = vec![0.0; 780];
@@ -905,11 +967,13 @@ fn fig4a(betas: &[f32]) -> Vec<(f32, f32, DemoEig)> {
             let c = comp.iter().copied().fold(0.0f32, f32::max);
             let mut s = store.scratch();
             eig_demonstrations(&world, &belief, beta, &starts, 8, &mut s, &mut rng).unwrap();
-            let d = s
-                .results
-                .iter()
-                .copied()
-                .fold(DemoEig::default(), |a, r| if r.eig > a.eig { r } else { a });
+            let d = s.results.iter().copied().fold(DemoEig::default(), |a, r| {
+                if r.eig > a.eig {
+                    r
+                } else {
+                    a
+                }
+            });
             (beta, c, d)
         })
         .collect()
@@ -967,8 +1031,16 @@ fn active_study(seed: u64, select_betas: [f32; 4], infer_betas: [f32; 4], rounds
         {
             let belief =
                 Belief::rewards(post.hypotheses(), post.log_weights(), &mut block_store).unwrap();
-            generate_trajectories(&world, &belief, 1.0, None, &mut store.scratch(), &mut rng, &mut pool)
-                .unwrap();
+            generate_trajectories(
+                &world,
+                &belief,
+                1.0,
+                None,
+                &mut store.scratch(),
+                &mut rng,
+                &mut pool,
+            )
+            .unwrap();
         }
         let starts: Vec<u16> = (0..n_starts)
             .map(|_| (rng.next_u32() % (world.cells() as u32 - 1)) as u16)
@@ -1052,8 +1124,16 @@ fn calibration_error(seed: u64, active_choice: bool) -> f64 {
     {
         let mut b = blocks(1);
         let belief = Belief::rewards(&[theta], &[0.0], &mut b).unwrap();
-        generate_trajectories(&world, &belief, 0.5, None, &mut store.scratch(), &mut rng, &mut pool)
-            .unwrap();
+        generate_trajectories(
+            &world,
+            &belief,
+            0.5,
+            None,
+            &mut store.scratch(),
+            &mut rng,
+            &mut pool,
+        )
+        .unwrap();
     }
     let mut pairs = vec![[0u16; 2]; k * (k - 1) / 2];
     all_pairs(k, &mut pairs);
@@ -1078,7 +1158,10 @@ fn calibration_error(seed: u64, active_choice: bool) -> f64 {
             (rng.next_u32() as usize) % pairs.len()
         };
         let (a, b) = (&pool[pairs[j][0] as usize], &pool[pairs[j][1] as usize]);
-        let (ra, rb) = (world.features(a, 1.0).ret(theta, g), world.features(b, 1.0).ret(theta, g));
+        let (ra, rb) = (
+            world.features(a, 1.0).ret(theta, g),
+            world.features(b, 1.0).ret(theta, g),
+        );
         let preferred = sample::comparison(beta_star, ra, rb, &mut rng).unwrap();
         beta_grid_update(
             &world,
