@@ -12,7 +12,7 @@ use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::rng::SplitMix64;
-use betafit::sim::{Design, SimulatedHuman};
+use betafit::sim::{Query, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{plan, sample, Preference, Trajectory, Vec4, World, LANES};
 use std::time::Instant;
@@ -124,7 +124,7 @@ fn main() {
     let mut comp_cal: Vec<CalibrationObservation> = Vec::new();
     for (r, &reward) in rewards.iter().enumerate() {
         for j in 0..5 {
-            let d = Design::Demonstration {
+            let d = Query::Demonstration {
                 start: (r * 5 + j) * 4,
             };
             demo_cal.push(
@@ -132,7 +132,7 @@ fn main() {
                     .calibrate(&world, reward, &d, &mut ws[..], &mut table, &mut rng)
                     .unwrap(),
             );
-            let c = Design::Comparison {
+            let c = Query::Comparison {
                 a: &demo,
                 b: &other,
             };

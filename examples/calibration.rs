@@ -12,7 +12,7 @@ use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservati
 use betafit::metrics::regret;
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::rng::SplitMix64;
-use betafit::sim::{Answer, Design, SimulatedHuman};
+use betafit::sim::{Answer, Query, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{plan, sample, FeedbackType, Trajectory, Vec4, World};
 use rand_core::RngCore;
@@ -69,9 +69,9 @@ fn main() {
                         walk(&mut rng, &mut ws[..], &mut table),
                     );
                     let design = match kind {
-                        FeedbackType::Demonstration => Design::Demonstration { start: r * 20 },
-                        FeedbackType::Comparison => Design::Comparison { a: &a, b: &b },
-                        _ => Design::EStop { traj: &a },
+                        FeedbackType::Demonstration => Query::Demonstration { start: r * 20 },
+                        FeedbackType::Comparison => Query::Comparison { a: &a, b: &b },
+                        _ => Query::EStop { traj: &a },
                     };
                     cal.push(
                         person
@@ -111,9 +111,9 @@ fn main() {
                     walk(&mut rng, &mut ws[..], &mut table),
                 );
                 let design = match kind {
-                    FeedbackType::Demonstration => Design::Demonstration { start: j * 7 },
-                    FeedbackType::Comparison => Design::Comparison { a: &a, b: &b },
-                    _ => Design::EStop { traj: &a },
+                    FeedbackType::Demonstration => Query::Demonstration { start: j * 7 },
+                    FeedbackType::Comparison => Query::Comparison { a: &a, b: &b },
+                    _ => Query::EStop { traj: &a },
                 };
                 let ans = person
                     .answer(&world, &design, &mut ws[..], &mut table, &mut rng)

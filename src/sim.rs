@@ -19,7 +19,9 @@
 //! [`Bias::Extremal`]: crate::plan::Bias::Extremal
 //! [`Bias::Optimism`]: crate::plan::Bias::Optimism
 
+use crate::active::Respondent;
 use crate::error::{check_beta, Error};
+pub use crate::feedback::{Answer, Query};
 use crate::feedback::{FeedbackType, Preference};
 use crate::fit::{CalibrationAnswer, CalibrationObservation};
 use crate::math::Lanes;
@@ -28,46 +30,6 @@ use crate::sample;
 use crate::world::{Features, Trajectory, World};
 use glam::Vec4;
 use rand_core::RngCore;
-
-/// A query to put to a person.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Design<'a> {
-    /// Demonstrate from a start cell.
-    Demonstration {
-        /// The start cell.
-        start: usize,
-    },
-    /// Choose the better of two trajectories.
-    Comparison {
-        /// First trajectory.
-        a: &'a Trajectory,
-        /// Second trajectory.
-        b: &'a Trajectory,
-    },
-    /// Watch a robot's trajectory and stop it (or not).
-    EStop {
-        /// The robot's trajectory.
-        traj: &'a Trajectory,
-    },
-    /// Choose one of several options given by their features.
-    Choice {
-        /// The options.
-        options: &'a [Features],
-    },
-}
-
-/// A person's answer to a [`Design`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Answer {
-    /// The demonstrated trajectory.
-    Demonstration(Trajectory),
-    /// The preferred trajectory.
-    Comparison(Preference),
-    /// The stop time `0..=L` (`L`: not stopped).
-    EStop(usize),
-    /// Index of the chosen option.
-    Choice(usize),
-}
 
 /// A simulated person: true reward, true beta per feedback type, and a planner
 /// (discount `gamma_h` and bias) that the learner never sees.
@@ -206,18 +168,18 @@ impl SimulatedHuman {
     pub fn answer(
         &self,
         world: &World,
-        design: &Design<'_>,
+        design: &Query<'_>,
         ws: &mut [Lanes],
         table: &mut [f32],
         rng: &mut dyn RngCore,
     ) -> Result<Answer, Error> {
         Ok(match *design {
-            Design::Demonstration { start } => {
+            Query::Demonstration { start } => {
                 Answer::Demonstration(self.demonstration(world, start, ws, table, rng)?)
             }
-            Design::Comparison { a, b } => Answer::Comparison(self.comparison(world, a, b, rng)?),
-            Design::EStop { traj } => Answer::EStop(self.estop(world, traj, rng)?),
-            Design::Choice { options } => Answer::Choice(self.choice(world, options, rng)?),
+            Query::Comparison { a, b } => Answer::Comparison(self.comparison(world, a, b, rng)?),
+            Query::EStop { traj } => Answer::EStop(self.estop(world, traj, rng)?),
+            Query::Choice { options } => Answer::Choice(self.choice(world, options, rng)?),
         })
     }
 
@@ -227,7 +189,7 @@ impl SimulatedHuman {
         &self,
         world: &World,
         reward: Vec4,
-        design: &Design<'_>,
+        design: &Query<'_>,
         ws: &mut [Lanes],
         table: &mut [f32],
         rng: &mut dyn RngCore,
@@ -235,21 +197,41 @@ impl SimulatedHuman {
         let person = self.with_reward(reward)?;
         let answer = match (*design, person.answer(world, design, ws, table, rng)?) {
             (_, Answer::Demonstration(t)) => CalibrationAnswer::Demonstration(t),
-            (Design::Comparison { a, b }, Answer::Comparison(preferred)) => {
+            (Query::Comparison { a, b }, Answer::Comparison(preferred)) => {
                 CalibrationAnswer::Comparison {
                     a: *a,
                     b: *b,
                     preferred,
                 }
             }
-            (Design::EStop { traj }, Answer::EStop(stop)) => {
+            (Query::EStop { traj }, Answer::EStop(stop)) => {
                 CalibrationAnswer::EStop { traj: *traj, stop }
             }
-            (Design::Choice { options }, Answer::Choice(chosen)) => {
+            (Query::Choice { options }, Answer::Choice(chosen)) => {
                 CalibrationAnswer::choice(options, chosen)?
             }
             _ => return Err(Error::Parameter),
         };
         Ok(CalibrationObservation { reward, answer })
+    }
+}
+
+/// A simulated human with the buffers and randomness it needs to answer:
+/// the [`Respondent`] of the active-learning loop in simulations.
+pub struct SimulatedRespondent<'a> {
+    /// The person.
+    pub human: SimulatedHuman,
+    /// Planning workspace ([`crate::plan::workspace_len`] lanes).
+    pub ws: &'a mut [Lanes],
+    /// Value table ([`crate::plan::value_table_len`] floats).
+    pub table: &'a mut [f32],
+    /// Source of randomness.
+    pub rng: &'a mut dyn RngCore,
+}
+
+impl Respondent for SimulatedRespondent<'_> {
+    fn answer(&mut self, world: &World, query: &Query<'_>) -> Result<Answer, Error> {
+        self.human
+            .answer(world, query, self.ws, self.table, &mut *self.rng)
     }
 }

@@ -1002,10 +1002,58 @@ const TRUE_BETAS: [f32; 4] = [0.1, 10.0, 1.0, 1.0];
 /// The assumed beta when none is known (§11).
 const DEFAULT_BETAS: [f32; 4] = [1.0; 4];
 
-/// The betas the learner uses when it "knows" them. Today the true betas;
-/// once fitting lands, the betas fitted from calibration feedback.
-fn known_betas(_seed: u64) -> [f32; 4] {
-    TRUE_BETAS
+/// The betas the learner uses when it "knows" them: fitted (§7b posterior
+/// median) from the paper's calibration budget, 4 rewards x 5 answers per
+/// type, of a simulated person with the true betas.
+fn known_betas(seed: u64) -> [f32; 4] {
+    use betafit::fit::{fit_bayes, BetaGrid, CalibrationObservation};
+    use betafit::sim::{Query, SimulatedHuman};
+    let world = paper_world();
+    let mut rng = SplitMix64::new(0xca11_b8a7 ^ seed);
+    let person = SimulatedHuman::rational(random_unit(&mut rng), TRUE_BETAS).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    let mut table = vec![0.0f32; plan::value_table_len(&world)];
+    let mut fitted = DEFAULT_BETAS;
+    for kind in [
+        FeedbackType::Demonstration,
+        FeedbackType::Comparison,
+        FeedbackType::EStop,
+    ] {
+        let mut cal: Vec<CalibrationObservation> = Vec::new();
+        for r in 0..4 {
+            let reward = random_unit(&mut rng);
+            for q in 0..5 {
+                let mut walk = || {
+                    let start = (rng.next_u32() % 99) as usize;
+                    let uniform = Agent::new(Vec4::ZERO, 0.0);
+                    betafit::sample::demonstration(
+                        &world,
+                        &uniform,
+                        start,
+                        &mut ws[..],
+                        &mut table,
+                        &mut rng,
+                    )
+                    .unwrap()
+                };
+                let (a, b) = (walk(), walk());
+                let design = match kind {
+                    FeedbackType::Demonstration => Query::Demonstration { start: r * 20 + q },
+                    FeedbackType::Comparison => Query::Comparison { a: &a, b: &b },
+                    _ => Query::EStop { traj: &a },
+                };
+                cal.push(
+                    person
+                        .calibrate(&world, reward, &design, &mut ws[..], &mut table, &mut rng)
+                        .unwrap(),
+                );
+            }
+        }
+        let mut logp = [0.0f32; 61];
+        let post = fit_bayes(&world, &cal, &BetaGrid::DEFAULT, &mut ws[..], &mut logp).unwrap();
+        fitted[kind.index()] = post.median();
+    }
+    fitted
 }
 
 /// Normalised regret after `rounds` actively chosen queries.
@@ -1072,20 +1120,21 @@ fn active_study(seed: u64, select_betas: [f32; 4], infer_betas: [f32; 4], rounds
 }
 
 #[test]
-fn active_learning_with_the_right_betas_has_lower_regret_than_with_the_default_beta() {
+fn active_learning_with_fitted_betas_has_lower_regret_than_with_the_default_beta() {
     let seeds = 20u64;
+    let fitted: Vec<[f32; 4]> = (0..seeds).map(known_betas).collect();
     let mut table = Vec::new();
     for (sel_name, infer_name) in [
-        ("correct", "correct"),
-        ("correct", "default"),
-        ("default", "correct"),
+        ("fitted", "fitted"),
+        ("fitted", "default"),
+        ("default", "fitted"),
         ("default", "default"),
     ] {
         let mut total = 0.0f64;
         for seed in 0..seeds {
             let pick = |name: &str| {
-                if name == "correct" {
-                    known_betas(seed)
+                if name == "fitted" {
+                    fitted[seed as usize]
                 } else {
                     DEFAULT_BETAS
                 }
@@ -1100,7 +1149,7 @@ fn active_learning_with_the_right_betas_has_lower_regret_than_with_the_default_b
     }
     assert!(
         table[0].2 < table[3].2,
-        "correct {} vs default {}",
+        "fitted {} vs default {}",
         table[0].2,
         table[3].2
     );

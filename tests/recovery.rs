@@ -31,7 +31,7 @@ use betafit::fit::{
 };
 use betafit::plan;
 use betafit::rng::SplitMix64;
-use betafit::sim::{Design, SimulatedHuman};
+use betafit::sim::{Query, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{sample, FeedbackType, Trajectory, Vec4, World};
 use rand_core::RngCore;
@@ -92,9 +92,9 @@ fn study(kind: FeedbackType, beta: f32, seed: u64) -> Study {
             );
             let start = (rng.next_u32() % 99) as usize;
             let design = match kind {
-                FeedbackType::Demonstration => Design::Demonstration { start },
-                FeedbackType::Comparison => Design::Comparison { a: &ta, b: &tb },
-                _ => Design::EStop { traj: &ta },
+                FeedbackType::Demonstration => Query::Demonstration { start },
+                FeedbackType::Comparison => Query::Comparison { a: &ta, b: &tb },
+                _ => Query::EStop { traj: &ta },
             };
             cal.push(
                 person

@@ -6,7 +6,7 @@
 
 use betafit::plan::{self, Bias, LaneParams, PlanSpec};
 use betafit::rng::SplitMix64;
-use betafit::sim::{Answer, Design, SimulatedHuman};
+use betafit::sim::{Answer, Query, SimulatedHuman};
 use betafit::{Preference, Trajectory, Vec4, World, WorldConfig};
 
 fn world() -> World {
@@ -79,8 +79,8 @@ fn neutral_biases_reproduce_the_unbiased_human() {
     let mut empty_ws: [betafit::Lanes; 0] = [];
     for _ in 0..200 {
         for d in [
-            Design::Comparison { a: &ta, b: &tb },
-            Design::EStop { traj: &ta },
+            Query::Comparison { a: &ta, b: &tb },
+            Query::EStop { traj: &ta },
         ] {
             assert_eq!(
                 plain
@@ -298,7 +298,7 @@ fn sampled_comparisons_and_estops_match_their_myopic_boltzmann_probabilities() {
         match human
             .answer(
                 &w,
-                &Design::EStop { traj: &traj_a },
+                &Query::EStop { traj: &traj_a },
                 &mut [],
                 &mut [],
                 &mut rng,
