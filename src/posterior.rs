@@ -187,15 +187,18 @@ impl<'a> Posterior<'a> {
         if loglik.iter().any(|x| x.is_nan() || *x == f32::INFINITY) {
             return Err(Error::NotFinite);
         }
+        // Every hypothesis ruled out: refuse before touching the weights (an
+        // undo by subtraction is not exact, and -inf - -inf is NaN).
+        if self
+            .logw
+            .iter()
+            .zip(loglik)
+            .all(|(w, l)| *w + *l == f32::NEG_INFINITY)
+        {
+            return Err(Error::NotFinite);
+        }
         for (w, l) in self.logw.iter_mut().zip(loglik) {
             *w += l;
-        }
-        if self.logw.iter().all(|w| *w == f32::NEG_INFINITY) {
-            // Every hypothesis ruled out: undo, so that nothing is lost.
-            for (w, l) in self.logw.iter_mut().zip(loglik) {
-                *w -= l;
-            }
-            return Err(Error::NotFinite);
         }
         normalise(self.logw);
         Ok(())
