@@ -47,7 +47,9 @@ pub fn regret(
             uniform_return: &mut uniform_return,
         },
     )?;
-    let r_true = value[start % MAX_CELLS];
+    // The return of the greedy policy itself (not max_a Q): R_true and R_hat are
+    // then the same computation, so theta_hat = theta_star gives regret 0 exactly.
+    let r_true = greedy_return[start % MAX_CELLS];
     let r_rand = uniform_return[start % MAX_CELLS];
     plan::hard_backward(
         world,
