@@ -79,7 +79,19 @@ pub fn log_sum_exp_lanes(xs: &[f32]) -> f32 {
 }
 
 /// Subtract `ln sum exp(logw)` so that the weights sum to one.
+///
+/// The maximum is subtracted first (exactly, for the largest weights), then
+/// the small `ln sum exp(logw - max)`: subtracting `max + ln sum` in one step
+/// would round the `ln sum` to the ulp of `max` (2e-3 at `max = -2e4`, which a
+/// batch of demonstrations at `beta = 1000` reaches).
 pub fn normalise(logw: &mut [f32]) {
+    let m = logw.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !m.is_finite() {
+        return;
+    }
+    for w in logw.iter_mut() {
+        *w -= m;
+    }
     let z = log_sum_exp_lanes(logw);
     if z.is_finite() {
         for w in logw.iter_mut() {
