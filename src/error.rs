@@ -20,9 +20,12 @@ pub enum Error {
     Noise,
     /// Horizon zero or above [`MAX_HORIZON`](crate::MAX_HORIZON).
     Horizon { horizon: usize },
-    /// A reward, feature or weight that is NaN or infinite.
+    /// A reward, feature or weight that is NaN or infinite, or so large that
+    /// beta times a return exceeds [`MAX_SCALED_RETURN`](crate::feedback::MAX_SCALED_RETURN).
     NotFinite,
-    /// A rationality coefficient that is negative, NaN or infinite.
+    /// A rationality coefficient that is negative, NaN or infinite (or, for a
+    /// demonstration, so small that `T ln 4 / beta` exceeds
+    /// [`MAX_SCALED_RETURN`](crate::feedback::MAX_SCALED_RETURN)).
     Beta,
     /// A discount outside `[0, 1]`, or a bias parameter out of its range.
     Bias,

@@ -154,6 +154,7 @@ pub fn add_log_likelihoods(
 ) -> Result<(), Error> {
     check_beta(beta)?;
     obs.check(world)?;
+    check_scale(world, thetas, beta, obs)?;
     if out.len() != thetas.len() {
         return Err(Error::LengthMismatch {
             expected: thetas.len(),
@@ -183,6 +184,49 @@ pub fn add_log_likelihoods(
         Observation::Choice { options, chosen } => {
             choice(thetas, beta, options, chosen, world.goal_reward(), out);
         }
+    }
+    Ok(())
+}
+
+/// Largest `beta * |return|` (and, for demonstrations, `T ln 4 / beta`) that
+/// [`add_log_likelihoods`] accepts. Beyond it, f32 sums of scaled returns or
+/// soft values may overflow to infinity and `inf - inf` gives NaN weights.
+/// Sensible inputs (`beta <= 1e3`, unit rewards, `T <= 64`) stay below 1e6.
+pub const MAX_SCALED_RETURN: f32 = 1.0e30;
+
+/// Reject finite inputs whose scaled returns could overflow: a bound on
+/// `|return|` of anything the observation compares, times beta.
+fn check_scale(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    obs: &Observation<'_>,
+) -> Result<(), Error> {
+    let theta_max = thetas
+        .iter()
+        .map(|t| t.abs().max_element())
+        .fold(0.0f32, f32::max);
+    let per_landing = theta_max + world.goal_reward().abs();
+    let ret = match *obs {
+        Observation::Demonstrations(_) => world.horizon() as f32 * per_landing,
+        Observation::Comparison { a, b, .. } => (a.len() + b.len()) as f32 * per_landing,
+        Observation::EStop { traj, .. } => traj.len() as f32 * per_landing,
+        Observation::Choice { options, .. } => options
+            .iter()
+            .map(|o| {
+                o.phi.abs().element_sum() * theta_max + o.goal.abs() * world.goal_reward().abs()
+            })
+            .fold(0.0f32, f32::max),
+    };
+    let scaled = beta * ret;
+    if scaled.is_nan() || scaled > MAX_SCALED_RETURN {
+        return Err(Error::NotFinite);
+    }
+    if matches!(obs, Observation::Demonstrations(_))
+        && beta > 0.0
+        && world.horizon() as f32 * core::f32::consts::LN_2 * 2.0 / beta > MAX_SCALED_RETURN
+    {
+        return Err(Error::Beta);
     }
     Ok(())
 }
