@@ -202,10 +202,18 @@ fn check_scale(
     beta: f32,
     obs: &Observation<'_>,
 ) -> Result<(), Error> {
-    let theta_max = thetas
-        .iter()
-        .map(|t| t.abs().max_element())
-        .fold(0.0f32, f32::max);
+    // Four independent accumulators so that the maximum vectorises.
+    let mut acc = [Vec4::ZERO; 4];
+    let (quads, rest) = thetas.as_chunks::<4>();
+    for q in quads {
+        for (a, t) in acc.iter_mut().zip(q) {
+            *a = a.max(t.abs());
+        }
+    }
+    for t in rest {
+        acc[0] = acc[0].max(t.abs());
+    }
+    let theta_max = acc[0].max(acc[1]).max(acc[2].max(acc[3])).max_element();
     let per_landing = theta_max + world.goal_reward().abs();
     let ret = match *obs {
         Observation::Demonstrations(_) => world.horizon() as f32 * per_landing,

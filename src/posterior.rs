@@ -85,19 +85,46 @@ pub fn log_sum_exp_lanes(xs: &[f32]) -> f32 {
 /// would round the `ln sum` to the ulp of `max` (2e-3 at `max = -2e4`, which a
 /// batch of demonstrations at `beta = 1000` reaches).
 pub fn normalise(logw: &mut [f32]) {
-    let m = logw.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let m = max_lanes(logw);
     if !m.is_finite() {
         return;
     }
-    for w in logw.iter_mut() {
-        *w -= m;
-    }
-    let z = log_sum_exp_lanes(logw);
-    if z.is_finite() {
-        for w in logw.iter_mut() {
-            *w -= z;
+    let (chunks, rest) = logw.as_chunks_mut::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for c in chunks {
+        for x in c.iter_mut() {
+            *x -= m;
+        }
+        let e = math::exp_lanes(c);
+        for l in 0..LANES {
+            acc[l] += e[l];
         }
     }
+    let mut total: f32 = acc.iter().sum();
+    for r in rest.iter_mut() {
+        *r -= m;
+        total += math::fast_exp(*r);
+    }
+    let z = math::ln(total);
+    for w in logw.iter_mut() {
+        *w -= z;
+    }
+}
+
+/// Largest value of a slice of validated (NaN-free) numbers, lane-wise so
+/// that it vectorises; `-inf` for an empty slice.
+fn max_lanes(xs: &[f32]) -> f32 {
+    let (chunks, rest) = xs.as_chunks::<LANES>();
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    for c in chunks {
+        for l in 0..LANES {
+            acc[l] = math::fmax(acc[l], c[l]);
+        }
+    }
+    acc.iter()
+        .chain(rest)
+        .copied()
+        .fold(f32::NEG_INFINITY, math::fmax)
 }
 
 /// An exact posterior over a finite hypothesis space, in caller storage.
