@@ -79,13 +79,52 @@ pub fn log_sum_exp_lanes(xs: &[f32]) -> f32 {
 }
 
 /// Subtract `ln sum exp(logw)` so that the weights sum to one.
+///
+/// The maximum is subtracted first (exactly, for the largest weights), then
+/// the small `ln sum exp(logw - max)`: subtracting `max + ln sum` in one step
+/// would round the `ln sum` to the ulp of `max` (2e-3 at `max = -2e4`, which a
+/// batch of demonstrations at `beta = 1000` reaches).
 pub fn normalise(logw: &mut [f32]) {
-    let z = log_sum_exp_lanes(logw);
-    if z.is_finite() {
-        for w in logw.iter_mut() {
-            *w -= z;
+    let m = max_lanes(logw);
+    if !m.is_finite() {
+        return;
+    }
+    let (chunks, rest) = logw.as_chunks_mut::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for c in chunks {
+        for x in c.iter_mut() {
+            *x -= m;
+        }
+        let e = math::exp_lanes(c);
+        for l in 0..LANES {
+            acc[l] += e[l];
         }
     }
+    let mut total: f32 = acc.iter().sum();
+    for r in rest.iter_mut() {
+        *r -= m;
+        total += math::fast_exp(*r);
+    }
+    let z = math::ln(total);
+    for w in logw.iter_mut() {
+        *w -= z;
+    }
+}
+
+/// Largest value of a slice of validated (NaN-free) numbers, lane-wise so
+/// that it vectorises; `-inf` for an empty slice.
+fn max_lanes(xs: &[f32]) -> f32 {
+    let (chunks, rest) = xs.as_chunks::<LANES>();
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    for c in chunks {
+        for l in 0..LANES {
+            acc[l] = math::fmax(acc[l], c[l]);
+        }
+    }
+    acc.iter()
+        .chain(rest)
+        .copied()
+        .fold(f32::NEG_INFINITY, math::fmax)
 }
 
 /// An exact posterior over a finite hypothesis space, in caller storage.
@@ -187,15 +226,18 @@ impl<'a> Posterior<'a> {
         if loglik.iter().any(|x| x.is_nan() || *x == f32::INFINITY) {
             return Err(Error::NotFinite);
         }
+        // Every hypothesis ruled out: refuse before touching the weights (an
+        // undo by subtraction is not exact, and -inf - -inf is NaN).
+        if self
+            .logw
+            .iter()
+            .zip(loglik)
+            .all(|(w, l)| *w + *l == f32::NEG_INFINITY)
+        {
+            return Err(Error::NotFinite);
+        }
         for (w, l) in self.logw.iter_mut().zip(loglik) {
             *w += l;
-        }
-        if self.logw.iter().all(|w| *w == f32::NEG_INFINITY) {
-            // Every hypothesis ruled out: undo, so that nothing is lost.
-            for (w, l) in self.logw.iter_mut().zip(loglik) {
-                *w -= l;
-            }
-            return Err(Error::NotFinite);
         }
         normalise(self.logw);
         Ok(())
