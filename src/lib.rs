@@ -18,7 +18,9 @@
 //! - [`sim`]: simulated people, optionally biased, answering any query (§8);
 //! - [`active`]: expected information gain and the choice of the next
 //!   question, across feedback types and for calibration (§9);
-//! - [`metrics`]: regret and reward error (§10).
+//! - [`metrics`]: regret and reward error (§10);
+//! - [`ffi`]: the C ABI over all of the above (`include/betafit.h`), the
+//!   only module that sees a raw pointer.
 //!
 //! [`math`] is the only caller of `libm`; [`rng`] holds a small seeded PRNG.
 #![no_std]
@@ -42,6 +44,7 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 pub mod active;
 pub mod error;
 pub mod feedback;
+pub mod ffi;
 pub mod fit;
 pub mod math;
 pub mod metrics;

@@ -22,21 +22,28 @@ const SF_PSI: f64 = 1.533_751_168_755_204_3;
 /// Fill `out` with the `N = out.len()` points of the super-Fibonacci spiral on
 /// the unit sphere in R^4 (Alexa, CVPR 2022), computed in f64, rounded to f32.
 pub fn super_fibonacci(out: &mut [Vec4]) {
-    let n = out.len() as f64;
-    let two_pi = 2.0 * core::f64::consts::PI;
+    let n = out.len();
     for (i, p) in out.iter_mut().enumerate() {
-        let s = i as f64 + 0.5;
-        let r = math::sqrt64(s / n);
-        let big_r = math::sqrt64(1.0 - s / n);
-        let alpha = two_pi * s / SF_PHI;
-        let psi = two_pi * s / SF_PSI;
-        *p = Vec4::new(
-            (r * math::sin64(alpha)) as f32,
-            (r * math::cos64(alpha)) as f32,
-            (big_r * math::sin64(psi)) as f32,
-            (big_r * math::cos64(psi)) as f32,
-        );
+        *p = super_fibonacci_point(i, n);
     }
+}
+
+/// Point `i` of the `n`-point super-Fibonacci spiral (see [`super_fibonacci`]),
+/// for callers that fill a hypothesis space piece by piece.
+pub fn super_fibonacci_point(i: usize, n: usize) -> Vec4 {
+    let n = n as f64;
+    let two_pi = 2.0 * core::f64::consts::PI;
+    let s = i as f64 + 0.5;
+    let r = math::sqrt64(s / n);
+    let big_r = math::sqrt64(1.0 - s / n);
+    let alpha = two_pi * s / SF_PHI;
+    let psi = two_pi * s / SF_PSI;
+    Vec4::new(
+        (r * math::sin64(alpha)) as f32,
+        (r * math::cos64(alpha)) as f32,
+        (big_r * math::sin64(psi)) as f32,
+        (big_r * math::cos64(psi)) as f32,
+    )
 }
 
 /// Check a hypothesis list: `1..=MAX_HYPOTHESES` finite vectors.

@@ -210,14 +210,18 @@ impl World {
     }
     /// Colour of a cell (0 for a cell outside the grid).
     pub fn colour(&self, cell: usize) -> usize {
-        self.colours.get(cell).copied().unwrap_or(0) as usize
+        // Colours are validated to 0..4; the mask lets the compiler see it, so
+        // that indexing a Vec4 by colour has no panic path.
+        (self.colours.get(cell).copied().unwrap_or(0) & 3) as usize
     }
 
     /// The cell that a move in direction `dir` leads to from `cell`; a move off
     /// the grid stays put. `dir` is taken modulo 4.
     #[inline]
     pub fn step_cell(&self, cell: usize, dir: usize) -> usize {
-        let w = self.width as usize;
+        // A validated world has width >= 1; `max(1)` proves it to the compiler
+        // (no division-by-zero panic path).
+        let w = (self.width as usize).max(1);
         let h = self.height as usize;
         let (x, y) = (cell % w, cell / w);
         match dir & 3 {
@@ -487,11 +491,12 @@ impl Trajectory {
     }
     /// The states `s_0 .. s_L`.
     pub fn states(&self) -> &[u16] {
-        &self.states[..self.len as usize + 1]
+        // `len <= MAX_HORIZON` by construction; `min` shows it to the compiler.
+        &self.states[..(self.len as usize).min(MAX_HORIZON) + 1]
     }
     /// The actions `a_0 .. a_{L-1}`.
     pub fn actions(&self) -> &[u8] {
-        &self.actions[..self.len as usize]
+        &self.actions[..(self.len as usize).min(MAX_HORIZON)]
     }
     /// The start cell.
     pub fn start(&self) -> usize {
