@@ -206,7 +206,8 @@ impl World {
     }
     /// The colour map, one entry per cell.
     pub fn colours(&self) -> &[u8] {
-        &self.colours[..self.cells()]
+        // `cells() <= MAX_CELLS` for a validated world; `get` keeps this panic-free.
+        self.colours.get(..self.cells()).unwrap_or(&self.colours)
     }
     /// Colour of a cell (0 for a cell outside the grid).
     pub fn colour(&self, cell: usize) -> usize {
