@@ -1,0 +1,468 @@
+//! The C and Python programs of `examples_c/`, built and run against a
+//! staticlib and cdylib that this test builds itself (`cargo test` does not
+//! refresh `target/*/libbetafit.a`), with their printed values checked against
+//! the same studies run through the Rust API. Also: the linked firmware loop
+//! needs no allocator, and no panic path is reachable from the C API.
+
+use betafit::feedback::Observation;
+use betafit::plan::{self, Agent};
+use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rng::SplitMix64;
+use betafit::world::random_colours;
+use betafit::{metrics, sample, Preference, Trajectory, Vec4, World};
+use std::collections::{BTreeSet, HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn target_dir() -> PathBuf {
+    root().join("target").join("c-programs")
+}
+
+fn have(tool: &str) -> bool {
+    Command::new(tool).arg("--version").output().is_ok()
+}
+
+/// Build the library (release, own target dir) and the C programs (plain and
+/// with sanitizers), once per test binary. `None` when no C toolchain exists.
+fn built() -> Option<&'static Path> {
+    static BUILT: OnceLock<Option<PathBuf>> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            if !have("cc") || !have("make") {
+                eprintln!("SKIPPED: no `cc` or `make` on this machine (apt-get install gcc make)");
+                return None;
+            }
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let status = Command::new(&cargo)
+                .args(["build", "--release", "--lib", "--target-dir"])
+                .arg(target_dir())
+                .current_dir(root())
+                .status()
+                .expect("run cargo build");
+            assert!(status.success(), "cargo build --release --lib failed");
+            let libdir = target_dir().join("release");
+            for (build, sanitize) in [("plain", "0"), ("sanitized", "1")] {
+                let out = Command::new("make")
+                    .arg("-C")
+                    .arg(root().join("examples_c"))
+                    .arg("programs")
+                    .arg(format!("LIBDIR={}", libdir.display()))
+                    .arg(format!("BUILD={}", target_dir().join(build).display()))
+                    .arg(format!("SANITIZE={sanitize}"))
+                    .output()
+                    .expect("run make");
+                assert!(
+                    out.status.success(),
+                    "make ({build}) failed:\n{}{}",
+                    String::from_utf8_lossy(&out.stdout),
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            Some(target_dir())
+        })
+        .as_deref()
+}
+
+fn run(program: &Path, args: &[&str]) -> String {
+    let out = Command::new(program)
+        .args(args)
+        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=1")
+        .env("UBSAN_OPTIONS", "halt_on_error=1:print_stacktrace=1")
+        .output()
+        .unwrap_or_else(|e| panic!("run {}: {e}", program.display()));
+    assert!(
+        out.status.success(),
+        "{} failed ({}):\n{}{}",
+        program.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("UTF-8 output")
+}
+
+/// Two outputs agree line by line: the same words, numbers within `tol`.
+fn assert_same_output(got: &str, want: &str, tol: f64) {
+    let (g, w): (Vec<_>, Vec<_>) = (got.lines().collect(), want.lines().collect());
+    assert_eq!(g.len(), w.len(), "line counts differ:\n{got}\n---\n{want}");
+    for (lg, lw) in g.iter().zip(&w) {
+        let (tg, tw): (Vec<_>, Vec<_>) = (lg.split_whitespace().collect(), lw.split_whitespace().collect());
+        assert_eq!(tg.len(), tw.len(), "`{lg}` vs `{lw}`");
+        for (a, b) in tg.iter().zip(&tw) {
+            match (a.parse::<f64>(), b.parse::<f64>()) {
+                (Ok(x), Ok(y)) if a.contains('.') => {
+                    assert!((x - y).abs() <= tol, "`{lg}` vs `{lw}`")
+                }
+                _ => assert_eq!(a, b, "`{lg}` vs `{lw}`"),
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The quickstart study through the Rust API.
+
+struct Scratch {
+    ws: Box<plan::Workspace>,
+    table: Vec<f32>,
+}
+
+fn demonstrate(world: &World, agent: &Agent, s: &mut Scratch, rng: &mut SplitMix64) -> Trajectory {
+    sample::demonstration(world, agent, 0, &mut s.ws[..], &mut s.table, rng).unwrap()
+}
+
+fn quickstart_through_rust(seed: u64) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let mut colours = [0u8; 100];
+    random_colours(seed, &mut colours);
+    let world = World::paper(&colours);
+    let mut thetas = vec![Vec4::ZERO; 1000];
+    super_fibonacci(&mut thetas);
+    let mut logw = vec![0.0f32; 1000];
+    let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+    let mut s = Scratch {
+        ws: Box::new(plan::workspace()),
+        table: vec![0.0; plan::value_table_len(&world)],
+    };
+    let truth = Vec4::new(0.5, -0.5, 0.5, -0.5);
+    let (b_demo, b_comp, b_estop) = (0.1, 10.0, 1.0);
+    let mut person = SplitMix64::new(seed);
+    let mut candidates = Vec::new();
+    for r in 0..4 {
+        let mut w = [0.0f32; 4];
+        w[r] = 1.0;
+        let robot = Agent::new(Vec4::from_array(w), 1.0);
+        let mut rng = SplitMix64::new(seed + 1 + r as u64);
+        candidates.push(demonstrate(&world, &robot, &mut s, &mut rng));
+        candidates.push(demonstrate(&world, &robot, &mut s, &mut rng));
+    }
+    let learner_beta = 1.0;
+    let report = |post: &Posterior<'_>, step: usize, what: &str, out: &mut String| {
+        let sm = post.summary();
+        writeln!(out, "obs {step} {what} entropy {:.6} map {}", sm.entropy, sm.map).unwrap();
+    };
+    let demo = demonstrate(&world, &Agent::new(truth, b_demo), &mut s, &mut person);
+    post.update(&world, learner_beta, &Observation::Demonstrations(&[demo]), &mut s.ws[..])
+        .unwrap();
+    writeln!(out, "demonstration length {}", demo.len()).unwrap();
+    report(&post, 0, "demonstration", &mut out);
+    let mut step = 1;
+    for k in 0..4 {
+        let (a, b) = (&candidates[2 * k], &candidates[2 * k + 1]);
+        let ra = world.features(a, 1.0).ret(truth, world.goal_reward());
+        let rb = world.features(b, 1.0).ret(truth, world.goal_reward());
+        let preferred = sample::comparison(b_comp, ra, rb, &mut person).unwrap();
+        post.update(&world, learner_beta, &Observation::Comparison { a, b, preferred }, &mut s.ws[..])
+            .unwrap();
+        let p = if preferred == Preference::A { "A" } else { "B" };
+        writeln!(out, "comparison {k} preferred {p}").unwrap();
+        report(&post, step, "comparison", &mut out);
+        step += 1;
+    }
+    for (k, t) in candidates.iter().take(4).enumerate() {
+        let stop = sample::estop(&world, t, truth, b_estop, 1.0, &mut person).unwrap();
+        post.update(&world, learner_beta, &Observation::EStop { traj: t, stop }, &mut s.ws[..])
+            .unwrap();
+        writeln!(out, "estop {k} stop {stop} of {}", t.len()).unwrap();
+        report(&post, step, "estop", &mut out);
+        step += 1;
+    }
+    let sm = post.summary();
+    let r = metrics::regret(&world, truth, sm.mean, 0, &mut s.ws[..]).unwrap();
+    let m = sm.mean.to_array();
+    let t = thetas[sm.map].to_array();
+    writeln!(out, "mean {:.6} {:.6} {:.6} {:.6}", m[0], m[1], m[2], m[3]).unwrap();
+    writeln!(out, "map {} theta {:.6} {:.6} {:.6} {:.6}", sm.map, t[0], t[1], t[2], t[3]).unwrap();
+    writeln!(out, "entropy {:.6}", sm.entropy).unwrap();
+    let mse = metrics::reward_mse(truth, sm.mean);
+    writeln!(out, "regret {:.6} mse {:.6}", r.normalised, mse).unwrap();
+    out
+}
+
+#[test]
+fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
+    let Some(dir) = built() else { return };
+    for seed in ["7", "11"] {
+        let c = run(&dir.join("sanitized/quickstart"), &[seed]);
+        let rust = quickstart_through_rust(seed.parse().unwrap());
+        assert_same_output(&c, &rust, 2e-6);
+        // The study is informative: the posterior moved far from uniform (ln 1000 = 6.9).
+        let entropy: f64 = c.lines().find_map(|l| l.strip_prefix("entropy ")).unwrap().parse().unwrap();
+        assert!(entropy < 6.0, "entropy {entropy}");
+    }
+}
+
+#[test]
+fn python_module_prints_the_same_posterior_as_the_c_quickstart() {
+    let Some(dir) = built() else { return };
+    if !have("python3") {
+        eprintln!("SKIPPED: no python3 on this machine");
+        return;
+    }
+    let out = Command::new("python3")
+        .arg(root().join("examples_c/betafit.py"))
+        .arg("7")
+        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .output()
+        .expect("run python3");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let py = String::from_utf8(out.stdout).unwrap();
+    let c = run(&dir.join("plain/quickstart"), &["7"]);
+    assert_eq!(py, c, "Python and C quickstarts differ");
+}
+
+// ---------------------------------------------------------------------------
+// The firmware loop.
+
+/// The robot's routes of firmware_loop.c.
+fn route(moves: &str) -> Trajectory {
+    let mut t = Trajectory::at(0);
+    let mut cell = 0u16;
+    for m in moves.chars() {
+        let (a, next) = if m == 'R' { (3, cell + 1) } else { (1, cell + 10) };
+        t.push(a, next).unwrap();
+        cell = next;
+    }
+    t
+}
+
+/// Replay firmware_loop.c's queue through the Rust API, skipping the presses
+/// lost in its simulated reset (after the save at tick 7, before the reset at 9).
+fn firmware_final_line() -> String {
+    let routes = [
+        "RRRRRRRRRDDDDDDDDD",
+        "DDDDDDDDDRRRRRRRRR",
+        "RDRDRDRDRDRDRDRDRD",
+        "RRRRRDDDDDDDDDRRRR",
+    ]
+    .map(route);
+    // (tick, comparison?, a, b, answer)
+    let queue = [
+        (0, true, 0, 1, 1),
+        (1, false, 0, 0, 3),
+        (2, true, 2, 3, 0),
+        (4, true, 0, 2, 1),
+        (5, false, 3, 0, 12),
+        (6, true, 1, 3, 0),
+        (8, true, 0, 3, 1),
+        (9, false, 1, 0, 18),
+        (10, true, 1, 2, 0),
+        (12, false, 2, 0, 7),
+        (13, true, 2, 0, 0),
+        (15, true, 3, 1, 1),
+    ];
+    let mut colours = [0u8; 100];
+    random_colours(3, &mut colours);
+    let world = World::paper(&colours);
+    let mut thetas = vec![Vec4::ZERO; 1000];
+    super_fibonacci(&mut thetas);
+    let mut logw = vec![0.0f32; 1000];
+    let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    let (mut n_comp, mut n_estop) = (0, 0);
+    for &(tick, comparison, a, b, answer) in &queue {
+        if tick == 8 || tick == 9 {
+            continue;
+        }
+        if comparison {
+            let preferred = if answer == 0 { Preference::A } else { Preference::B };
+            let obs = Observation::Comparison { a: &routes[a], b: &routes[b], preferred };
+            post.update(&world, 2.0, &obs, &mut ws[..]).unwrap();
+            n_comp += 1;
+        } else {
+            let obs = Observation::EStop { traj: &routes[a], stop: answer };
+            post.update(&world, 0.5, &obs, &mut ws[..]).unwrap();
+            n_estop += 1;
+        }
+    }
+    let s = post.summary();
+    let m = s.mean.to_array();
+    format!(
+        "final 16 obs {n_comp}+{n_estop} entropy {:.6} map {} mean {:.6} {:.6} {:.6} {:.6}",
+        s.entropy, s.map, m[0], m[1], m[2], m[3]
+    )
+}
+
+#[test]
+fn firmware_loop_restores_the_saved_posterior_after_a_reset_and_matches_a_rust_replay() {
+    let Some(dir) = built() else { return };
+    let out = run(&dir.join("sanitized/firmware_loop"), &[]);
+    let line = |prefix: &str| {
+        out.lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no `{prefix}` line in:\n{out}"))
+            .to_string()
+    };
+    // The restored posterior is the one saved at tick 7, bit for bit as printed.
+    let saved = line("tick 7 ");
+    let restored = line("restored 7 ");
+    assert_eq!(saved.strip_prefix("tick"), restored.strip_prefix("restored"));
+    assert_ne!(line("tick 9 "), saved, "the presses at ticks 8 and 9 changed the posterior");
+    assert_eq!(
+        line("corrupted image: "),
+        "corrupted image: the image's CRC-32 does not match its contents"
+    );
+    // RAM for N = 1000 on 10 x 10: storage 8 + 20 N + 96 S bytes.
+    assert!(line("static RAM: ").starts_with("static RAM: storage 29608 (needed 29608)"));
+    assert_same_output(&line("final "), &firmware_final_line(), 2e-6);
+}
+
+#[test]
+fn firmware_loop_links_no_allocator_from_the_library() {
+    let Some(dir) = built() else { return };
+    if !have("nm") {
+        eprintln!("SKIPPED: no `nm` (apt-get install binutils)");
+        return;
+    }
+    let out = Command::new("nm").arg("-u").arg(dir.join("plain/firmware_loop")).output().unwrap();
+    let undefined = String::from_utf8(out.stdout).unwrap();
+    let names: BTreeSet<&str> = undefined
+        .lines()
+        .filter_map(|l| l.split_whitespace().last())
+        .map(|s| s.split('@').next().unwrap_or(s))
+        .collect();
+    for heap in ["malloc", "free", "calloc", "realloc", "posix_memalign", "aligned_alloc"] {
+        assert!(!names.contains(heap), "{heap} is referenced; undefined symbols:\n{undefined}");
+    }
+    assert!(names.contains("printf") || names.contains("puts"), "nm output not understood");
+}
+
+// ---------------------------------------------------------------------------
+// Panic paths reachable from the C API, from the staticlib's relocations.
+
+/// One section of one object: a node of the call graph.
+type Node = (usize, String);
+
+fn readelf(args: &[&str], obj: &Path) -> String {
+    let out = Command::new("readelf").args(args).arg(obj).output().expect("run readelf");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn is_panic(sym: &str) -> bool {
+    ["panicking", "panic_bounds_check", "panic_const", "_fail", "rust_begin_unwind"]
+        .iter()
+        .any(|p| sym.contains(p))
+}
+
+/// For every function reachable from a `bf_*` symbol, the panic symbols it
+/// references, as (object, section, panic symbol).
+fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
+    let mut global: HashMap<String, Node> = HashMap::new();
+    let mut local: HashMap<(usize, String), Node> = HashMap::new();
+    let mut sections: Vec<BTreeSet<String>> = Vec::new();
+    let mut edges: HashMap<Node, Vec<String>> = HashMap::new();
+    for (i, obj) in objs.iter().enumerate() {
+        let mut names = HashMap::new();
+        for line in readelf(&["-SW"], obj).lines() {
+            let l = line.trim_start();
+            if let Some(rest) = l.strip_prefix('[') {
+                let mut parts = rest.splitn(2, ']');
+                if let (Some(idx), Some(tail)) = (parts.next(), parts.next()) {
+                    if let (Ok(idx), Some(name)) = (idx.trim().parse::<usize>(), tail.split_whitespace().next()) {
+                        names.insert(idx, name.to_string());
+                    }
+                }
+            }
+        }
+        sections.push(names.values().cloned().collect());
+        for line in readelf(&["-sW"], obj).lines() {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() < 8 {
+                continue;
+            }
+            let section = f[6].parse::<usize>().ok().and_then(|ndx| names.get(&ndx));
+            if let Some(sec) = section {
+                let node = (i, sec.clone());
+                if f[4] == "GLOBAL" || f[4] == "WEAK" {
+                    global.entry(f[7].to_string()).or_insert_with(|| node.clone());
+                }
+                local.insert((i, f[7].to_string()), node);
+            }
+        }
+        let mut cur: Option<Node> = None;
+        for line in readelf(&["-rW"], obj).lines() {
+            if let Some(rest) = line.strip_prefix("Relocation section '.rela") {
+                cur = rest.split('\'').next().map(|s| (i, s.to_string()));
+                continue;
+            }
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if let (Some(node), true) = (&cur, f.len() >= 5 && f[0].len() == 16) {
+                edges.entry(node.clone()).or_default().push(f[4].to_string());
+            }
+        }
+    }
+    let is_own = |i: usize| objs[i].file_name().is_some_and(|n| n.to_string_lossy().starts_with("betafit"));
+    let mut queue: VecDeque<Node> = global
+        .iter()
+        .filter(|(name, node)| name.starts_with("bf_") && is_own(node.0))
+        .map(|(_, node)| node.clone())
+        .collect();
+    assert!(queue.len() > 30, "found only {} bf_ functions", queue.len());
+    let mut seen = BTreeSet::new();
+    let mut found = Vec::new();
+    while let Some(node) = queue.pop_front() {
+        if !seen.insert(node.clone()) {
+            continue;
+        }
+        for target in edges.get(&node).into_iter().flatten() {
+            if is_panic(target) {
+                let obj = objs[node.0].file_name().unwrap().to_string_lossy().into_owned();
+                found.push((obj, node.1.clone(), target.clone()));
+                continue;
+            }
+            let next = local
+                .get(&(node.0, target.clone()))
+                .or_else(|| global.get(target))
+                .cloned()
+                .or_else(|| sections[node.0].contains(target).then(|| (node.0, target.clone())));
+            if let Some(n) = next {
+                if !is_panic(&n.1) {
+                    queue.push_back(n);
+                }
+            }
+        }
+    }
+    found.sort();
+    found.dedup();
+    found
+}
+
+#[test]
+fn no_panic_path_is_reachable_from_the_c_api_in_the_staticlib() {
+    let Some(dir) = built() else { return };
+    if !have("readelf") || !have("ar") {
+        eprintln!("SKIPPED: no `readelf`/`ar` (apt-get install binutils)");
+        return;
+    }
+    let objdir = dir.join("objects");
+    let _ = std::fs::remove_dir_all(&objdir);
+    std::fs::create_dir_all(&objdir).unwrap();
+    let status = Command::new("ar")
+        .arg("x")
+        .arg(dir.join("release/libbetafit.a"))
+        .current_dir(&objdir)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut objs: Vec<PathBuf> = std::fs::read_dir(&objdir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "o"))
+        .collect();
+    objs.sort();
+    let found = reachable_panics(&objs);
+    for (obj, section, sym) in &found {
+        eprintln!("panic reference: {obj} {section} -> {sym}");
+    }
+    let own: Vec<_> = found.iter().filter(|(o, _, _)| o.starts_with("betafit")).collect();
+    assert!(own.is_empty(), "the library's own code can panic: {own:#?}");
+    // Dependencies reached from the API (libm's functions): documented in README.
+    let deps: BTreeSet<&str> = found.iter().map(|(o, _, _)| o.split('-').next().unwrap_or(o)).collect();
+    assert!(deps.iter().all(|d| *d == "libm"), "panic paths in {deps:?}");
+}
