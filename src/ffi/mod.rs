@@ -30,6 +30,7 @@ pub mod learner;
 pub mod person;
 pub mod world;
 
+pub use crc32::bf_crc32;
 pub use learner::*;
 pub use person::*;
 pub use world::*;
