@@ -1,0 +1,118 @@
+//! Arbitrary call sequences through the C API with arbitrary values: no
+//! crash, no NaN in the posterior, and a failed call changes nothing.
+#![no_main]
+
+use betafit::ffi::*;
+use libfuzzer_sys::fuzz_target;
+
+mod common;
+use common::{Bytes, Rig, N};
+
+/// A trajectory read from the bytes: mostly cells in range, lengths as given.
+fn walk(b: &mut Bytes<'_>, cells: &mut [u16; 70], actions: &mut [u8; 70]) -> bf_trajectory {
+    let l = (b.u8() % 24) as usize;
+    let mut cell = 0u16;
+    for (t, c) in cells.iter_mut().enumerate().take(l + 1) {
+        let r = b.u8();
+        *c = if t == 0 { (r % 16) as u16 } else if r < 230 { cell_step(cell, r) } else { b.u16() };
+        cell = *c;
+        if t < l {
+            actions[t] = if b.u8() < 240 { r % 4 } else { b.u8() };
+        }
+    }
+    let n_actions = if b.u8() < 250 { l } else { (b.u8() % 70) as usize };
+    bf_trajectory { cells: cells.as_ptr(), n_cells: l + 1, actions: actions.as_ptr(), n_actions: n_actions.min(69) }
+}
+
+fn cell_step(cell: u16, r: u8) -> u16 {
+    let (x, y) = (cell % 4, cell / 4);
+    match r % 4 {
+        0 if y > 0 => cell - 4,
+        1 if y < 3 => cell + 4,
+        2 if x > 0 => cell - 1,
+        3 if x < 3 => cell + 1,
+        _ => cell,
+    }
+}
+
+fuzz_target!(|data: &[u8]| {
+    let mut b = Bytes(data);
+    let mut rig = Rig::new(u64::from(b.u8()), 1 + u32::from(b.u8() % 24));
+    let mut image = vec![0u8; 60 + 4 * N];
+    let mut image_len = 0usize;
+    let (mut c1, mut a1, mut c2, mut a2) = ([0u16; 70], [0u8; 70], [0u16; 70], [0u8; 70]);
+    while !b.is_empty() {
+        let before = rig.snapshot();
+        let l: *mut bf_learner = &mut *rig.learner;
+        // SAFETY: every pointer is to a live local or box, valid for its length.
+        let status = unsafe {
+            match b.u8() % 10 {
+                0 => bf_learner_set_beta(l, b.u32() % 5, b.f32()),
+                1 => bf_learner_observe_demonstration(l, &walk(&mut b, &mut c1, &mut a1)),
+                2 => {
+                    let x = walk(&mut b, &mut c1, &mut a1);
+                    let y = walk(&mut b, &mut c2, &mut a2);
+                    bf_learner_observe_comparison(l, &x, &y, b.u32() % 3)
+                }
+                3 => {
+                    let x = walk(&mut b, &mut c1, &mut a1);
+                    bf_learner_observe_estop(l, &x, (b.u8() % 30) as usize)
+                }
+                4 => {
+                    let n = (b.u8() % 70) as usize;
+                    let opts: Vec<bf_features> = (0..n)
+                        .map(|_| bf_features { phi: [b.f32(), b.f32(), b.f32(), b.f32()], goal: b.f32() })
+                        .collect();
+                    bf_learner_observe_choice(l, opts.as_ptr(), n, (b.u8() % 70) as usize)
+                }
+                5 => {
+                    let w: Vec<f32> = (0..N).map(|_| b.f32()).collect();
+                    bf_learner_set_log_weights(l, w.as_ptr(), w.len())
+                }
+                6 => bf_learner_save(l, image.as_mut_ptr(), image.len(), &mut image_len),
+                7 => {
+                    let mut img = image[..image_len].to_vec();
+                    let i = b.u16() as usize;
+                    let x = b.u8();
+                    if let Some(v) = img.get_mut(i) {
+                        *v ^= x;
+                    }
+                    let s = bf_learner_load(l, img.as_ptr(), img.len());
+                    if x != 0 && i < img.len() {
+                        assert_ne!(s, bf_status::Ok, "a changed image loaded");
+                    }
+                    s
+                }
+                8 => bf_learner_reset(l),
+                _ => {
+                    let mut r = bf_regret::default();
+                    let star = bf_reward { w: [b.f32(), b.f32(), b.f32(), b.f32()] };
+                    let s = bf_learner_regret(l, star, (b.u8() % 20) as usize, &mut r);
+                    if s == bf_status::Ok {
+                        assert!(r.r_true.is_finite() && r.r_hat.is_finite() && r.normalised.is_finite());
+                        // The workspace is scratch: only it may change.
+                        return_ok_ignoring_workspace(&rig, &before);
+                        continue;
+                    }
+                    s
+                }
+            }
+        };
+        if status != bf_status::Ok {
+            assert_eq!(rig.snapshot(), before, "failed call ({status:?}) changed the learner");
+        }
+        rig.assert_finite();
+    }
+});
+
+/// After a successful regret the learner's words and posterior are unchanged
+/// (only the workspace, which is scratch, may differ).
+fn return_ok_ignoring_workspace(rig: &Rig, before: &(Vec<u64>, Vec<u64>)) {
+    let now = rig.snapshot();
+    assert_eq!(now.0, before.0);
+    // Hypotheses (16 B) and log-weights (4 B each) come first in the storage,
+    // after at most one word of alignment padding.
+    let pad = usize::from(rig.storage.as_ptr() as usize % 16 != 0);
+    let head = pad + 20 * N / 8;
+    assert_eq!(now.1[..head], before.1[..head]);
+}

@@ -1,0 +1,148 @@
+//! A stable, proptest-driven stand-in for the cargo-fuzz targets (`fuzz/`):
+//! arbitrary call sequences with arbitrary values through the C API. Every
+//! call either succeeds or returns a status and changes nothing; no posterior
+//! ever holds a NaN or +inf; loading arbitrary bytes never succeeds unless
+//! they are an intact image.
+
+use betafit::ffi::*;
+use proptest::prelude::*;
+
+const CELLS: usize = 9;
+
+#[derive(Clone, Debug)]
+enum Op {
+    SetBeta(u32, f32),
+    Demo(Vec<u16>, Vec<u8>),
+    Compare(Vec<u16>, Vec<u8>, Vec<u16>, Vec<u8>, u32),
+    EStop(Vec<u16>, Vec<u8>, usize),
+    Choice(Vec<[f32; 5]>, usize),
+    Prior(Vec<f32>),
+    Save,
+    LoadSaved,
+    LoadBytes(Vec<u8>),
+    Flip(usize, u8),
+    Reset,
+}
+
+fn value() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        -3.0f32..3.0,
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(-f32::INFINITY),
+        Just(0.0),
+        Just(1.0e-7),
+        Just(1.0e6),
+        Just(2.0e6),
+        Just(-1.0e30),
+        any::<f32>(),
+    ]
+}
+
+/// Mostly valid-looking walks on the 3 x 3 grid, sometimes out of range.
+fn walk() -> impl Strategy<Value = (Vec<u16>, Vec<u8>)> {
+    (0usize..12).prop_flat_map(|l| {
+        (
+            prop::collection::vec(prop_oneof![9 => 0u16..9, 1 => any::<u16>()], l + 1),
+            prop::collection::vec(prop_oneof![9 => 0u8..4, 1 => any::<u8>()], l),
+        )
+    })
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        (0u32..6, value()).prop_map(|(k, b)| Op::SetBeta(k, b)),
+        walk().prop_map(|(c, a)| Op::Demo(c, a)),
+        (walk(), walk(), 0u32..3).prop_map(|((c, a), (d, b), p)| Op::Compare(c, a, d, b, p)),
+        (walk(), 0usize..14).prop_map(|((c, a), s)| Op::EStop(c, a, s)),
+        (prop::collection::vec(prop::array::uniform5(value()), 0..70), 0usize..70).prop_map(|(o, c)| Op::Choice(o, c)),
+        prop::collection::vec(value(), 10..12).prop_map(Op::Prior),
+        Just(Op::Save),
+        Just(Op::LoadSaved),
+        prop::collection::vec(any::<u8>(), 0..120).prop_map(Op::LoadBytes),
+        (0usize..100, 1u8..=255).prop_map(|(i, x)| Op::Flip(i, x)),
+        Just(Op::Reset),
+    ]
+}
+
+/// Walk arrays as a bf_trajectory (lengths as given, even when inconsistent).
+fn traj(c: &[u16], a: &[u8]) -> bf_trajectory {
+    bf_trajectory { cells: c.as_ptr(), n_cells: c.len(), actions: a.as_ptr(), n_actions: a.len() }
+}
+
+fn snapshot(l: &bf_learner, storage: &[u64]) -> (Vec<u64>, Vec<u64>) {
+    // SAFETY: a bf_learner is BF_LEARNER_WORDS u64 words.
+    let words = unsafe { std::slice::from_raw_parts((l as *const bf_learner).cast::<u64>(), BF_LEARNER_WORDS) };
+    (words.to_vec(), storage.to_vec())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_call_sequences_never_leave_nan_and_failures_change_nothing(ops in prop::collection::vec(op(), 1..25)) {
+        let colours = [0u8, 1, 2, 3, 0, 1, 2, 3, 0];
+        let cfg = bf_world_config {
+            width: 3, height: 3, colours: colours.as_ptr(), n_colours: CELLS,
+            goal: 8, eps: 0.2, horizon: 10, goal_reward: 0.5,
+        };
+        // SAFETY: zeroed objects are valid; all pointers below are live locals.
+        let mut world: Box<bf_world> = Box::new(unsafe { std::mem::zeroed() });
+        let mut learner: Box<bf_learner> = Box::new(unsafe { std::mem::zeroed() });
+        let mut storage = vec![0u64; 256];
+        unsafe {
+            prop_assert_eq!(bf_world_init(&mut *world, &cfg), bf_status::Ok);
+            prop_assert_eq!(bf_learner_init(&mut *learner, &*world, 10, storage.as_mut_ptr().cast(), 2048), bf_status::Ok);
+        }
+        let mut saved: Vec<u8> = Vec::new();
+        let l: *mut bf_learner = &mut *learner;
+        for op in &ops {
+            let before = snapshot(unsafe { &*l }, &storage);
+            let status = unsafe {
+                match op {
+                    Op::SetBeta(k, b) => bf_learner_set_beta(l, *k, *b),
+                    Op::Demo(c, a) => bf_learner_observe_demonstration(l, &traj(c, a)),
+                    Op::Compare(c, a, d, b, p) => bf_learner_observe_comparison(l, &traj(c, a), &traj(d, b), *p),
+                    Op::EStop(c, a, s) => bf_learner_observe_estop(l, &traj(c, a), *s),
+                    Op::Choice(o, c) => {
+                        let opts: Vec<bf_features> = o.iter().map(|v| bf_features { phi: [v[0], v[1], v[2], v[3]], goal: v[4] }).collect();
+                        bf_learner_observe_choice(l, opts.as_ptr(), opts.len(), *c)
+                    }
+                    Op::Prior(w) => bf_learner_set_log_weights(l, w.as_ptr(), w.len()),
+                    Op::Save => {
+                        let mut img = vec![0u8; 100];
+                        let mut n = 0;
+                        let s = bf_learner_save(l, img.as_mut_ptr(), img.len(), &mut n);
+                        if s == bf_status::Ok { img.truncate(n); saved = img; }
+                        s
+                    }
+                    Op::LoadSaved => bf_learner_load(l, saved.as_ptr(), saved.len()),
+                    Op::LoadBytes(b) => {
+                        let s = bf_learner_load(l, b.as_ptr(), b.len());
+                        prop_assert_ne!(s, bf_status::Ok, "random bytes loaded");
+                        s
+                    }
+                    Op::Flip(i, x) => {
+                        let mut bad = saved.clone();
+                        if let Some(b) = bad.get_mut(*i) { *b ^= x; }
+                        let s = bf_learner_load(l, bad.as_ptr(), bad.len());
+                        if !saved.is_empty() && *i < saved.len() {
+                            prop_assert_ne!(s, bf_status::Ok, "flipped image loaded");
+                        }
+                        s
+                    }
+                    Op::Reset => bf_learner_reset(l),
+                }
+            };
+            if status != bf_status::Ok {
+                prop_assert_eq!(&snapshot(unsafe { &*l }, &storage), &before, "{:?} failed with {:?} but changed state", op, status);
+            }
+            let mut w = [0.0f32; 10];
+            prop_assert_eq!(unsafe { bf_learner_log_weights(l, w.as_mut_ptr(), 10) }, bf_status::Ok);
+            prop_assert!(w.iter().all(|x| !x.is_nan() && *x != f32::INFINITY), "{:?} after {:?}", w, op);
+            let mut s = bf_summary::default();
+            prop_assert_eq!(unsafe { bf_learner_summary(l, &mut s) }, bf_status::Ok);
+            prop_assert!(s.entropy.is_finite() && s.mean.iter().all(|m| m.is_finite()));
+        }
+    }
+}
