@@ -91,7 +91,10 @@ fn assert_same_output(got: &str, want: &str, tol: f64) {
     let (g, w): (Vec<_>, Vec<_>) = (got.lines().collect(), want.lines().collect());
     assert_eq!(g.len(), w.len(), "line counts differ:\n{got}\n---\n{want}");
     for (lg, lw) in g.iter().zip(&w) {
-        let (tg, tw): (Vec<_>, Vec<_>) = (lg.split_whitespace().collect(), lw.split_whitespace().collect());
+        let (tg, tw): (Vec<_>, Vec<_>) = (
+            lg.split_whitespace().collect(),
+            lw.split_whitespace().collect(),
+        );
         assert_eq!(tg.len(), tw.len(), "`{lg}` vs `{lw}`");
         for (a, b) in tg.iter().zip(&tw) {
             match (a.parse::<f64>(), b.parse::<f64>()) {
@@ -145,11 +148,21 @@ fn quickstart_through_rust(seed: u64) -> String {
     let learner_beta = 1.0;
     let report = |post: &Posterior<'_>, step: usize, what: &str, out: &mut String| {
         let sm = post.summary();
-        writeln!(out, "obs {step} {what} entropy {:.6} map {}", sm.entropy, sm.map).unwrap();
+        writeln!(
+            out,
+            "obs {step} {what} entropy {:.6} map {}",
+            sm.entropy, sm.map
+        )
+        .unwrap();
     };
     let demo = demonstrate(&world, &Agent::new(truth, b_demo), &mut s, &mut person);
-    post.update(&world, learner_beta, &Observation::Demonstrations(&[demo]), &mut s.ws[..])
-        .unwrap();
+    post.update(
+        &world,
+        learner_beta,
+        &Observation::Demonstrations(&[demo]),
+        &mut s.ws[..],
+    )
+    .unwrap();
     writeln!(out, "demonstration length {}", demo.len()).unwrap();
     report(&post, 0, "demonstration", &mut out);
     let mut step = 1;
@@ -158,8 +171,13 @@ fn quickstart_through_rust(seed: u64) -> String {
         let ra = world.features(a, 1.0).ret(truth, world.goal_reward());
         let rb = world.features(b, 1.0).ret(truth, world.goal_reward());
         let preferred = sample::comparison(b_comp, ra, rb, &mut person).unwrap();
-        post.update(&world, learner_beta, &Observation::Comparison { a, b, preferred }, &mut s.ws[..])
-            .unwrap();
+        post.update(
+            &world,
+            learner_beta,
+            &Observation::Comparison { a, b, preferred },
+            &mut s.ws[..],
+        )
+        .unwrap();
         let p = if preferred == Preference::A { "A" } else { "B" };
         writeln!(out, "comparison {k} preferred {p}").unwrap();
         report(&post, step, "comparison", &mut out);
@@ -167,8 +185,13 @@ fn quickstart_through_rust(seed: u64) -> String {
     }
     for (k, t) in candidates.iter().take(4).enumerate() {
         let stop = sample::estop(&world, t, truth, b_estop, 1.0, &mut person).unwrap();
-        post.update(&world, learner_beta, &Observation::EStop { traj: t, stop }, &mut s.ws[..])
-            .unwrap();
+        post.update(
+            &world,
+            learner_beta,
+            &Observation::EStop { traj: t, stop },
+            &mut s.ws[..],
+        )
+        .unwrap();
         writeln!(out, "estop {k} stop {stop} of {}", t.len()).unwrap();
         report(&post, step, "estop", &mut out);
         step += 1;
@@ -178,7 +201,12 @@ fn quickstart_through_rust(seed: u64) -> String {
     let m = sm.mean.to_array();
     let t = thetas[sm.map].to_array();
     writeln!(out, "mean {:.6} {:.6} {:.6} {:.6}", m[0], m[1], m[2], m[3]).unwrap();
-    writeln!(out, "map {} theta {:.6} {:.6} {:.6} {:.6}", sm.map, t[0], t[1], t[2], t[3]).unwrap();
+    writeln!(
+        out,
+        "map {} theta {:.6} {:.6} {:.6} {:.6}",
+        sm.map, t[0], t[1], t[2], t[3]
+    )
+    .unwrap();
     writeln!(out, "entropy {:.6}", sm.entropy).unwrap();
     let mse = metrics::reward_mse(truth, sm.mean);
     writeln!(out, "regret {:.6} mse {:.6}", r.normalised, mse).unwrap();
@@ -193,7 +221,12 @@ fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
         let rust = quickstart_through_rust(seed.parse().unwrap());
         assert_same_output(&c, &rust, 2e-6);
         // The study is informative: the posterior moved far from uniform (ln 1000 = 6.9).
-        let entropy: f64 = c.lines().find_map(|l| l.strip_prefix("entropy ")).unwrap().parse().unwrap();
+        let entropy: f64 = c
+            .lines()
+            .find_map(|l| l.strip_prefix("entropy "))
+            .unwrap()
+            .parse()
+            .unwrap();
         assert!(entropy < 6.0, "entropy {entropy}");
     }
 }
@@ -211,7 +244,11 @@ fn python_module_prints_the_same_posterior_as_the_c_quickstart() {
         .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
         .output()
         .expect("run python3");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let py = String::from_utf8(out.stdout).unwrap();
     let c = run(&dir.join("plain/quickstart"), &["7"]);
     assert_eq!(py, c, "Python and C quickstarts differ");
@@ -225,7 +262,11 @@ fn route(moves: &str) -> Trajectory {
     let mut t = Trajectory::at(0);
     let mut cell = 0u16;
     for m in moves.chars() {
-        let (a, next) = if m == 'R' { (3, cell + 1) } else { (1, cell + 10) };
+        let (a, next) = if m == 'R' {
+            (3, cell + 1)
+        } else {
+            (1, cell + 10)
+        };
         t.push(a, next).unwrap();
         cell = next;
     }
@@ -271,12 +312,23 @@ fn firmware_final_line() -> String {
             continue;
         }
         if comparison {
-            let preferred = if answer == 0 { Preference::A } else { Preference::B };
-            let obs = Observation::Comparison { a: &routes[a], b: &routes[b], preferred };
+            let preferred = if answer == 0 {
+                Preference::A
+            } else {
+                Preference::B
+            };
+            let obs = Observation::Comparison {
+                a: &routes[a],
+                b: &routes[b],
+                preferred,
+            };
             post.update(&world, 2.0, &obs, &mut ws[..]).unwrap();
             n_comp += 1;
         } else {
-            let obs = Observation::EStop { traj: &routes[a], stop: answer };
+            let obs = Observation::EStop {
+                traj: &routes[a],
+                stop: answer,
+            };
             post.update(&world, 0.5, &obs, &mut ws[..]).unwrap();
             n_estop += 1;
         }
@@ -302,8 +354,15 @@ fn firmware_loop_restores_the_saved_posterior_after_a_reset_and_matches_a_rust_r
     // The restored posterior is the one saved at tick 7, bit for bit as printed.
     let saved = line("tick 7 ");
     let restored = line("restored 7 ");
-    assert_eq!(saved.strip_prefix("tick"), restored.strip_prefix("restored"));
-    assert_ne!(line("tick 9 "), saved, "the presses at ticks 8 and 9 changed the posterior");
+    assert_eq!(
+        saved.strip_prefix("tick"),
+        restored.strip_prefix("restored")
+    );
+    assert_ne!(
+        line("tick 9 "),
+        saved,
+        "the presses at ticks 8 and 9 changed the posterior"
+    );
     assert_eq!(
         line("corrupted image: "),
         "corrupted image: the image's CRC-32 does not match its contents"
@@ -320,17 +379,34 @@ fn firmware_loop_links_no_allocator_from_the_library() {
         eprintln!("SKIPPED: no `nm` (apt-get install binutils)");
         return;
     }
-    let out = Command::new("nm").arg("-u").arg(dir.join("plain/firmware_loop")).output().unwrap();
+    let out = Command::new("nm")
+        .arg("-u")
+        .arg(dir.join("plain/firmware_loop"))
+        .output()
+        .unwrap();
     let undefined = String::from_utf8(out.stdout).unwrap();
     let names: BTreeSet<&str> = undefined
         .lines()
         .filter_map(|l| l.split_whitespace().last())
         .map(|s| s.split('@').next().unwrap_or(s))
         .collect();
-    for heap in ["malloc", "free", "calloc", "realloc", "posix_memalign", "aligned_alloc"] {
-        assert!(!names.contains(heap), "{heap} is referenced; undefined symbols:\n{undefined}");
+    for heap in [
+        "malloc",
+        "free",
+        "calloc",
+        "realloc",
+        "posix_memalign",
+        "aligned_alloc",
+    ] {
+        assert!(
+            !names.contains(heap),
+            "{heap} is referenced; undefined symbols:\n{undefined}"
+        );
     }
-    assert!(names.contains("printf") || names.contains("puts"), "nm output not understood");
+    assert!(
+        names.contains("printf") || names.contains("puts"),
+        "nm output not understood"
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -340,14 +416,24 @@ fn firmware_loop_links_no_allocator_from_the_library() {
 type Node = (usize, String);
 
 fn readelf(args: &[&str], obj: &Path) -> String {
-    let out = Command::new("readelf").args(args).arg(obj).output().expect("run readelf");
+    let out = Command::new("readelf")
+        .args(args)
+        .arg(obj)
+        .output()
+        .expect("run readelf");
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn is_panic(sym: &str) -> bool {
-    ["panicking", "panic_bounds_check", "panic_const", "_fail", "rust_begin_unwind"]
-        .iter()
-        .any(|p| sym.contains(p))
+    [
+        "panicking",
+        "panic_bounds_check",
+        "panic_const",
+        "_fail",
+        "rust_begin_unwind",
+    ]
+    .iter()
+    .any(|p| sym.contains(p))
 }
 
 /// For every function reachable from a `bf_*` symbol, the panic symbols it
@@ -364,7 +450,9 @@ fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
             if let Some(rest) = l.strip_prefix('[') {
                 let mut parts = rest.splitn(2, ']');
                 if let (Some(idx), Some(tail)) = (parts.next(), parts.next()) {
-                    if let (Ok(idx), Some(name)) = (idx.trim().parse::<usize>(), tail.split_whitespace().next()) {
+                    if let (Ok(idx), Some(name)) =
+                        (idx.trim().parse::<usize>(), tail.split_whitespace().next())
+                    {
                         names.insert(idx, name.to_string());
                     }
                 }
@@ -380,7 +468,9 @@ fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
             if let Some(sec) = section {
                 let node = (i, sec.clone());
                 if f[4] == "GLOBAL" || f[4] == "WEAK" {
-                    global.entry(f[7].to_string()).or_insert_with(|| node.clone());
+                    global
+                        .entry(f[7].to_string())
+                        .or_insert_with(|| node.clone());
                 }
                 local.insert((i, f[7].to_string()), node);
             }
@@ -393,11 +483,18 @@ fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
             }
             let f: Vec<&str> = line.split_whitespace().collect();
             if let (Some(node), true) = (&cur, f.len() >= 5 && f[0].len() == 16) {
-                edges.entry(node.clone()).or_default().push(f[4].to_string());
+                edges
+                    .entry(node.clone())
+                    .or_default()
+                    .push(f[4].to_string());
             }
         }
     }
-    let is_own = |i: usize| objs[i].file_name().is_some_and(|n| n.to_string_lossy().starts_with("betafit"));
+    let is_own = |i: usize| {
+        objs[i]
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("betafit"))
+    };
     let mut queue: VecDeque<Node> = global
         .iter()
         .filter(|(name, node)| name.starts_with("bf_") && is_own(node.0))
@@ -412,7 +509,11 @@ fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
         }
         for target in edges.get(&node).into_iter().flatten() {
             if is_panic(target) {
-                let obj = objs[node.0].file_name().unwrap().to_string_lossy().into_owned();
+                let obj = objs[node.0]
+                    .file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .into_owned();
                 found.push((obj, node.1.clone(), target.clone()));
                 continue;
             }
@@ -420,7 +521,11 @@ fn reachable_panics(objs: &[PathBuf]) -> Vec<(String, String, String)> {
                 .get(&(node.0, target.clone()))
                 .or_else(|| global.get(target))
                 .cloned()
-                .or_else(|| sections[node.0].contains(target).then(|| (node.0, target.clone())));
+                .or_else(|| {
+                    sections[node.0]
+                        .contains(target)
+                        .then(|| (node.0, target.clone()))
+                });
             if let Some(n) = next {
                 if !is_panic(&n.1) {
                     queue.push_back(n);
@@ -460,9 +565,15 @@ fn no_panic_path_is_reachable_from_the_c_api_in_the_staticlib() {
     for (obj, section, sym) in &found {
         eprintln!("panic reference: {obj} {section} -> {sym}");
     }
-    let own: Vec<_> = found.iter().filter(|(o, _, _)| o.starts_with("betafit")).collect();
+    let own: Vec<_> = found
+        .iter()
+        .filter(|(o, _, _)| o.starts_with("betafit"))
+        .collect();
     assert!(own.is_empty(), "the library's own code can panic: {own:#?}");
     // Dependencies reached from the API (libm's functions): documented in README.
-    let deps: BTreeSet<&str> = found.iter().map(|(o, _, _)| o.split('-').next().unwrap_or(o)).collect();
+    let deps: BTreeSet<&str> = found
+        .iter()
+        .map(|(o, _, _)| o.split('-').next().unwrap_or(o))
+        .collect();
     assert!(deps.iter().all(|d| *d == "libm"), "panic paths in {deps:?}");
 }

@@ -2,8 +2,8 @@
 //! durable images (bit-identical round trip; every truncation and byte flip
 //! refused), and observations equal to the core's posterior update.
 
-use betafit::ffi::*;
 use betafit::feedback::{Observation, Preference};
+use betafit::ffi::*;
 use betafit::plan;
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::world::{Features, Trajectory, World, WorldConfig};
@@ -61,14 +61,33 @@ impl Fixture {
 
     fn with_colours(n: usize, colours: &[u8]) -> Self {
         let mut world: Box<bf_world> = Box::new(zeroed());
-        assert_eq!(unsafe { bf_world_init(&mut *world, &config(colours)) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_world_init(&mut *world, &config(colours)) },
+            bf_status::Ok
+        );
         let mut bytes = 0;
-        assert_eq!(unsafe { bf_learner_storage_size(&*world, n, &mut bytes) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_learner_storage_size(&*world, n, &mut bytes) },
+            bf_status::Ok
+        );
         let mut storage = vec![0u64; bytes.div_ceil(8)];
         let mut learner: Box<bf_learner> = Box::new(zeroed());
-        let s = unsafe { bf_learner_init(&mut *learner, &*world, n, storage.as_mut_ptr().cast(), bytes) };
+        let s = unsafe {
+            bf_learner_init(
+                &mut *learner,
+                &*world,
+                n,
+                storage.as_mut_ptr().cast(),
+                bytes,
+            )
+        };
         assert_eq!(s, bf_status::Ok);
-        Fixture { world, learner, storage, n }
+        Fixture {
+            world,
+            learner,
+            storage,
+            n,
+        }
     }
 
     fn l(&mut self) -> *mut bf_learner {
@@ -77,24 +96,36 @@ impl Fixture {
 
     fn log_weights(&self) -> Vec<f32> {
         let mut out = vec![0.0; self.n];
-        assert_eq!(unsafe { bf_learner_log_weights(&*self.learner, out.as_mut_ptr(), out.len()) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_learner_log_weights(&*self.learner, out.as_mut_ptr(), out.len()) },
+            bf_status::Ok
+        );
         out
     }
 
     /// Everything the caller could observe: the learner's words and its storage.
     fn snapshot(&self) -> (Vec<u64>, Vec<u64>) {
         let words: &[u64] = unsafe {
-            std::slice::from_raw_parts((&*self.learner as *const bf_learner).cast(), BF_LEARNER_WORDS)
+            std::slice::from_raw_parts(
+                (&*self.learner as *const bf_learner).cast(),
+                BF_LEARNER_WORDS,
+            )
         };
         (words.to_vec(), self.storage.clone())
     }
 
     fn image(&self) -> Vec<u8> {
         let mut len = 0;
-        assert_eq!(unsafe { bf_learner_image_size(&*self.learner, &mut len) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_learner_image_size(&*self.learner, &mut len) },
+            bf_status::Ok
+        );
         let mut img = vec![0u8; len];
         let mut written = 0;
-        assert_eq!(unsafe { bf_learner_save(&*self.learner, img.as_mut_ptr(), len, &mut written) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_learner_save(&*self.learner, img.as_mut_ptr(), len, &mut written) },
+            bf_status::Ok
+        );
         assert_eq!(written, len);
         img
     }
@@ -119,15 +150,30 @@ fn observe_some(f: &mut Fixture) {
     let (a, b) = (traj(&PATH, &MOVES), traj(&PATH_B, &MOVES_B));
     let l = f.l();
     unsafe {
-        assert_eq!(bf_learner_set_beta(l, BF_FEEDBACK_COMPARISON, 3.0), bf_status::Ok);
+        assert_eq!(
+            bf_learner_set_beta(l, BF_FEEDBACK_COMPARISON, 3.0),
+            bf_status::Ok
+        );
         assert_eq!(bf_learner_observe_demonstration(l, &a), bf_status::Ok);
-        assert_eq!(bf_learner_observe_comparison(l, &a, &b, BF_PREFER_B), bf_status::Ok);
+        assert_eq!(
+            bf_learner_observe_comparison(l, &a, &b, BF_PREFER_B),
+            bf_status::Ok
+        );
         assert_eq!(bf_learner_observe_estop(l, &b, 2), bf_status::Ok);
         let opts = [
-            bf_features { phi: [1.0, 0.0, 2.0, 0.0], goal: 1.0 },
-            bf_features { phi: [0.0, 3.0, 0.0, 1.0], goal: 0.0 },
+            bf_features {
+                phi: [1.0, 0.0, 2.0, 0.0],
+                goal: 1.0,
+            },
+            bf_features {
+                phi: [0.0, 3.0, 0.0, 1.0],
+                goal: 0.0,
+            },
         ];
-        assert_eq!(bf_learner_observe_choice(l, opts.as_ptr(), 2, 1), bf_status::Ok);
+        assert_eq!(
+            bf_learner_observe_choice(l, opts.as_ptr(), 2, 1),
+            bf_status::Ok
+        );
     }
 }
 
@@ -144,15 +190,45 @@ fn observations_through_the_c_api_equal_the_core_posterior_update_bit_for_bit() 
     let a = Trajectory::new(&PATH, &MOVES).unwrap();
     let b = Trajectory::new(&PATH_B, &MOVES_B).unwrap();
     let options = [
-        Features { phi: Vec4::new(1.0, 0.0, 2.0, 0.0), goal: 1.0 },
-        Features { phi: Vec4::new(0.0, 3.0, 0.0, 1.0), goal: 0.0 },
+        Features {
+            phi: Vec4::new(1.0, 0.0, 2.0, 0.0),
+            goal: 1.0,
+        },
+        Features {
+            phi: Vec4::new(0.0, 3.0, 0.0, 1.0),
+            goal: 0.0,
+        },
     ];
-    post.update(&world, 1.0, &Observation::Demonstrations(&[a]), &mut ws[..]).unwrap();
-    post.update(&world, 3.0, &Observation::Comparison { a: &a, b: &b, preferred: Preference::B }, &mut ws[..])
+    post.update(&world, 1.0, &Observation::Demonstrations(&[a]), &mut ws[..])
         .unwrap();
-    post.update(&world, 1.0, &Observation::EStop { traj: &b, stop: 2 }, &mut ws[..]).unwrap();
-    post.update(&world, 1.0, &Observation::Choice { options: &options, chosen: 1 }, &mut ws[..])
-        .unwrap();
+    post.update(
+        &world,
+        3.0,
+        &Observation::Comparison {
+            a: &a,
+            b: &b,
+            preferred: Preference::B,
+        },
+        &mut ws[..],
+    )
+    .unwrap();
+    post.update(
+        &world,
+        1.0,
+        &Observation::EStop { traj: &b, stop: 2 },
+        &mut ws[..],
+    )
+    .unwrap();
+    post.update(
+        &world,
+        1.0,
+        &Observation::Choice {
+            options: &options,
+            chosen: 1,
+        },
+        &mut ws[..],
+    )
+    .unwrap();
     let got: Vec<u32> = f.log_weights().iter().map(|w| w.to_bits()).collect();
     let want: Vec<u32> = post.log_weights().iter().map(|w| w.to_bits()).collect();
     assert_eq!(got, want);
@@ -168,7 +244,10 @@ fn image_round_trip_restores_the_posterior_bit_for_bit() {
     let img = f.image();
     assert_eq!(img.len(), 60 + 4 * 64);
     let mut g = Fixture::new(64);
-    assert_eq!(unsafe { bf_learner_load(g.l(), img.as_ptr(), img.len()) }, bf_status::Ok);
+    assert_eq!(
+        unsafe { bf_learner_load(g.l(), img.as_ptr(), img.len()) },
+        bf_status::Ok
+    );
     let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
     assert_eq!(bits(f.log_weights()), bits(g.log_weights()));
     let (mut bf, mut bg) = (0.0, 0.0);
@@ -211,19 +290,31 @@ fn every_truncation_and_every_single_byte_change_of_an_image_is_rejected_and_cha
     }
     // A flip inside the weights is caught by the CRC.
     bad[60] ^= 0x10;
-    assert_eq!(unsafe { bf_learner_load(target.l(), bad.as_ptr(), bad.len()) }, bf_status::CrcMismatch);
+    assert_eq!(
+        unsafe { bf_learner_load(target.l(), bad.as_ptr(), bad.len()) },
+        bf_status::CrcMismatch
+    );
     // An image with a byte appended records another length.
     let mut long = img.clone();
     long.push(0);
-    assert_eq!(unsafe { bf_learner_load(target.l(), long.as_ptr(), long.len()) }, bf_status::ImageLength);
-    assert_eq!(unsafe { bf_learner_load(target.l(), img.as_ptr(), img.len()) }, bf_status::Ok);
+    assert_eq!(
+        unsafe { bf_learner_load(target.l(), long.as_ptr(), long.len()) },
+        bf_status::ImageLength
+    );
+    assert_eq!(
+        unsafe { bf_learner_load(target.l(), img.as_ptr(), img.len()) },
+        bf_status::Ok
+    );
 }
 
 /// Rewrite an image's trailing CRC after editing it.
 fn reseal(img: &mut [u8]) {
     let n = img.len() - 4;
     let mut crc = 0u32;
-    assert_eq!(unsafe { bf_crc32(img.as_ptr(), n, &mut crc) }, bf_status::Ok);
+    assert_eq!(
+        unsafe { bf_crc32(img.as_ptr(), n, &mut crc) },
+        bf_status::Ok
+    );
     img[n..].copy_from_slice(&crc.to_le_bytes());
 }
 
@@ -236,34 +327,57 @@ fn images_of_another_version_configuration_or_with_invalid_contents_are_refused(
     let mut colours = COLOURS;
     colours[5] = 0;
     let mut other_world = Fixture::with_colours(16, &colours);
-    assert_eq!(unsafe { bf_learner_load(other_world.l(), img.as_ptr(), img.len()) }, bf_status::ConfigMismatch);
+    assert_eq!(
+        unsafe { bf_learner_load(other_world.l(), img.as_ptr(), img.len()) },
+        bf_status::ConfigMismatch
+    );
     let mut other_n = Fixture::new(17);
-    assert_eq!(unsafe { bf_learner_load(other_n.l(), img.as_ptr(), img.len()) }, bf_status::ConfigMismatch);
+    assert_eq!(
+        unsafe { bf_learner_load(other_n.l(), img.as_ptr(), img.len()) },
+        bf_status::ConfigMismatch
+    );
     let mut target = Fixture::new(16);
     let before = target.snapshot();
     // Another format version, correctly sealed.
     let mut v2 = img.clone();
     v2[4] = 2;
     reseal(&mut v2);
-    assert_eq!(unsafe { bf_learner_load(target.l(), v2.as_ptr(), v2.len()) }, bf_status::VersionMismatch);
+    assert_eq!(
+        unsafe { bf_learner_load(target.l(), v2.as_ptr(), v2.len()) },
+        bf_status::VersionMismatch
+    );
     // A NaN weight, a bad beta, unnormalised weights: sealed, but invalid.
-    for (at, bytes) in [(56, f32::NAN.to_le_bytes()), (28, (-1.0f32).to_le_bytes()), (56, 5.0f32.to_le_bytes())] {
+    for (at, bytes) in [
+        (56, f32::NAN.to_le_bytes()),
+        (28, (-1.0f32).to_le_bytes()),
+        (56, 5.0f32.to_le_bytes()),
+    ] {
         let mut x = img.clone();
         x[at..at + 4].copy_from_slice(&bytes);
         reseal(&mut x);
-        assert_eq!(unsafe { bf_learner_load(target.l(), x.as_ptr(), x.len()) }, bf_status::BadImage);
+        assert_eq!(
+            unsafe { bf_learner_load(target.l(), x.as_ptr(), x.len()) },
+            bf_status::BadImage
+        );
     }
     let mut magic = img.clone();
     magic[0] = b'X';
-    assert_eq!(unsafe { bf_learner_load(target.l(), magic.as_ptr(), magic.len()) }, bf_status::BadImage);
+    assert_eq!(
+        unsafe { bf_learner_load(target.l(), magic.as_ptr(), magic.len()) },
+        bf_status::BadImage
+    );
     assert_eq!(target.snapshot(), before);
     // Saving into a short buffer writes nothing.
     let mut short = vec![0xAAu8; img.len() - 1];
     let mut written = 7;
-    let s = unsafe { bf_learner_save(&*src.learner, short.as_mut_ptr(), short.len(), &mut written) };
+    let s =
+        unsafe { bf_learner_save(&*src.learner, short.as_mut_ptr(), short.len(), &mut written) };
     assert_eq!((s, written), (bf_status::BufferTooSmall, 7));
     assert!(short.iter().all(|&b| b == 0xAA));
 }
+
+/// A named call and the status it must return.
+type Case<'a> = (&'a str, bf_status, Box<dyn Fn() -> bf_status + 'a>);
 
 #[test]
 fn each_invalid_call_returns_its_own_status_and_changes_nothing() {
@@ -272,41 +386,180 @@ fn each_invalid_call_returns_its_own_status_and_changes_nothing() {
     let before = f.snapshot();
     let l = f.l();
     let good = traj(&PATH, &MOVES);
-    let nan = bf_features { phi: [f32::NAN, 0.0, 0.0, 0.0], goal: 0.0 };
-    let huge = bf_features { phi: [1.0e7, 0.0, 0.0, 0.0], goal: 0.0 };
+    let nan = bf_features {
+        phi: [f32::NAN, 0.0, 0.0, 0.0],
+        goal: 0.0,
+    };
+    let huge = bf_features {
+        phi: [1.0e7, 0.0, 0.0, 0.0],
+        goal: 0.0,
+    };
     let opts = [bf_features::default(); 66];
     let long_cells = [0u16; 66];
     let long_actions = [0u8; 65];
-    let cases: Vec<(&str, bf_status, Box<dyn Fn() -> bf_status>)> = vec![
-        ("null learner", bf_status::NullPointer, Box::new(|| unsafe { bf_learner_observe_demonstration(ptr::null_mut(), &good) })),
-        ("null trajectory", bf_status::NullPointer, Box::new(move || unsafe { bf_learner_observe_demonstration(l, ptr::null()) })),
-        ("misaligned learner", bf_status::Misaligned, Box::new(move || unsafe { bf_learner_reset(l.cast::<u8>().add(4).cast()) })),
-        ("NaN beta", bf_status::BadBeta, Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, f32::NAN) })),
-        ("negative beta", bf_status::BadBeta, Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, -1.0) })),
-        ("infinite beta", bf_status::BadBeta, Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, f32::INFINITY) })),
-        ("tiny beta", bf_status::BadBeta, Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, 1.0e-9) })),
-        ("feedback type", bf_status::BadFeedbackType, Box::new(move || unsafe { bf_learner_set_beta(l, 4, 1.0) })),
-        ("cell", bf_status::CellOutOfRange, Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[0, 1, 99], &[3, 3])) })),
-        ("action", bf_status::ActionOutOfRange, Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[0, 1], &[4])) })),
-        ("impossible", bf_status::ImpossibleTransition, Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[0, 5], &[3])) })),
-        ("after goal", bf_status::StepAfterGoal, Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[7, 11, 10], &[1, 2])) })),
-        ("too long", bf_status::TrajectoryTooLong, Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&[0; 10], &[0; 9]), 0) })),
-        ("beyond capacity", bf_status::TrajectoryTooLong, Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&long_cells, &long_actions), 0) })),
-        ("shape", bf_status::TrajectoryShape, Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&PATH, &MOVES[..3]), 0) })),
-        ("no cells", bf_status::TrajectoryShape, Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&[], &[]), 0) })),
-        ("stop", bf_status::ChoiceOutOfRange, Box::new(move || unsafe { bf_learner_observe_estop(l, &good, 6) })),
-        ("preference", bf_status::ChoiceOutOfRange, Box::new(move || unsafe { bf_learner_observe_comparison(l, &good, &good, 2) })),
-        ("chosen", bf_status::ChoiceOutOfRange, Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 3, 3) })),
-        ("no options", bf_status::OptionCount, Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 0, 0) })),
-        ("66 options", bf_status::OptionCount, Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 66, 0) })),
-        ("NaN option", bf_status::NotFinite, Box::new(move || unsafe { bf_learner_observe_choice(l, &nan, 1, 0) })),
-        ("huge option", bf_status::Magnitude, Box::new(move || unsafe { bf_learner_observe_choice(l, &huge, 1, 0) })),
-        ("demonstrations", bf_status::Capacity, Box::new(move || unsafe { bf_learner_observe_demonstrations(l, [good; 9].as_ptr(), 9) })),
-        ("short out", bf_status::BufferTooSmall, Box::new(move || unsafe { bf_learner_log_weights(l, [0.0f32; 23].as_mut_ptr(), 23) })),
-        ("prior length", bf_status::LengthMismatch, Box::new(move || unsafe { bf_learner_set_log_weights(l, [0.0f32; 23].as_ptr(), 23) })),
-        ("prior NaN", bf_status::NotFinite, Box::new(move || unsafe { bf_learner_set_log_weights(l, [f32::NAN; 24].as_ptr(), 24) })),
-        ("regret start", bf_status::StartOutOfRange, Box::new(move || unsafe { bf_learner_regret(l, bf_reward { w: [1.0; 4] }, 12, &mut bf_regret::default()) })),
-        ("regret reward", bf_status::NotFinite, Box::new(move || unsafe { bf_learner_regret(l, bf_reward { w: [f32::NAN; 4] }, 0, &mut bf_regret::default()) })),
+    let cases: Vec<Case> = vec![
+        (
+            "null learner",
+            bf_status::NullPointer,
+            Box::new(|| unsafe { bf_learner_observe_demonstration(ptr::null_mut(), &good) }),
+        ),
+        (
+            "null trajectory",
+            bf_status::NullPointer,
+            Box::new(move || unsafe { bf_learner_observe_demonstration(l, ptr::null()) }),
+        ),
+        (
+            "misaligned learner",
+            bf_status::Misaligned,
+            Box::new(move || unsafe { bf_learner_reset(l.cast::<u8>().add(4).cast()) }),
+        ),
+        (
+            "NaN beta",
+            bf_status::BadBeta,
+            Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, f32::NAN) }),
+        ),
+        (
+            "negative beta",
+            bf_status::BadBeta,
+            Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, -1.0) }),
+        ),
+        (
+            "infinite beta",
+            bf_status::BadBeta,
+            Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, f32::INFINITY) }),
+        ),
+        (
+            "tiny beta",
+            bf_status::BadBeta,
+            Box::new(move || unsafe { bf_learner_set_beta(l, BF_FEEDBACK_ESTOP, 1.0e-9) }),
+        ),
+        (
+            "feedback type",
+            bf_status::BadFeedbackType,
+            Box::new(move || unsafe { bf_learner_set_beta(l, 4, 1.0) }),
+        ),
+        (
+            "cell",
+            bf_status::CellOutOfRange,
+            Box::new(move || unsafe {
+                bf_learner_observe_demonstration(l, &traj(&[0, 1, 99], &[3, 3]))
+            }),
+        ),
+        (
+            "action",
+            bf_status::ActionOutOfRange,
+            Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[0, 1], &[4])) }),
+        ),
+        (
+            "impossible",
+            bf_status::ImpossibleTransition,
+            Box::new(move || unsafe { bf_learner_observe_demonstration(l, &traj(&[0, 5], &[3])) }),
+        ),
+        (
+            "after goal",
+            bf_status::StepAfterGoal,
+            Box::new(move || unsafe {
+                bf_learner_observe_demonstration(l, &traj(&[7, 11, 10], &[1, 2]))
+            }),
+        ),
+        (
+            "too long",
+            bf_status::TrajectoryTooLong,
+            Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&[0; 10], &[0; 9]), 0) }),
+        ),
+        (
+            "beyond capacity",
+            bf_status::TrajectoryTooLong,
+            Box::new(move || unsafe {
+                bf_learner_observe_estop(l, &traj(&long_cells, &long_actions), 0)
+            }),
+        ),
+        (
+            "shape",
+            bf_status::TrajectoryShape,
+            Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&PATH, &MOVES[..3]), 0) }),
+        ),
+        (
+            "no cells",
+            bf_status::TrajectoryShape,
+            Box::new(move || unsafe { bf_learner_observe_estop(l, &traj(&[], &[]), 0) }),
+        ),
+        (
+            "stop",
+            bf_status::ChoiceOutOfRange,
+            Box::new(move || unsafe { bf_learner_observe_estop(l, &good, 6) }),
+        ),
+        (
+            "preference",
+            bf_status::ChoiceOutOfRange,
+            Box::new(move || unsafe { bf_learner_observe_comparison(l, &good, &good, 2) }),
+        ),
+        (
+            "chosen",
+            bf_status::ChoiceOutOfRange,
+            Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 3, 3) }),
+        ),
+        (
+            "no options",
+            bf_status::OptionCount,
+            Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 0, 0) }),
+        ),
+        (
+            "66 options",
+            bf_status::OptionCount,
+            Box::new(move || unsafe { bf_learner_observe_choice(l, opts.as_ptr(), 66, 0) }),
+        ),
+        (
+            "NaN option",
+            bf_status::NotFinite,
+            Box::new(move || unsafe { bf_learner_observe_choice(l, &nan, 1, 0) }),
+        ),
+        (
+            "huge option",
+            bf_status::Magnitude,
+            Box::new(move || unsafe { bf_learner_observe_choice(l, &huge, 1, 0) }),
+        ),
+        (
+            "demonstrations",
+            bf_status::Capacity,
+            Box::new(move || unsafe {
+                bf_learner_observe_demonstrations(l, [good; 9].as_ptr(), 9)
+            }),
+        ),
+        (
+            "short out",
+            bf_status::BufferTooSmall,
+            Box::new(move || unsafe { bf_learner_log_weights(l, [0.0f32; 23].as_mut_ptr(), 23) }),
+        ),
+        (
+            "prior length",
+            bf_status::LengthMismatch,
+            Box::new(move || unsafe { bf_learner_set_log_weights(l, [0.0f32; 23].as_ptr(), 23) }),
+        ),
+        (
+            "prior NaN",
+            bf_status::NotFinite,
+            Box::new(move || unsafe { bf_learner_set_log_weights(l, [f32::NAN; 24].as_ptr(), 24) }),
+        ),
+        (
+            "regret start",
+            bf_status::StartOutOfRange,
+            Box::new(move || unsafe {
+                bf_learner_regret(l, bf_reward { w: [1.0; 4] }, 12, &mut bf_regret::default())
+            }),
+        ),
+        (
+            "regret reward",
+            bf_status::NotFinite,
+            Box::new(move || unsafe {
+                bf_learner_regret(
+                    l,
+                    bf_reward { w: [f32::NAN; 4] },
+                    0,
+                    &mut bf_regret::default(),
+                )
+            }),
+        ),
     ];
     for (what, want, call) in &cases {
         assert_eq!(call(), *want, "{what}");
@@ -314,7 +567,10 @@ fn each_invalid_call_returns_its_own_status_and_changes_nothing() {
     }
     // The core's second demonstration in a batch is invalid: the first is not applied either.
     let bad = traj(&[0, 5], &[3]);
-    assert_eq!(unsafe { bf_learner_observe_demonstrations(l, [good, bad].as_ptr(), 2) }, bf_status::ImpossibleTransition);
+    assert_eq!(
+        unsafe { bf_learner_observe_demonstrations(l, [good, bad].as_ptr(), 2) },
+        bf_status::ImpossibleTransition
+    );
     assert_eq!(f.snapshot(), before);
 }
 
@@ -322,25 +578,46 @@ fn each_invalid_call_returns_its_own_status_and_changes_nothing() {
 fn objects_report_not_initialised_wrong_kind_and_moved() {
     let mut zero: bf_learner = zeroed();
     let mut s = bf_summary::default();
-    assert_eq!(unsafe { bf_learner_summary(&zero, &mut s) }, bf_status::NotInitialised);
-    assert_eq!(unsafe { bf_learner_reset(&mut zero) }, bf_status::NotInitialised);
+    assert_eq!(
+        unsafe { bf_learner_summary(&zero, &mut s) },
+        bf_status::NotInitialised
+    );
+    assert_eq!(
+        unsafe { bf_learner_reset(&mut zero) },
+        bf_status::NotInitialised
+    );
     let mut f = Fixture::new(8);
     // A world passed where a learner is expected (same leading tag word position).
     let world_as_learner = (&*f.world as *const bf_world).cast::<bf_learner>();
-    assert_eq!(unsafe { bf_learner_summary(world_as_learner, &mut s) }, bf_status::WrongKind);
+    assert_eq!(
+        unsafe { bf_learner_summary(world_as_learner, &mut s) },
+        bf_status::WrongKind
+    );
     let learner_as_world = (&*f.learner as *const bf_learner).cast::<bf_world>();
     let mut info = bf_world_info::default();
-    assert_eq!(unsafe { bf_world_get_info(learner_as_world, &mut info) }, bf_status::WrongKind);
+    assert_eq!(
+        unsafe { bf_world_get_info(learner_as_world, &mut info) },
+        bf_status::WrongKind
+    );
     // A copy of the learner elsewhere refuses to work; the original still does.
     let copy: Box<bf_learner> = Box::new(unsafe { ptr::read(&*f.learner) });
-    assert_eq!(unsafe { bf_learner_summary(&*copy, &mut s) }, bf_status::Moved);
+    assert_eq!(
+        unsafe { bf_learner_summary(&*copy, &mut s) },
+        bf_status::Moved
+    );
     assert_eq!(unsafe { bf_learner_summary(f.l(), &mut s) }, bf_status::Ok);
     assert_eq!(s.map_index, 0, "uniform posterior: MAP is the lowest index");
     assert!((s.entropy - 8f32.ln()).abs() < 1e-6);
     // Worlds are plain data: a copy works.
     let copy_world: bf_world = *f.world;
-    assert_eq!(unsafe { bf_world_get_info(&copy_world, &mut info) }, bf_status::Ok);
-    assert_eq!((info.width, info.height, info.cells, info.goal, info.horizon), (W, H, 12, 11, 8));
+    assert_eq!(
+        unsafe { bf_world_get_info(&copy_world, &mut info) },
+        bf_status::Ok
+    );
+    assert_eq!(
+        (info.width, info.height, info.cells, info.goal, info.horizon),
+        (W, H, 12, 11, 8)
+    );
 }
 
 #[test]
@@ -348,33 +625,60 @@ fn storage_size_is_the_documented_formula_and_exactly_enough_at_either_alignment
     let f = Fixture::new(1);
     for n in [1usize, 7, 1000, 4096] {
         let mut bytes = 0;
-        assert_eq!(unsafe { bf_learner_storage_size(&*f.world, n, &mut bytes) }, bf_status::Ok);
-        assert_eq!(bytes, BF_LEARNER_STORAGE_SLACK + BF_LEARNER_STORAGE_PER_HYPOTHESIS * n + BF_LEARNER_STORAGE_PER_CELL * CELLS);
+        assert_eq!(
+            unsafe { bf_learner_storage_size(&*f.world, n, &mut bytes) },
+            bf_status::Ok
+        );
+        assert_eq!(
+            bytes,
+            BF_LEARNER_STORAGE_SLACK
+                + BF_LEARNER_STORAGE_PER_HYPOTHESIS * n
+                + BF_LEARNER_STORAGE_PER_CELL * CELLS
+        );
         // Exactly `bytes` suffice whether the buffer starts on a 16-byte boundary or 8 past one.
         let mut buf = vec![0u64; bytes.div_ceil(8) + 2];
         for shift in [0usize, 1] {
-            let p = unsafe { buf.as_mut_ptr().add(shift + (buf.as_ptr() as usize % 16 != 0) as usize) };
+            let p = unsafe {
+                buf.as_mut_ptr()
+                    .add(shift + !(buf.as_ptr() as usize).is_multiple_of(16) as usize)
+            };
             let mut l: Box<bf_learner> = Box::new(zeroed());
-            assert_eq!(unsafe { bf_learner_init(&mut *l, &*f.world, n, p.cast(), bytes) }, bf_status::Ok);
-            assert_eq!(unsafe { bf_learner_init(&mut *l, &*f.world, n, p.cast(), bytes - 1) }, bf_status::BufferTooSmall);
+            assert_eq!(
+                unsafe { bf_learner_init(&mut *l, &*f.world, n, p.cast(), bytes) },
+                bf_status::Ok
+            );
+            assert_eq!(
+                unsafe { bf_learner_init(&mut *l, &*f.world, n, p.cast(), bytes - 1) },
+                bf_status::BufferTooSmall
+            );
             let mut s = bf_summary::default();
             assert_eq!(unsafe { bf_learner_summary(&*l, &mut s) }, bf_status::Ok);
             assert!((s.entropy - (n as f32).ln()).abs() < 1e-4 * (n as f32).ln().max(1.0));
         }
     }
     let mut bytes = 0;
-    assert_eq!(unsafe { bf_learner_storage_size(&*f.world, 4097, &mut bytes) }, bf_status::HypothesisCount);
+    assert_eq!(
+        unsafe { bf_learner_storage_size(&*f.world, 4097, &mut bytes) },
+        bf_status::HypothesisCount
+    );
     let mut buf = vec![0u64; 4096];
     let mut l: Box<bf_learner> = Box::new(zeroed());
     let odd = unsafe { buf.as_mut_ptr().cast::<u8>().add(4) };
-    assert_eq!(unsafe { bf_learner_init(&mut *l, &*f.world, 8, odd.cast(), 4000) }, bf_status::Misaligned);
-    assert_eq!(unsafe { bf_learner_init(&mut *l, &*f.world, 0, buf.as_mut_ptr().cast(), 32768) }, bf_status::HypothesisCount);
+    assert_eq!(
+        unsafe { bf_learner_init(&mut *l, &*f.world, 8, odd.cast(), 4000) },
+        bf_status::Misaligned
+    );
+    assert_eq!(
+        unsafe { bf_learner_init(&mut *l, &*f.world, 0, buf.as_mut_ptr().cast(), 32768) },
+        bf_status::HypothesisCount
+    );
 }
 
 #[test]
 fn world_init_reports_each_configuration_error() {
     let mut w: bf_world = zeroed();
-    let cases: [(fn(&mut bf_world_config), bf_status); 7] = [
+    type Edit = fn(&mut bf_world_config);
+    let cases: [(Edit, bf_status); 7] = [
         (|c| c.width = 0, bf_status::GridSize),
         (|c| c.width = 17, bf_status::GridSize),
         (|c| c.n_colours = 11, bf_status::ColourMapLength),
@@ -387,16 +691,30 @@ fn world_init_reports_each_configuration_error() {
         let mut c = config(&COLOURS);
         edit(&mut c);
         assert_eq!(unsafe { bf_world_init(&mut w, &c) }, want);
-        assert_eq!(unsafe { bf_world_get_info(&w, &mut bf_world_info::default()) }, bf_status::NotInitialised);
+        assert_eq!(
+            unsafe { bf_world_get_info(&w, &mut bf_world_info::default()) },
+            bf_status::NotInitialised
+        );
     }
     let bad = [4u8; CELLS];
-    assert_eq!(unsafe { bf_world_init(&mut w, &config(&bad)) }, bf_status::Colour);
-    assert_eq!(unsafe { bf_world_init_paper(&mut w, COLOURS.as_ptr(), CELLS) }, bf_status::ColourMapLength);
+    assert_eq!(
+        unsafe { bf_world_init(&mut w, &config(&bad)) },
+        bf_status::Colour
+    );
+    assert_eq!(
+        unsafe { bf_world_init_paper(&mut w, COLOURS.as_ptr(), CELLS) },
+        bf_status::ColourMapLength
+    );
 }
 
 #[test]
 fn status_messages_are_distinct_static_strings_and_unknown_values_are_named() {
-    let msg = |s: u32| unsafe { std::ffi::CStr::from_ptr(bf_status_str(s)) }.to_str().unwrap().to_owned();
+    let msg = |s: u32| {
+        unsafe { std::ffi::CStr::from_ptr(bf_status_str(s)) }
+            .to_str()
+            .unwrap()
+            .to_owned()
+    };
     let all: Vec<String> = (0..37).map(msg).collect();
     let distinct: std::collections::BTreeSet<_> = all.iter().collect();
     assert_eq!(distinct.len(), 37);
@@ -410,23 +728,50 @@ fn status_messages_are_distinct_static_strings_and_unknown_values_are_named() {
 #[test]
 fn hypotheses_from_the_c_api_are_the_core_spiral() {
     let mut out = vec![0.0f32; 4 * 50];
-    assert_eq!(unsafe { bf_hypotheses_fibonacci(out.as_mut_ptr(), out.len()) }, bf_status::Ok);
+    assert_eq!(
+        unsafe { bf_hypotheses_fibonacci(out.as_mut_ptr(), out.len()) },
+        bf_status::Ok
+    );
     let mut core = vec![Vec4::ZERO; 50];
     super_fibonacci(&mut core);
     let flat: Vec<f32> = core.iter().flat_map(|v| v.to_array()).collect();
     assert_eq!(out, flat);
     let mut f = Fixture::new(50);
     let mut copy = vec![0.0f32; 200];
-    assert_eq!(unsafe { bf_learner_hypotheses(&*f.learner, copy.as_mut_ptr(), 200) }, bf_status::Ok);
+    assert_eq!(
+        unsafe { bf_learner_hypotheses(&*f.learner, copy.as_mut_ptr(), 200) },
+        bf_status::Ok
+    );
     assert_eq!(copy, flat);
     // Explicit hypotheses: the MAP after a choice for colour 2 is the hypothesis favouring it.
     let given = [1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
     let mut storage = vec![0u64; 256];
     let mut l: Box<bf_learner> = Box::new(zeroed());
-    let s = unsafe { bf_learner_init_hypotheses(&mut *l, &*f.world, given.as_ptr(), 8, storage.as_mut_ptr().cast(), 2048) };
+    let s = unsafe {
+        bf_learner_init_hypotheses(
+            &mut *l,
+            &*f.world,
+            given.as_ptr(),
+            8,
+            storage.as_mut_ptr().cast(),
+            2048,
+        )
+    };
     assert_eq!(s, bf_status::Ok);
-    let opts = [bf_features { phi: [1.0, 0.0, 0.0, 0.0], goal: 0.0 }, bf_features { phi: [0.0, 0.0, 1.0, 0.0], goal: 0.0 }];
-    assert_eq!(unsafe { bf_learner_observe_choice(&mut *l, opts.as_ptr(), 2, 1) }, bf_status::Ok);
+    let opts = [
+        bf_features {
+            phi: [1.0, 0.0, 0.0, 0.0],
+            goal: 0.0,
+        },
+        bf_features {
+            phi: [0.0, 0.0, 1.0, 0.0],
+            goal: 0.0,
+        },
+    ];
+    assert_eq!(
+        unsafe { bf_learner_observe_choice(&mut *l, opts.as_ptr(), 2, 1) },
+        bf_status::Ok
+    );
     let mut sm = bf_summary::default();
     assert_eq!(unsafe { bf_learner_summary(&*l, &mut sm) }, bf_status::Ok);
     assert_eq!(sm.map_index, 1);

@@ -55,7 +55,11 @@ fn op() -> impl Strategy<Value = Op> {
         walk().prop_map(|(c, a)| Op::Demo(c, a)),
         (walk(), walk(), 0u32..3).prop_map(|((c, a), (d, b), p)| Op::Compare(c, a, d, b, p)),
         (walk(), 0usize..14).prop_map(|((c, a), s)| Op::EStop(c, a, s)),
-        (prop::collection::vec(prop::array::uniform5(value()), 0..70), 0usize..70).prop_map(|(o, c)| Op::Choice(o, c)),
+        (
+            prop::collection::vec(prop::array::uniform5(value()), 0..70),
+            0usize..70
+        )
+            .prop_map(|(o, c)| Op::Choice(o, c)),
         prop::collection::vec(value(), 10..12).prop_map(Op::Prior),
         Just(Op::Save),
         Just(Op::LoadSaved),
@@ -67,12 +71,19 @@ fn op() -> impl Strategy<Value = Op> {
 
 /// Walk arrays as a bf_trajectory (lengths as given, even when inconsistent).
 fn traj(c: &[u16], a: &[u8]) -> bf_trajectory {
-    bf_trajectory { cells: c.as_ptr(), n_cells: c.len(), actions: a.as_ptr(), n_actions: a.len() }
+    bf_trajectory {
+        cells: c.as_ptr(),
+        n_cells: c.len(),
+        actions: a.as_ptr(),
+        n_actions: a.len(),
+    }
 }
 
 fn snapshot(l: &bf_learner, storage: &[u64]) -> (Vec<u64>, Vec<u64>) {
     // SAFETY: a bf_learner is BF_LEARNER_WORDS u64 words.
-    let words = unsafe { std::slice::from_raw_parts((l as *const bf_learner).cast::<u64>(), BF_LEARNER_WORDS) };
+    let words = unsafe {
+        std::slice::from_raw_parts((l as *const bf_learner).cast::<u64>(), BF_LEARNER_WORDS)
+    };
     (words.to_vec(), storage.to_vec())
 }
 

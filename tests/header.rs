@@ -39,13 +39,23 @@ fn header_has_only_bf_names_and_complete_object_types() {
     // Every exported name carries the prefix; no core constant leaked.
     for line in h.lines() {
         if let Some(rest) = line.strip_prefix("#define ") {
-            let name = rest.split(|c: char| c == ' ' || c == '(').next().unwrap_or("");
-            assert!(name.starts_with("BF_") || name == "BETAFIT_H", "leaked: {line}");
+            let name = rest.split([' ', '(']).next().unwrap_or("");
+            assert!(
+                name.starts_with("BF_") || name == "BETAFIT_H",
+                "leaked: {line}"
+            );
         }
     }
-    for leaked in ["MAX_CELLS ", "MAX_HYPOTHESES ", "LANES", "WORKSPACE_LANES", "Vec4"] {
+    for leaked in [
+        "MAX_CELLS ",
+        "MAX_HYPOTHESES ",
+        "LANES",
+        "WORKSPACE_LANES",
+        "Vec4",
+    ] {
         assert!(
-            !h.lines().any(|l| l.starts_with("#define") && l.contains(leaked) && !l.contains("BF_")),
+            !h.lines()
+                .any(|l| l.starts_with("#define") && l.contains(leaked) && !l.contains("BF_")),
             "core item {leaked} in header"
         );
     }

@@ -14,14 +14,29 @@ fn walk(b: &mut Bytes<'_>, cells: &mut [u16; 70], actions: &mut [u8; 70]) -> bf_
     let mut cell = 0u16;
     for (t, c) in cells.iter_mut().enumerate().take(l + 1) {
         let r = b.u8();
-        *c = if t == 0 { (r % 16) as u16 } else if r < 230 { cell_step(cell, r) } else { b.u16() };
+        *c = if t == 0 {
+            (r % 16) as u16
+        } else if r < 230 {
+            cell_step(cell, r)
+        } else {
+            b.u16()
+        };
         cell = *c;
         if t < l {
             actions[t] = if b.u8() < 240 { r % 4 } else { b.u8() };
         }
     }
-    let n_actions = if b.u8() < 250 { l } else { (b.u8() % 70) as usize };
-    bf_trajectory { cells: cells.as_ptr(), n_cells: l + 1, actions: actions.as_ptr(), n_actions: n_actions.min(69) }
+    let n_actions = if b.u8() < 250 {
+        l
+    } else {
+        (b.u8() % 70) as usize
+    };
+    bf_trajectory {
+        cells: cells.as_ptr(),
+        n_cells: l + 1,
+        actions: actions.as_ptr(),
+        n_actions: n_actions.min(69),
+    }
 }
 
 fn cell_step(cell: u16, r: u8) -> u16 {
@@ -61,7 +76,10 @@ fuzz_target!(|data: &[u8]| {
                 4 => {
                     let n = (b.u8() % 70) as usize;
                     let opts: Vec<bf_features> = (0..n)
-                        .map(|_| bf_features { phi: [b.f32(), b.f32(), b.f32(), b.f32()], goal: b.f32() })
+                        .map(|_| bf_features {
+                            phi: [b.f32(), b.f32(), b.f32(), b.f32()],
+                            goal: b.f32(),
+                        })
                         .collect();
                     bf_learner_observe_choice(l, opts.as_ptr(), n, (b.u8() % 70) as usize)
                 }
@@ -86,10 +104,14 @@ fuzz_target!(|data: &[u8]| {
                 8 => bf_learner_reset(l),
                 _ => {
                     let mut r = bf_regret::default();
-                    let star = bf_reward { w: [b.f32(), b.f32(), b.f32(), b.f32()] };
+                    let star = bf_reward {
+                        w: [b.f32(), b.f32(), b.f32(), b.f32()],
+                    };
                     let s = bf_learner_regret(l, star, (b.u8() % 20) as usize, &mut r);
                     if s == bf_status::Ok {
-                        assert!(r.r_true.is_finite() && r.r_hat.is_finite() && r.normalised.is_finite());
+                        assert!(
+                            r.r_true.is_finite() && r.r_hat.is_finite() && r.normalised.is_finite()
+                        );
                         // The workspace is scratch: only it may change.
                         return_ok_ignoring_workspace(&rig, &before);
                         continue;
@@ -99,7 +121,11 @@ fuzz_target!(|data: &[u8]| {
             }
         };
         if status != bf_status::Ok {
-            assert_eq!(rig.snapshot(), before, "failed call ({status:?}) changed the learner");
+            assert_eq!(
+                rig.snapshot(),
+                before,
+                "failed call ({status:?}) changed the learner"
+            );
         }
         rig.assert_finite();
     }

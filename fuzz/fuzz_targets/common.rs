@@ -69,7 +69,11 @@ impl Rig {
             let mut learner: Box<bf_learner> = Box::new(std::mem::zeroed());
             let s = bf_learner_init(&mut *learner, &*world, N, storage.as_mut_ptr().cast(), 8192);
             assert_eq!(s, bf_status::Ok);
-            Rig { world, learner, storage }
+            Rig {
+                world,
+                learner,
+                storage,
+            }
         }
     }
 
@@ -77,7 +81,10 @@ impl Rig {
     pub fn snapshot(&self) -> (Vec<u64>, Vec<u64>) {
         // SAFETY: a bf_learner is BF_LEARNER_WORDS u64 words.
         let w = unsafe {
-            std::slice::from_raw_parts((&*self.learner as *const bf_learner).cast::<u64>(), BF_LEARNER_WORDS)
+            std::slice::from_raw_parts(
+                (&*self.learner as *const bf_learner).cast::<u64>(),
+                BF_LEARNER_WORDS,
+            )
         };
         (w.to_vec(), self.storage.clone())
     }
@@ -88,10 +95,16 @@ impl Rig {
         // SAFETY: live learner, N floats.
         let s = unsafe { bf_learner_log_weights(&*self.learner, w.as_mut_ptr(), N) };
         assert_eq!(s, bf_status::Ok);
-        assert!(w.iter().all(|x| !x.is_nan() && *x != f32::INFINITY), "{w:?}");
+        assert!(
+            w.iter().all(|x| !x.is_nan() && *x != f32::INFINITY),
+            "{w:?}"
+        );
         let mut sum = bf_summary::default();
         // SAFETY: as above.
-        assert_eq!(unsafe { bf_learner_summary(&*self.learner, &mut sum) }, bf_status::Ok);
+        assert_eq!(
+            unsafe { bf_learner_summary(&*self.learner, &mut sum) },
+            bf_status::Ok
+        );
         assert!(sum.entropy.is_finite() && sum.mean.iter().all(|m| m.is_finite()));
     }
 }

@@ -17,13 +17,29 @@ fuzz_target!(|data: &[u8]| {
     let mut len = 0;
     // SAFETY: live boxes and vectors, valid for their lengths.
     unsafe {
-        let opts = [bf_features { phi: [1.0, 0.0, 0.0, 0.0], goal: 0.0 }, bf_features::default()];
-        assert_eq!(bf_learner_observe_choice(l, opts.as_ptr(), 2, 0), bf_status::Ok);
-        assert_eq!(bf_learner_save(l, image.as_mut_ptr(), image.len(), &mut len), bf_status::Ok);
+        let opts = [
+            bf_features {
+                phi: [1.0, 0.0, 0.0, 0.0],
+                goal: 0.0,
+            },
+            bf_features::default(),
+        ];
+        assert_eq!(
+            bf_learner_observe_choice(l, opts.as_ptr(), 2, 0),
+            bf_status::Ok
+        );
+        assert_eq!(
+            bf_learner_save(l, image.as_mut_ptr(), image.len(), &mut len),
+            bf_status::Ok
+        );
     }
     let candidate: Vec<u8> = match data.split_first() {
         // Mode 0: the fuzzer's bytes XORed onto a real image.
-        Some((0, rest)) => image.iter().zip(rest.iter().chain(std::iter::repeat(&0))).map(|(a, b)| a ^ b).collect(),
+        Some((0, rest)) => image
+            .iter()
+            .zip(rest.iter().chain(std::iter::repeat(&0)))
+            .map(|(a, b)| a ^ b)
+            .collect(),
         _ => data.to_vec(),
     };
     let before = rig.snapshot();

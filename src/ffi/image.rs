@@ -137,7 +137,12 @@ pub fn decode<'a>(image: &'a [u8], expect: &Header) -> FfiResult<(Header, &'a [u
         return Err(bf_status::BadImage);
     }
     let weights = image.get(HEADER..body).ok_or(bf_status::BadImage)?;
-    check_log_weights(weights.chunks_exact(4).map(|c| word(c, 0)).map(f32::from_bits))?;
+    check_log_weights(
+        weights
+            .chunks_exact(4)
+            .map(|c| word(c, 0))
+            .map(f32::from_bits),
+    )?;
     Ok((h, weights))
 }
 

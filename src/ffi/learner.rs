@@ -16,9 +16,9 @@
 use super::image::{self, Header};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
-    bf_feedback, bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
-    feedback_type, features, put, read, reward, slice, slice_mut, status, tag, trajectory, write,
-    FfiResult, BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, features,
+    feedback_type, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
+    BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
 use crate::feedback::{self, Observation, Preference};
 use crate::math::{self, Lanes};
@@ -189,7 +189,12 @@ impl Bound<'_> {
     /// beta and magnitudes keep every added term finite.
     fn observe(&mut self, obs: &Observation<'_>) -> FfiResult<()> {
         let k = obs.kind().index();
-        let beta = self.h.betas.get(k).copied().ok_or(bf_status::BadFeedbackType)?;
+        let beta = self
+            .h
+            .betas
+            .get(k)
+            .copied()
+            .ok_or(bf_status::BadFeedbackType)?;
         feedback::add_log_likelihoods(&self.world, self.thetas, beta, obs, self.ws, self.logw)?;
         posterior::normalise(self.logw);
         if let Some(c) = self.h.counts.get_mut(k) {
@@ -220,7 +225,7 @@ unsafe fn init(
     let n = match source {
         Source::Fibonacci(n) => n,
         Source::Given(v) => {
-            if v.len() % 4 != 0 {
+            if !v.len().is_multiple_of(4) {
                 return Err(bf_status::LengthMismatch);
             }
             v.len() / 4
@@ -283,7 +288,6 @@ unsafe fn init(
     };
     Ok(())
 }
-
 
 /// Bytes of storage a learner with `n_hypotheses` hypotheses needs on `world`
 /// (also `BF_LEARNER_STORAGE_BYTES(n, cells)`, a constant expression).
@@ -560,7 +564,12 @@ pub unsafe extern "C" fn bf_learner_summary(
         let s = posterior::summarise(b.thetas, b.logw);
         let summary = bf_summary {
             mean: s.mean.to_array(),
-            map_theta: b.thetas.get(s.map).copied().unwrap_or(Vec4::ZERO).to_array(),
+            map_theta: b
+                .thetas
+                .get(s.map)
+                .copied()
+                .unwrap_or(Vec4::ZERO)
+                .to_array(),
             entropy: s.entropy,
             map_index: s.map as u32,
         };
@@ -763,7 +772,8 @@ pub unsafe extern "C" fn bf_learner_load(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
         let p = bytes.as_ptr() as usize;
-        let overlaps = |start: usize, n: usize| p < start.saturating_add(n) && start < p.saturating_add(len);
+        let overlaps =
+            |start: usize, n: usize| p < start.saturating_add(n) && start < p.saturating_add(len);
         if len > 0
             && (overlaps(b.h.storage as usize, b.h.storage_len)
                 || overlaps(learner as usize, size_of::<bf_learner>()))

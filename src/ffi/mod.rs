@@ -208,7 +208,9 @@ impl bf_status {
             bf_status::StorageCorrupt => "the learner's storage was modified outside the library\0",
             bf_status::BadImage => "not a valid learner image\0",
             bf_status::VersionMismatch => "the image has another format version\0",
-            bf_status::ConfigMismatch => "the image belongs to a learner of another configuration\0",
+            bf_status::ConfigMismatch => {
+                "the image belongs to a learner of another configuration\0"
+            }
             bf_status::CrcMismatch => "the image's CRC-32 does not match its contents\0",
             bf_status::ImageLength => "the image's length is not the length it records\0",
         }
@@ -561,7 +563,14 @@ mod tests {
         for ok in [0.0, BF_BETA_MIN, 1.0, BF_BETA_MAX] {
             assert_eq!(check_beta(ok), Ok(()));
         }
-        for bad in [-1.0, f32::NAN, f32::INFINITY, 1.0e-7, 2.0e6, f32::MIN_POSITIVE] {
+        for bad in [
+            -1.0,
+            f32::NAN,
+            f32::INFINITY,
+            1.0e-7,
+            2.0e6,
+            f32::MIN_POSITIVE,
+        ] {
             assert_eq!(check_beta(bad), Err(bf_status::BadBeta), "{bad}");
         }
     }

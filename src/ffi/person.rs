@@ -174,7 +174,10 @@ pub unsafe extern "C" fn bf_person_demonstrate(
             .split_at_mut_checked(plan::workspace_len(&world) * LANES)
             .ok_or(bf_status::BufferTooSmall)?;
         let (ws, _) = ws.as_chunks_mut::<LANES>();
-        let agent = Agent::new(p.theta, p.beta(crate::feedback::FeedbackType::Demonstration));
+        let agent = Agent::new(
+            p.theta,
+            p.beta(crate::feedback::FeedbackType::Demonstration),
+        );
         let mut rng = p.h.rng;
         let t = sample::demonstration(&world, &agent, start, ws, table, &mut rng)?;
         if cells_len < t.states().len() || actions_len < t.actions().len() {

@@ -296,7 +296,7 @@ pub unsafe extern "C" fn bf_world_features(
 #[no_mangle]
 pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> bf_status {
     status((|| {
-        if len % 4 != 0 {
+        if !len.is_multiple_of(4) {
             return Err(bf_status::LengthMismatch);
         }
         let n = len / 4;
@@ -312,4 +312,3 @@ pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> b
         Ok(())
     })())
 }
-
