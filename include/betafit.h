@@ -172,6 +172,14 @@ enum bf_status
     BF_STATUS_CRC_MISMATCH = 35,
     // An image whose length is not the length it records (truncated or padded).
     BF_STATUS_IMAGE_LENGTH = 36,
+    // A calibration set with no observations.
+    BF_STATUS_EMPTY_CALIBRATION = 37,
+    // A calibration set mixing feedback types.
+    BF_STATUS_MIXED_FEEDBACK = 38,
+    // Beta bounds not finite with `0 < beta_min < beta_max`.
+    BF_STATUS_BETA_BOUNDS = 39,
+    // A beta grid of fewer than two points.
+    BF_STATUS_BETA_GRID_POINTS = 40,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

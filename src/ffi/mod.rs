@@ -123,13 +123,21 @@ pub enum bf_status {
     CrcMismatch = 35,
     /// An image whose length is not the length it records (truncated or padded).
     ImageLength = 36,
+    /// A calibration set with no observations.
+    EmptyCalibration = 37,
+    /// A calibration set mixing feedback types.
+    MixedFeedback = 38,
+    /// Beta bounds not finite with `0 < beta_min < beta_max`.
+    BetaBounds = 39,
+    /// A beta grid of fewer than two points.
+    BetaGridPoints = 40,
 }
 
 impl bf_status {
     /// Every status, in numeric order (for `bf_status_str` and tests).
     ///
     /// cbindgen:ignore
-    pub const ALL: [bf_status; 37] = [
+    pub const ALL: [bf_status; 41] = [
         bf_status::Ok,
         bf_status::NullPointer,
         bf_status::Misaligned,
@@ -167,6 +175,10 @@ impl bf_status {
         bf_status::ConfigMismatch,
         bf_status::CrcMismatch,
         bf_status::ImageLength,
+        bf_status::EmptyCalibration,
+        bf_status::MixedFeedback,
+        bf_status::BetaBounds,
+        bf_status::BetaGridPoints,
     ];
 
     /// A static, NUL-terminated message.
@@ -213,6 +225,10 @@ impl bf_status {
             }
             bf_status::CrcMismatch => "the image's CRC-32 does not match its contents\0",
             bf_status::ImageLength => "the image's length is not the length it records\0",
+            bf_status::EmptyCalibration => "the calibration set is empty\0",
+            bf_status::MixedFeedback => "a calibration set must hold one feedback type\0",
+            bf_status::BetaBounds => "beta bounds must be finite with 0 < beta_min < beta_max\0",
+            bf_status::BetaGridPoints => "a beta grid needs at least 2 points\0",
         }
     }
 }
@@ -243,6 +259,10 @@ impl From<Error> for bf_status {
             Error::StartOutOfRange { .. } => bf_status::StartOutOfRange,
             Error::Capacity { .. } => bf_status::Capacity,
             Error::Parameter => bf_status::Parameter,
+            Error::EmptyCalibration => bf_status::EmptyCalibration,
+            Error::MixedFeedback => bf_status::MixedFeedback,
+            Error::BetaBounds => bf_status::BetaBounds,
+            Error::BetaGridPoints { .. } => bf_status::BetaGridPoints,
         }
     }
 }
