@@ -180,6 +180,11 @@ enum bf_status
     BF_STATUS_BETA_BOUNDS = 39,
     // A beta grid of fewer than two points.
     BF_STATUS_BETA_GRID_POINTS = 40,
+    // Query selection was offered no candidate design.
+    BF_STATUS_NO_CANDIDATES = 41,
+    // An answer of another feedback type than its question, or a
+    // demonstration from another start cell.
+    BF_STATUS_ANSWER_MISMATCH = 42,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

@@ -715,11 +715,11 @@ fn status_messages_are_distinct_static_strings_and_unknown_values_are_named() {
             .unwrap()
             .to_owned()
     };
-    let all: Vec<String> = (0..41).map(msg).collect();
+    let all: Vec<String> = (0..43).map(msg).collect();
     let distinct: std::collections::BTreeSet<_> = all.iter().collect();
-    assert_eq!(distinct.len(), 41);
+    assert_eq!(distinct.len(), 43);
     assert_eq!(msg(0), "ok");
-    assert_eq!(msg(41), "unknown status");
+    assert_eq!(msg(43), "unknown status");
     assert_eq!(msg(u32::MAX), "unknown status");
     let v = unsafe { std::ffi::CStr::from_ptr(bf_version()) };
     assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));

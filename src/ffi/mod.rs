@@ -131,13 +131,18 @@ pub enum bf_status {
     BetaBounds = 39,
     /// A beta grid of fewer than two points.
     BetaGridPoints = 40,
+    /// Query selection was offered no candidate design.
+    NoCandidates = 41,
+    /// An answer of another feedback type than its question, or a
+    /// demonstration from another start cell.
+    AnswerMismatch = 42,
 }
 
 impl bf_status {
     /// Every status, in numeric order (for `bf_status_str` and tests).
     ///
     /// cbindgen:ignore
-    pub const ALL: [bf_status; 41] = [
+    pub const ALL: [bf_status; 43] = [
         bf_status::Ok,
         bf_status::NullPointer,
         bf_status::Misaligned,
@@ -179,6 +184,8 @@ impl bf_status {
         bf_status::MixedFeedback,
         bf_status::BetaBounds,
         bf_status::BetaGridPoints,
+        bf_status::NoCandidates,
+        bf_status::AnswerMismatch,
     ];
 
     /// A static, NUL-terminated message.
@@ -229,6 +236,8 @@ impl bf_status {
             bf_status::MixedFeedback => "a calibration set must hold one feedback type\0",
             bf_status::BetaBounds => "beta bounds must be finite with 0 < beta_min < beta_max\0",
             bf_status::BetaGridPoints => "a beta grid needs at least 2 points\0",
+            bf_status::NoCandidates => "no candidate design was offered\0",
+            bf_status::AnswerMismatch => "the answer does not fit its question\0",
         }
     }
 }
@@ -263,6 +272,8 @@ impl From<Error> for bf_status {
             Error::MixedFeedback => bf_status::MixedFeedback,
             Error::BetaBounds => bf_status::BetaBounds,
             Error::BetaGridPoints { .. } => bf_status::BetaGridPoints,
+            Error::NoCandidates => bf_status::NoCandidates,
+            Error::AnswerMismatch => bf_status::AnswerMismatch,
         }
     }
 }
