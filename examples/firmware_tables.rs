@@ -36,6 +36,8 @@ const POOL: usize = 12;
 /// The person's true rationality per type (demonstration, comparison).
 const BETA_DEMO: f32 = 2.0;
 const BETA_COMP: f32 = 1.0;
+/// Seed of the simulated person that answers the rounds on the device.
+const PERSON_SEED: u64 = 7;
 
 fn f32_c(x: f32) -> String {
     let s = format!("{x:?}");
@@ -84,6 +86,11 @@ fn random_unit(rng: &mut SplitMix64) -> Vec4 {
 }
 
 fn main() {
+    print!("{}", render());
+}
+
+/// The text of `study_data.c`.
+pub fn render() -> String {
     let mut colours = [0u8; 100];
     random_colours(COLOUR_SEED, &mut colours);
     let world = World::paper(&colours);
@@ -94,6 +101,12 @@ fn main() {
     let mut table = vec![0.0f32; plan::value_table_len(&world)];
 
     let theta_star = random_unit(&mut rng);
+    // One demonstration by the person of their own reward, from the start cell.
+    let demo_star = {
+        let agent = Agent::new(theta_star, BETA_DEMO);
+        sample::demonstration(&world, &agent, 0, &mut ws[..], &mut table, &mut rng)
+            .expect("valid agent")
+    };
 
     // Robot trajectories: soft-optimal demonstrations of random rewards from
     // the start cell, so that they differ in the colours they visit.
@@ -143,7 +156,9 @@ fn main() {
     let _ = writeln!(s, "const uint8_t fw_colours[FW_CELLS] = {{{}}};\n", cs.join(", "));
     let _ = writeln!(s, "const float fw_theta_star[4] = {};", vec4_c(theta_star));
     let _ = writeln!(s, "const float fw_beta_star_demo = {};", f32_c(BETA_DEMO));
-    let _ = writeln!(s, "const float fw_beta_star_comp = {};\n", f32_c(BETA_COMP));
+    let _ = writeln!(s, "const float fw_beta_star_comp = {};", f32_c(BETA_COMP));
+    let _ = writeln!(s, "const uint64_t fw_person_seed = {PERSON_SEED}u;");
+    let _ = writeln!(s, "const fw_traj fw_demo_star = {};\n", traj_c(&demo_star));
     let _ = writeln!(s, "const float fw_thetas[FW_N][4] = {{");
     for t in &thetas {
         let _ = writeln!(s, "    {},", vec4_c(*t));
@@ -180,7 +195,7 @@ fn main() {
         let _ = writeln!(s, "    {{{}}},", items.join(", "));
     }
     let _ = writeln!(s, "}};");
-    print!("{s}");
+    s
 }
 
 /// `next_u32` through the `RngCore` trait without importing it at the call.

@@ -34,9 +34,9 @@ FW_CFLAGS := $(ARCH) $(COMMON) -ffunction-sections -fdata-sections -fno-common
 # from newlib (malloc, printf, ...) is then a link error; libgcc stays
 # available to the C code, and `make symbols` shows what the library takes.
 FW_LDFLAGS := $(ARCH) -nostdlib -T $(FW)/mps2_an386.ld -Wl,--gc-sections \
-	-Wl,--no-warn-rwx-segments
+	-Wl,--no-warn-rwx-segments -Wl,-z,noexecstack
 
-STUDY_SRC := $(FW)/study.c $(FW)/study_data.c $(FW)/out.c
+STUDY_SRC := $(FW)/study.c $(FW)/study_data.c $(FW)/out.c $(FW)/fwmath.c
 FW_SRC := $(FW)/startup.c $(STUDY_SRC)
 HEADERS := $(wildcard $(FW)/*.h) $(wildcard $(ROOT)/include/*.h)
 
@@ -50,19 +50,25 @@ QEMU_RUN = timeout $(TIMEOUT) $(QEMU) -machine mps2-an386 -cpu cortex-m4 -nograp
 
 all: $(ELF)
 
-# Always ask cargo: it knows whether the library is up to date.
+# Always ask cargo: it knows whether the library is up to date. `cargo rustc
+# --crate-type staticlib` rather than `cargo build`: with LTO on and several
+# crate types (rlib, staticlib, cdylib) in one rustc run, the staticlib comes
+# out without its exported bf_* symbols (rustc 1.95).
+RUST_STATICLIB = $(CARGO) rustc --release --lib --crate-type staticlib \
+	--manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
+
 rust-thumb:
-	$(CARGO) build --release --lib --target $(THUMB) \
-		--manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
+	$(RUST_STATICLIB) --target $(THUMB)
 
 rust-host:
-	$(CARGO) build --release --lib --manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
+	$(RUST_STATICLIB)
 
 $(BUILD):
 	mkdir -p $@
 
 $(ELF): rust-thumb $(FW_SRC) $(HEADERS) $(FW)/mps2_an386.ld | $(BUILD)
-	$(ARM_CC) $(FW_CFLAGS) $(FW_LDFLAGS) -Wl,-Map=$(MAP) $(FW_SRC) $(RUST_LIB) -lgcc -o $@
+	$(ARM_CC) $(FW_CFLAGS) $(FW_LDFLAGS) -Wl,-Map=$(MAP) -Wl,--cref -Wl,--no-demangle \
+		$(FW_SRC) $(RUST_LIB) -lgcc -o $@
 
 # Semihosting output goes to QEMU's stderr; the exit status is the firmware's.
 run: $(ELF)
@@ -73,7 +79,7 @@ size: $(ELF)
 	$(ARM_SIZE) $(ELF)
 
 symbols: $(ELF)
-	@sh $(FW)/library-symbols.sh $(ARM_NM) $(RUST_LIB) $(MAP)
+	@sh $(FW)/library-symbols.sh $(MAP)
 
 $(HOST_BIN): rust-host $(STUDY_SRC) $(FW)/host.c $(HEADERS) | $(BUILD)
 	$(HOST_CC) $(COMMON) $(STUDY_SRC) $(FW)/host.c $(HOST_LIB) -lm -lpthread -ldl -o $@
@@ -83,7 +89,7 @@ host: $(HOST_BIN)
 host-run: $(HOST_BIN)
 	$(HOST_BIN)
 
-$(BUILD)/smoke.elf: $(FW)/startup.c $(FW)/smoke.c $(FW)/out.c $(HEADERS) $(FW)/mps2_an386.ld | $(BUILD)
+$(BUILD)/smoke.elf: $(FW)/startup.c $(FW)/smoke.c $(FW)/out.c $(FW)/*.h $(FW)/mps2_an386.ld | $(BUILD)
 	$(ARM_CC) $(FW_CFLAGS) $(FW_LDFLAGS) $(FW)/startup.c $(FW)/smoke.c $(FW)/out.c -lgcc -o $@
 
 smoke: $(BUILD)/smoke.elf

@@ -35,6 +35,10 @@ extern const uint8_t fw_colours[FW_CELLS];
 extern const float fw_theta_star[4];
 extern const float fw_beta_star_demo;
 extern const float fw_beta_star_comp;
+/* Seed of the simulated person answering the rounds (bf_person_init). */
+extern const uint64_t fw_person_seed;
+/* One demonstration by the person of their own reward, from cell 0. */
+extern const fw_traj fw_demo_star;
 /* The hypothesis space: N super-Fibonacci points on S^3 (MODEL.md section 6). */
 extern const float fw_thetas[FW_N][4];
 /* Robot trajectories offered in the rounds (from cell 0). */
