@@ -48,3 +48,12 @@ run: lib programs
 
 clean:
 	rm -rf $(BUILD)
+
+# The firmware study on a Cortex-M4F under QEMU: rules in firmware/Makefile
+# (make -C examples_c firmware-run | firmware-size | firmware-symbols | firmware-host-run).
+FIRMWARE_GOALS := firmware-run firmware-size firmware-symbols firmware-host-run
+.PHONY: firmware $(FIRMWARE_GOALS)
+firmware:
+	$(MAKE) -C $(ROOT)/examples_c/firmware all
+$(FIRMWARE_GOALS):
+	$(MAKE) -C $(ROOT)/examples_c/firmware $(@:firmware-%=%)

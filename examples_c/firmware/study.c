@@ -27,10 +27,6 @@
 #include "platform.h"
 #include "study_data.h"
 
-/* Bytes of learner storage: hypotheses + log-weights + planning workspace. */
-#define FW_STORAGE_BYTES                                                       \
-    (BF_LEARNER_STORAGE_SLACK + BF_LEARNER_STORAGE_PER_HYPOTHESIS * FW_N +     \
-     BF_LEARNER_STORAGE_PER_CELL * FW_CELLS)
 
 /* The beta grid of MODEL.md section 7b: 61 points, 10 per decade over
  * [0.001, 1000], normal prior on log beta (mean 0, standard deviation 2). */
@@ -47,7 +43,7 @@ static bf_world world;
 static bf_learner learner;
 static bf_person person;
 /* Lent to the learner; the calibration learner uses it first. */
-static uint64_t storage[(FW_STORAGE_BYTES + 7) / 8];
+static uint64_t storage[BF_LEARNER_STORAGE_WORDS(FW_N, FW_CELLS)];
 /* Scratch used by one phase at a time: the calibration hypotheses
  * (beta_b * theta' for every grid point b), then, HOOK(select), a copy of the
  * learner's log-weights for the study's own information gain (goes away with
