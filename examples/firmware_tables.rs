@@ -89,8 +89,31 @@ fn main() {
     print!("{}", render());
 }
 
-/// The text of `study_data.c`.
-pub fn render() -> String {
+/// The study's data, before rendering (tests recompute results from it).
+pub struct Tables {
+    /// The colour map of the paper's world.
+    pub colours: [u8; 100],
+    /// The hypothesis space.
+    pub thetas: Vec<Vec4>,
+    /// The person's true reward.
+    pub theta_star: Vec4,
+    /// One demonstration of the true reward from cell 0.
+    pub demo_star: Trajectory,
+    /// Robot trajectories offered in the rounds.
+    pub pool: Vec<Trajectory>,
+    /// Calibration rewards.
+    pub cal_theta: Vec<Vec4>,
+    /// `CAL_PER` demonstrations per calibration reward, reward-major.
+    pub cal_demos: Vec<Trajectory>,
+    /// `CAL_PER` comparisons `(pool a, pool b, preferred)` per reward.
+    pub cal_cmp: Vec<(usize, usize, Preference)>,
+}
+
+/// The true rationality of the simulated person (demonstration, comparison).
+pub const BETA_STAR: (f32, f32) = (BETA_DEMO, BETA_COMP);
+
+/// Draw the study's data from its seeds.
+pub fn tables() -> Tables {
     let mut colours = [0u8; 100];
     random_colours(COLOUR_SEED, &mut colours);
     let world = World::paper(&colours);
@@ -147,6 +170,30 @@ pub fn render() -> String {
         }
     }
 
+    Tables {
+        colours,
+        thetas,
+        theta_star,
+        demo_star,
+        pool,
+        cal_theta,
+        cal_demos,
+        cal_cmp,
+    }
+}
+
+/// The text of `study_data.c`.
+pub fn render() -> String {
+    let Tables {
+        colours,
+        thetas,
+        theta_star,
+        demo_star,
+        pool,
+        cal_theta,
+        cal_demos,
+        cal_cmp,
+    } = tables();
     let mut s = String::new();
     let _ = writeln!(
         s,

@@ -198,6 +198,61 @@ fn ram_figures(elf: &Path) -> (usize, usize, usize) {
     (section(".data"), section(".bss"), section(".stack"))
 }
 
+/// MODEL.md 7b computed directly: the grid posterior of beta for one
+/// feedback type from the study's calibration answers, with each grid point's
+/// likelihood evaluated at that beta (not, as the study does, through
+/// hypotheses `beta * theta'` at beta 1); its median, in f64.
+fn direct_grid_median(t: &firmware_tables::Tables, demonstrations: bool) -> f64 {
+    use betafit::feedback::{add_log_likelihoods, Observation};
+    let world = betafit::World::paper(&t.colours);
+    let mut ws = Box::new(betafit::plan::workspace());
+    let (points, lo, hi) = (61usize, 0.001f64.ln(), 1000f64.ln());
+    let step = (hi - lo) / (points - 1) as f64;
+    let per = t.cal_demos.len() / t.cal_theta.len();
+    let mut logp: Vec<f64> = (0..points)
+        .map(|b| {
+            let lb = lo + step * b as f64;
+            let beta = lb.exp() as f32;
+            let mut f = 0.0f64;
+            for (r, theta) in t.cal_theta.iter().enumerate() {
+                let mut out = [0.0f32];
+                if demonstrations {
+                    let demos = &t.cal_demos[r * per..(r + 1) * per];
+                    let obs = Observation::Demonstrations(demos);
+                    add_log_likelihoods(&world, &[*theta], beta, &obs, &mut ws[..], &mut out)
+                        .expect("valid demonstrations");
+                } else {
+                    for &(a, b, preferred) in &t.cal_cmp[r * per..(r + 1) * per] {
+                        let obs = Observation::Comparison {
+                            a: &t.pool[a],
+                            b: &t.pool[b],
+                            preferred,
+                        };
+                        add_log_likelihoods(&world, &[*theta], beta, &obs, &mut ws[..], &mut out)
+                            .expect("valid comparison");
+                    }
+                }
+                f += f64::from(out[0]);
+            }
+            -0.5 * (lb / 2.0).powi(2) + f
+        })
+        .collect();
+    let m = logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let z = m + logp.iter().map(|l| (l - m).exp()).sum::<f64>().ln();
+    logp.iter_mut().for_each(|l| *l -= z);
+    // Median with each point's mass spread over its own cell in log beta.
+    let mut cdf = 0.0;
+    for (b, l) in logp.iter().enumerate() {
+        let mass = l.exp();
+        if cdf + mass >= 0.5 {
+            let x = lo + step * b as f64 - 0.5 * step + (0.5 - cdf) / mass * step;
+            return x.clamp(lo, hi).exp();
+        }
+        cdf += mass;
+    }
+    hi.exp()
+}
+
 #[test]
 fn firmware_tables_match_their_generator() {
     let path = root().join("examples_c/firmware/study_data.c");

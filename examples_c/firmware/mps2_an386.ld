@@ -17,7 +17,8 @@
  * reports it (high-water mark == reserved size).
  */
 BF_RAM_BUDGET = 64K;
-BF_STACK_SIZE = DEFINED(BF_STACK_SIZE) ? BF_STACK_SIZE : 12K;
+/* 14 KiB: the deepest use, a demonstration update, measures 10.5-11.4 KiB. */
+BF_STACK_SIZE = DEFINED(BF_STACK_SIZE) ? BF_STACK_SIZE : 14K;
 
 MEMORY
 {
