@@ -51,9 +51,9 @@ QEMU_RUN = timeout $(TIMEOUT) $(QEMU) -machine mps2-an386 -cpu cortex-m4 -nograp
 all: $(ELF)
 
 # Always ask cargo: it knows whether the library is up to date. `cargo rustc
-# --crate-type staticlib` rather than `cargo build`: with LTO on and several
-# crate types (rlib, staticlib, cdylib) in one rustc run, the staticlib comes
-# out without its exported bf_* symbols (rustc 1.95).
+# --crate-type staticlib` rather than `cargo build`: built alone, the
+# staticlib gets the full effect of LTO (flash 91 960 bytes instead of
+# 109 612 when rustc builds rlib, staticlib and cdylib in one run).
 RUST_STATICLIB = $(CARGO) rustc --release --lib --crate-type staticlib \
 	--manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
 
