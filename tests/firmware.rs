@@ -347,6 +347,23 @@ fn firmware_under_qemu_matches_the_host_build_and_fits_64_kib() {
             "calibrated beta {a} vs {b}"
         );
     }
+    // The study's beta fit (scaled hypotheses at beta 1) against the grid
+    // posterior evaluated at each beta directly.
+    let t = firmware_tables::tables();
+    for (k, demonstrations) in [true, false].into_iter().enumerate() {
+        let direct = direct_grid_median(&t, demonstrations);
+        let got = f64::from(h.betas[k]);
+        println!("calibrated beta {k}: study {got}, direct 7b grid median {direct}");
+        assert!(
+            (got - direct).abs() <= 2e-3 * direct,
+            "calibrated beta ({}) {got} vs the direct 7b grid median {direct}",
+            if demonstrations {
+                "demonstration"
+            } else {
+                "comparison"
+            }
+        );
+    }
     for c in 0..4 {
         assert!(
             (f.mean[c] - h.mean[c]).abs() < 1e-4,
