@@ -2,6 +2,10 @@
 //!
 //! `cargo run --release --example quickstart [-- --seed N]`
 //!
+//! Part 1 is the study below; part 2 fits each type's beta from calibration
+//! answers (examples/shared/calibration_study.rs); part 3 is the study of
+//! `examples_c/quickstart.c`, line for line (examples/shared/c_study.rs).
+//!
 //! A hidden reward is drawn; a Boltzmann-rational person (beta = 1 for every
 //! feedback type) gives 5 demonstrations, then 5 comparisons, then 5 e-stops.
 //! After each type the posterior's entropy, its mean beside the true reward,
@@ -9,6 +13,11 @@
 //! the seed through one SplitMix64 stream, and numbers are printed with six
 //! decimals, so that a port (for example to C, through the C API) can compare
 //! its output line by line.
+
+#[path = "shared/c_study.rs"]
+mod c_study;
+#[path = "shared/calibration_study.rs"]
+mod calibration_study;
 
 use betafit::metrics::regret;
 use betafit::plan::{self, Agent};
@@ -191,4 +200,17 @@ fn main() {
         println!("e-stop {k}: {}, stopped after {stop}", describe(&traj));
     }
     report("after 5 e-stops", &world, &post, truth, &mut ws[..]);
+
+    // Part 2 (MODEL.md §7): fit each type's beta from calibration answers of a
+    // person with beta_demo = 0.1, beta_comp = 10, beta_estop = 1, then infer
+    // with the fitted betas and with the default beta = 1.
+    println!();
+    println!("part 2: fitting beta per feedback type, then inference with fitted vs default beta");
+    let _ = calibration_study::calibration_study(seed, &thetas, true);
+
+    // Part 3: the study of examples_c/quickstart.c through the Rust API; the
+    // C program (and examples_c/betafit.py) print these lines for the same seed.
+    println!();
+    println!("part 3: the study of examples_c/quickstart.c (run it with the same seed to compare)");
+    print!("{}", c_study::quickstart_through_rust(seed));
 }
