@@ -31,7 +31,8 @@ struct Cli {
     /// Output directory.
     #[arg(long, global = true, default_value = "study-out")]
     out: PathBuf,
-    /// Seeds (people and worlds) per cell [quick: 10, full: 50].
+    /// Seeds (people and worlds) per cell, for every experiment [quick: 20, or 10 for
+    /// bias, default-beta and no-calibration, 8 for active; full: 50].
     #[arg(long, global = true)]
     seeds: Option<usize>,
     /// Base seed.
@@ -107,6 +108,7 @@ fn main() -> ExitCode {
     let _ = cli.quick;
     if let Some(n) = cli.seeds {
         scale.seeds = n;
+        scale.heavy_seeds = n;
         scale.active_seeds = n;
     }
     // The library's own threads (feature `std`) would compete with ours.

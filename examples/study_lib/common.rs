@@ -4,6 +4,7 @@
 
 use super::{derive, Config};
 use betafit::feedback::{self, Observation, Preference};
+use betafit::feedback::{Answer, Query};
 use betafit::fit::{
     fit_bayes, fit_mle, BayesFit, BetaGrid, BetaRange, CalibrationObservation, MleFit,
 };
@@ -11,7 +12,7 @@ use betafit::metrics::{regret, reward_mse};
 use betafit::plan::{self, LaneParams, PlanSpec};
 use betafit::posterior::{normalise, summarise, super_fibonacci};
 use betafit::rng::{uniform, SplitMix64};
-use betafit::sim::{Answer, Design, SimulatedHuman};
+use betafit::sim::SimulatedHuman;
 use betafit::world::{random_colours, Features};
 use betafit::{sample, FeedbackType, Lanes, Trajectory, Vec4, World, MAX_OPTIONS};
 use rand_core::RngCore;
@@ -34,9 +35,9 @@ pub const CAL_PER_REWARD: usize = 5;
 pub const INFER_OBS: usize = 5;
 
 /// Part of the seed of a scenario's world.
-const WORLD: u64 = 0x776f_726c_64;
+const WORLD: u64 = 0x0077_6f72_6c64;
 /// Part of the seed of a scenario's true reward.
-const TRUTH: u64 = 0x7472_7574_68;
+const TRUTH: u64 = 0x0074_7275_7468;
 
 /// Short name of a feedback type (CSV label).
 pub fn type_name(kind: FeedbackType) -> &'static str {
@@ -190,12 +191,12 @@ impl OwnedDesign {
         }
     }
 
-    /// As a simulator design.
-    pub fn design(&self) -> Design<'_> {
+    /// As a query.
+    pub fn design(&self) -> Query<'_> {
         match self {
-            OwnedDesign::Demo(s) => Design::Demonstration { start: *s },
-            OwnedDesign::Comp(a, b) => Design::Comparison { a, b },
-            OwnedDesign::EStop(t) => Design::EStop { traj: t },
+            OwnedDesign::Demo(s) => Query::Demonstration { start: *s },
+            OwnedDesign::Comp(a, b) => Query::Comparison { a, b },
+            OwnedDesign::EStop(t) => Query::EStop { traj: t },
         }
     }
 }

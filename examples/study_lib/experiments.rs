@@ -173,6 +173,7 @@ fn beta_fit_report(s: &Summary, out: &Path) -> io::Result<String> {
             y_log: true,
             series: method_series(s, &[("type", t)], "beta_star", &methods, "beta_hat"),
             diagonal: true,
+            legend_left: true,
         })
         .collect();
     plot::lines(
@@ -252,32 +253,43 @@ fn single(cfg: &Config) -> Vec<Row> {
         "single",
         &cells,
         cfg.scale.seeds,
-        |ctx, &(kind, beta), job| {
-            let sc = Scenario::new(ctx, cfg.seed, job.seed);
-            let mut rng = job_rng(job.rng_seed);
-            let p = person(sc.truth, [beta; 4], PlanSpec::UNBIASED);
-            let fitted = fitted_beta(ctx, &sc.world, &p, kind, &mut rng);
-            let items = ask_many(ctx, &sc.world, &p, kind, INFER_OBS, &mut rng);
-            [
-                ("Fitted", fitted),
-                ("Default", DEFAULT_BETA),
-                ("Oracle", beta),
-            ]
-            .into_iter()
-            .map(|(method, b)| {
-                let (regret, mse) = infer(ctx, &sc.world, sc.truth, &items, &Model::unbiased(b));
-                Row::new(
-                    &[
-                        ("type", type_name(kind).into()),
-                        ("beta_star", label(beta)),
-                        ("method", method.into()),
-                    ],
-                    &[("regret", regret), ("mse", mse), ("beta", f64::from(b))],
-                )
-            })
-            .collect()
-        },
+        |ctx, &(kind, beta), job| single_job(cfg, ctx, kind, beta, job),
     )
+}
+
+/// One seed of `single`: a person of rationality `beta` for every type is
+/// calibrated (Fitted: the Bayesian median), then answers `INFER_OBS`
+/// random queries of `kind`; Fitted, Default and Oracle posteriors from them.
+pub fn single_job(
+    cfg: &Config,
+    ctx: &mut Ctx,
+    kind: FeedbackType,
+    beta: f32,
+    job: &super::Job,
+) -> Vec<Row> {
+    let sc = Scenario::new(ctx, cfg.seed, job.seed);
+    let mut rng = job_rng(job.rng_seed);
+    let p = person(sc.truth, [beta; 4], PlanSpec::UNBIASED);
+    let fitted = fitted_beta(ctx, &sc.world, &p, kind, &mut rng);
+    let items = ask_many(ctx, &sc.world, &p, kind, INFER_OBS, &mut rng);
+    [
+        ("Fitted", fitted),
+        ("Default", DEFAULT_BETA),
+        ("Oracle", beta),
+    ]
+    .into_iter()
+    .map(|(method, b)| {
+        let (regret, mse) = infer(ctx, &sc.world, sc.truth, &items, &Model::unbiased(b));
+        Row::new(
+            &[
+                ("type", type_name(kind).into()),
+                ("beta_star", label(beta)),
+                ("method", method.into()),
+            ],
+            &[("regret", regret), ("mse", mse), ("beta", f64::from(b))],
+        )
+    })
+    .collect()
 }
 
 fn single_report(s: &Summary, out: &Path) -> io::Result<String> {
@@ -297,6 +309,7 @@ fn single_report(s: &Summary, out: &Path) -> io::Result<String> {
                 y_log: false,
                 series: method_series(s, &[("type", t)], "beta_star", &methods, metric),
                 diagonal: false,
+                legend_left: false,
             })
             .collect();
         plot::lines(
@@ -429,7 +442,7 @@ fn biased_rows(
 
 fn bias(cfg: &Config) -> Vec<Row> {
     let cells = bias_cells();
-    execute(cfg, "bias", &cells, cfg.scale.seeds, |ctx, c, job| {
+    execute(cfg, "bias", &cells, cfg.scale.heavy_seeds, |ctx, c, job| {
         biased_rows(
             cfg,
             ctx,
@@ -465,6 +478,7 @@ fn bias_report(s: &Summary, out: &Path) -> io::Result<String> {
             y_log: false,
             series: method_series(s, &sel, "param", &methods, "regret"),
             diagonal: false,
+            legend_left: false,
         });
     }
     let combined = BarPanel {
@@ -521,7 +535,7 @@ fn default_beta(cfg: &Config) -> Vec<Row> {
         cfg,
         "default-beta",
         &cells,
-        cfg.scale.seeds,
+        cfg.scale.heavy_seeds,
         |ctx, &g, job| {
             let defaults: Vec<(&str, f32)> =
                 names.iter().map(String::as_str).zip(DEFAULTS_H).collect();
@@ -548,6 +562,7 @@ fn default_beta_report(s: &Summary, out: &Path) -> io::Result<String> {
         y_log: false,
         series: method_series(s, &[], "gamma_h", &methods, "regret"),
         diagonal: false,
+        legend_left: false,
     };
     plot::lines(
         &out.join("default-beta.svg"),
@@ -576,7 +591,7 @@ fn no_calibration(cfg: &Config) -> Vec<Row> {
         cfg,
         "no-calibration",
         &cells,
-        cfg.scale.seeds,
+        cfg.scale.heavy_seeds,
         |ctx, &(bd, bc), job| {
             let sc = Scenario::new(ctx, cfg.seed, job.seed);
             let w = &sc.world;
@@ -676,12 +691,9 @@ fn no_calibration_report(s: &Summary, out: &Path) -> io::Result<String> {
     let methods = s.values("method", &[]);
     let cells = s.values("betas", &[]);
     let mk = |metric: &str, what: &str| BarPanel {
-        title: what.into(),
+        title: format!("{what}; beta demonstration/comparison"),
         y_label: what.into(),
-        groups: cells
-            .iter()
-            .map(|c| format!("beta demo/comp = {c}"))
-            .collect(),
+        groups: cells.clone(),
         series: methods
             .iter()
             .map(|m| Series {

@@ -32,8 +32,12 @@ pub use report::{Row, Summary};
 /// Sizes of a run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scale {
-    /// Seeds (people and worlds) per cell.
+    /// Seeds (people and worlds) per cell of the cheap experiments
+    /// (beta-fit, single, infogain).
     pub seeds: usize,
+    /// Seeds per cell of bias, default-beta and no-calibration (many
+    /// demonstration updates per seed).
+    pub heavy_seeds: usize,
     /// Reward hypotheses (the paper: 1000).
     pub hypotheses: usize,
     /// Active learning: queries per run.
@@ -60,10 +64,11 @@ impl Scale {
     /// `--quick`: all experiments in about two minutes on two free cores.
     pub fn quick() -> Self {
         Scale {
-            seeds: 10,
+            seeds: 20,
+            heavy_seeds: 10,
             hypotheses: 1000,
             active_rounds: 10,
-            active_seeds: 6,
+            active_seeds: 8,
             active_starts: 10,
             active_pool: 16,
             infogain_starts: 99,
@@ -74,10 +79,11 @@ impl Scale {
         }
     }
 
-    /// `--full`: the paper's scale (10 rewards x 5 seeds per cell).
+    /// `--full`: the paper's scale (50 people and worlds per cell).
     pub fn full() -> Self {
         Scale {
             seeds: 50,
+            heavy_seeds: 50,
             hypotheses: 1000,
             active_rounds: 20,
             active_seeds: 50,
@@ -95,6 +101,7 @@ impl Scale {
     pub fn tiny() -> Self {
         Scale {
             seeds: 2,
+            heavy_seeds: 2,
             hypotheses: 200,
             active_rounds: 3,
             active_seeds: 2,
@@ -172,6 +179,17 @@ pub struct Job {
     pub rng_seed: u64,
 }
 
+impl Job {
+    /// Job `(cell, seed)` of experiment `name`, seeded as [`execute`] seeds it.
+    pub fn new(cfg: &Config, name: &str, cell: usize, seed: usize) -> Self {
+        Job {
+            cell,
+            seed,
+            rng_seed: derive(&[cfg.seed, name_hash(name), cell as u64, seed as u64]),
+        }
+    }
+}
+
 /// A progress bar on stderr that appears once a run has taken a second.
 struct Progress {
     bar: indicatif::ProgressBar,
@@ -228,16 +246,11 @@ pub fn execute<C: Sync>(
     seeds: usize,
     run: impl Fn(&mut Ctx, &C, &Job) -> Vec<Row> + Sync,
 ) -> Vec<Row> {
-    let exp = name_hash(name);
     let jobs: Vec<Job> = (0..cells.len())
         .flat_map(|cell| (0..seeds).map(move |seed| (cell, seed)))
         .enumerate()
         .filter(|(j, _)| cfg.shard.is_none_or(|(i, n)| j % n == i))
-        .map(|(_, (cell, seed))| Job {
-            cell,
-            seed,
-            rng_seed: derive(&[cfg.seed, exp, cell as u64, seed as u64]),
-        })
+        .map(|(_, (cell, seed))| Job::new(cfg, name, cell, seed))
         .collect();
     let progress = Progress::new(name, jobs.len(), cfg.verbose);
     let work = || {

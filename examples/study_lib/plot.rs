@@ -32,6 +32,8 @@ pub struct LinePanel {
     pub series: Vec<Series>,
     /// Draw the dashed line y = x.
     pub diagonal: bool,
+    /// Legend in the upper left corner (default: upper right).
+    pub legend_left: bool,
 }
 
 /// A panel of grouped bars: `series[k].points[g] = (g, mean, se)`.
@@ -60,6 +62,22 @@ pub fn colour(i: usize) -> RGBColor {
         RGBColor(127, 127, 127),
     ];
     C[i % C.len()]
+}
+
+/// A tick label: three significant digits, no trailing zeros (`0.3`, `10`).
+pub fn tick(x: &f64) -> String {
+    if *x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let mag = x.abs().log10().floor() as i32;
+    let scale = 10f64.powi(2 - mag);
+    let r = (x * scale).round() / scale;
+    let s = format!("{r:.*}", (2 - mag).max(0) as usize);
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }
 
 fn err<E: std::fmt::Debug>(e: E) -> io::Error {
@@ -104,7 +122,12 @@ macro_rules! line_chart {
             .configure_mesh()
             .x_desc(&p.x_label)
             .y_desc(&p.y_label)
+            .x_labels(8)
+            .y_labels(8)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .light_line_style(WHITE.mix(0.0))
+            .bold_line_style(BLACK.mix(0.08))
             .draw()
             .map_err(err)?;
         if p.diagonal {
@@ -166,7 +189,11 @@ macro_rules! line_chart {
         if $legend {
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
+                .position(if p.legend_left {
+                    SeriesLabelPosition::UpperLeft
+                } else {
+                    SeriesLabelPosition::UpperRight
+                })
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK.mix(0.4))
                 .draw()
@@ -250,6 +277,8 @@ where
         .disable_x_mesh()
         .light_line_style(WHITE.mix(0.0))
         .x_labels(n_groups)
+        .y_label_formatter(&tick)
+        .bold_line_style(BLACK.mix(0.08))
         .x_label_formatter(&|x: &f64| {
             let i = x.round();
             if (x - i).abs() < 1e-6 && i >= 0.0 {
@@ -326,7 +355,9 @@ pub fn lines_and_bars(
     let total = (lines.len() + bars.len()).max(1);
     let cols = cols.clamp(1, total);
     let rows = total.div_ceil(cols);
-    let (w, h) = (430 * cols as u32, 330 * rows as u32 + 40);
+    // A lone panel gets room for the figure's title.
+    let (pw, ph) = if total == 1 { (640, 440) } else { (430, 330) };
+    let (w, h) = (pw * cols as u32, ph * rows as u32 + 40);
     let root = SVGBackend::new(path, (w, h)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(title, ("sans-serif", 20)).map_err(err)?;

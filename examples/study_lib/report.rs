@@ -72,6 +72,12 @@ pub fn write_rows(path: &Path, rows: &[Row]) -> io::Result<()> {
         if !same {
             return Err(bad(format!("row with other columns: {r:?}")));
         }
+        if r.keys
+            .iter()
+            .any(|(_, v)| v.contains(',') || v.contains('\n'))
+        {
+            return Err(bad(format!("a label with a comma or newline: {r:?}")));
+        }
         let mut line = vec![r.cell.to_string()];
         line.extend(r.keys.iter().map(|(_, v)| v.clone()));
         line.push(r.seed.to_string());
