@@ -80,6 +80,20 @@ pub fn tick(x: &f64) -> String {
     }
 }
 
+/// The colour of a method, the same in every figure (Fitted blue, Default
+/// orange, Oracle green, Marginal red); other names by position.
+pub fn colour_of(name: &str, i: usize) -> RGBColor {
+    match name {
+        "Fitted" | "MLE" => colour(0),
+        "Default" | "Default 1" | "Bayes median" => colour(1),
+        "Oracle" | "Active" => colour(2),
+        "Marginal" => colour(3),
+        "Default 0.5" => colour(4),
+        "Default 5" => colour(5),
+        _ => colour(i),
+    }
+}
+
 fn err<E: std::fmt::Debug>(e: E) -> io::Error {
     io::Error::other(format!("plot: {e:?}"))
 }
@@ -142,7 +156,7 @@ macro_rules! line_chart {
         }
         let n = p.series.len().max(1) as f64;
         for (k, s) in p.series.iter().enumerate() {
-            let c = colour(k);
+            let c = colour_of(&s.name, k);
             // Spread the series a little along x so that error bars do not overlap.
             let shift = (k as f64 - (n - 1.0) / 2.0) * 0.012;
             let xs: Vec<(f64, f64, f64)> = s
@@ -300,14 +314,15 @@ where
             .iter()
             .map(|&(g, m, e)| {
                 let c = if single {
-                    colour(g as usize)
+                    let g = g as usize;
+                    colour_of(p.groups.get(g).map_or("", String::as_str), g)
                 } else {
-                    colour(j)
+                    colour_of(&s.name, j)
                 };
                 (g + offset, m, e, c)
             })
             .collect();
-        let c = colour(j);
+        let c = colour_of(&s.name, j);
         let drawn = chart
             .draw_series(bars.iter().map(|&(x, m, _, c)| {
                 Rectangle::new(
