@@ -363,7 +363,9 @@ pub(crate) fn demonstrations_serial(
 }
 
 /// Summed log-likelihood of validated demonstrations for one block of lanes
-/// (hypotheses, or beta values of one hypothesis) under a planner.
+/// (hypotheses, or beta values of one hypothesis) under a planner. The pass
+/// plans only the rows of the grid the demonstrations' log-policies depend on,
+/// so `ws` holds no meaningful `V_0` afterwards.
 pub fn demonstrations_lanes(
     world: &World,
     params: &LaneParams,
@@ -371,8 +373,12 @@ pub fn demonstrations_lanes(
     demos: &[Trajectory],
     ws: &mut [Lanes],
 ) -> Lanes {
+    let mut rows = plan::RowSpans::empty();
+    for d in demos {
+        rows.add(world, d);
+    }
     let mut acc = [0.0f32; LANES];
-    let _ = plan::soft_backward(world, params, spec, ws, |t, view| {
+    let _ = plan::soft_backward_rows(world, params, spec, ws, &rows, |t, view| {
         for d in demos.iter().filter(|d| t < d.len()) {
             let (s, _, a) = d.step(t);
             let lp = view.log_policy(s);

@@ -235,8 +235,18 @@ fn eval_block(
                 let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
                     continue;
                 };
+                // Plan only the rows these demonstrations' log-policies need.
+                let mut rows = plan::RowSpans::empty();
+                for e in calibration.iter().skip(i) {
+                    if let CalibrationAnswer::Demonstration(d) = &e.answer {
+                        if same_reward(e.reward, r) {
+                            rows.add(world, d);
+                        }
+                    }
+                }
                 let mut acc = [0.0f32; LANES];
-                let _ = plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
+                let spec = &PlanSpec::UNBIASED;
+                let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
                     for e in calibration.iter().skip(i) {
                         let CalibrationAnswer::Demonstration(d) = &e.answer else {
                             continue;

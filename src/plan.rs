@@ -9,7 +9,7 @@
 
 use crate::error::{check_beta, check_discount, Error};
 use crate::math::{self, load, map1, map2, per_lane, store, Lanes, Quads, LANES, QUADS};
-use crate::world::{World, ACTIONS, COLOURS, MAX_CELLS};
+use crate::world::{Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HORIZON};
 use glam::Vec4;
 
 /// How a planner departs from the unbiased soft-optimal agent (§8).
@@ -335,15 +335,18 @@ const EXP_SAFE: f32 = 80.0;
 /// `dst[s] = sum over the four moves b of src[m_b(s)]` for every cell, with
 /// moves off the grid landing on `s` itself: a stencil over rows, so no index
 /// is computed or checked per cell. The goal's entry is not meaningful (the
-/// goal is absorbing) and is overwritten by the caller.
-fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes]) {
+/// goal is absorbing) and is overwritten by the caller. Only rows
+/// `rows.0 .. rows.1` of `dst` are written (they read one row more each side).
+fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes], rows: (usize, usize)) {
     let w = world.width().max(1);
     let h = src.len() / w;
+    let (y0, y1) = rows;
     let sum4 = |a: &Lanes, b: &Lanes, c: &Lanes, d: &Lanes| -> Quads {
         let (a, b, c, d) = (load(a), load(b), load(c), load(d));
         core::array::from_fn(|q| (a[q] + b[q]) + (c[q] + d[q]))
     };
-    for (y, (out, row)) in dst.chunks_exact_mut(w).zip(src.chunks_exact(w)).enumerate() {
+    let row_pairs = dst.chunks_exact_mut(w).zip(src.chunks_exact(w)).enumerate();
+    for (y, (out, row)) in row_pairs.skip(y0).take(y1.saturating_sub(y0)) {
         let up = if y > 0 {
             src.chunks_exact(w).nth(y - 1)
         } else {
@@ -398,6 +401,70 @@ fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes]) {
     }
 }
 
+/// Rows of the grid on which each `V_t` is needed, `t = 0..=T`: a
+/// demonstration's likelihood reads `log pi_t` at its own `s_t`, which depends
+/// on `V_{t+1}` one cell around `s_t`, on `V_{t+2}` two cells around, and so
+/// on. The rows needed therefore grow by one each side per step backwards from
+/// the states, and a backward pass that serves only demonstrations can skip
+/// the other rows (the same cell values bit for bit where they are computed).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct RowSpans {
+    /// `(first, end)` rows of `V_t`; `first >= end` is empty.
+    spans: [(u8, u8); MAX_HORIZON + 1],
+}
+
+impl RowSpans {
+    /// No rows needed at any time.
+    pub(crate) const fn empty() -> Self {
+        RowSpans {
+            spans: [(0, 0); MAX_HORIZON + 1],
+        }
+    }
+
+    /// Every row at every time: the full pass.
+    pub(crate) fn full(world: &World) -> Self {
+        let h = world.height().min(u8::MAX as usize) as u8;
+        RowSpans {
+            spans: [(0, h); MAX_HORIZON + 1],
+        }
+    }
+
+    /// Add the rows a (validated) trajectory's log-policies need.
+    pub(crate) fn add(&mut self, world: &World, traj: &Trajectory) {
+        let w = world.width().max(1) as i32;
+        let h = world.height() as i32;
+        let (mut lo, mut hi) = (i32::MAX, i32::MIN); // rows of V_t, inclusive
+        for t in 0..world.horizon() {
+            if t < traj.len() {
+                let row = i32::from(traj.states().get(t).copied().unwrap_or(0)) / w;
+                lo = lo.min(row);
+                hi = hi.max(row);
+            }
+            if lo > hi {
+                continue;
+            }
+            // V_{t+1} is needed one row further out than V_t and s_t.
+            lo = (lo - 1).max(0);
+            hi = (hi + 1).min(h - 1);
+            if let Some(sp) = self.spans.get_mut(t + 1) {
+                let (a, b) = (lo as u8, (hi + 1) as u8);
+                *sp = if sp.0 >= sp.1 {
+                    (a, b)
+                } else {
+                    (sp.0.min(a), sp.1.max(b))
+                };
+            }
+        }
+    }
+
+    /// Rows of `V_t` as `(first, end)`.
+    #[inline]
+    fn rows(&self, t: usize) -> (usize, usize) {
+        let (a, b) = self.spans.get(t).copied().unwrap_or((0, 0));
+        (usize::from(a), usize::from(b))
+    }
+}
+
 /// Largest spread of `beta * c1 * Y` over the cells for which the factored
 /// update is used: `exp(-60)` is far from the f32 denormal range.
 const FACTORED_SPREAD: f32 = 60.0;
@@ -429,16 +496,32 @@ pub fn soft_backward<F>(
 where
     F: FnMut(usize, &StepView<'_>),
 {
+    soft_backward_rows(world, params, spec, ws, &RowSpans::full(world), visit)
+}
+
+/// [`soft_backward`] restricted to rows (see [`backward_rows`]), with the
+/// same run-time dispatch.
+pub(crate) fn soft_backward_rows<F>(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    ws: &mut [Lanes],
+    rows: &RowSpans,
+    visit: F,
+) -> Result<(), Error>
+where
+    F: FnMut(usize, &StepView<'_>),
+{
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     {
         if simd::has_avx512() {
-            return simd::soft_backward_avx512(world, params, spec, ws, visit);
+            return simd::soft_backward_avx512(world, params, spec, ws, rows, visit);
         }
         if simd::has_avx2() {
-            return simd::soft_backward_avx2(world, params, spec, ws, visit);
+            return simd::soft_backward_avx2(world, params, spec, ws, rows, visit);
         }
     }
-    soft_backward_portable(world, params, spec, ws, visit)
+    backward_rows(world, params, spec, ws, rows, visit)
 }
 
 /// Run-time selected copies of the backward pass for wider SIMD.
@@ -462,12 +545,13 @@ mod simd {
         params: &LaneParams,
         spec: &PlanSpec,
         ws: &mut [Lanes],
+        rows: &RowSpans,
         visit: F,
     ) -> Result<(), Error>
     where
         F: FnMut(usize, &StepView<'_>),
     {
-        soft_backward_portable(world, params, spec, ws, visit)
+        backward_rows(world, params, spec, ws, rows, visit)
     }
 
     #[target_feature(enable = "avx2")]
@@ -476,12 +560,13 @@ mod simd {
         params: &LaneParams,
         spec: &PlanSpec,
         ws: &mut [Lanes],
+        rows: &RowSpans,
         visit: F,
     ) -> Result<(), Error>
     where
         F: FnMut(usize, &StepView<'_>),
     {
-        soft_backward_portable(world, params, spec, ws, visit)
+        backward_rows(world, params, spec, ws, rows, visit)
     }
 
     /// The AVX-512 copy; the caller has checked [`has_avx512`].
@@ -491,6 +576,7 @@ mod simd {
         params: &LaneParams,
         spec: &PlanSpec,
         ws: &mut [Lanes],
+        rows: &RowSpans,
         visit: F,
     ) -> Result<(), Error>
     where
@@ -499,7 +585,7 @@ mod simd {
         debug_assert!(has_avx512());
         // SAFETY: only called after `has_avx512()` returned true, so the CPU
         // executes every instruction the AVX-512F copy may contain.
-        unsafe { avx512(world, params, spec, ws, visit) }
+        unsafe { avx512(world, params, spec, ws, rows, visit) }
     }
 
     /// The AVX2 copy; the caller has checked [`has_avx2`].
@@ -509,6 +595,7 @@ mod simd {
         params: &LaneParams,
         spec: &PlanSpec,
         ws: &mut [Lanes],
+        rows: &RowSpans,
         visit: F,
     ) -> Result<(), Error>
     where
@@ -516,7 +603,7 @@ mod simd {
     {
         debug_assert!(has_avx2());
         // SAFETY: only called after `has_avx2()` returned true.
-        unsafe { avx2(world, params, spec, ws, visit) }
+        unsafe { avx2(world, params, spec, ws, rows, visit) }
     }
 }
 
@@ -528,6 +615,24 @@ pub fn soft_backward_portable<F>(
     params: &LaneParams,
     spec: &PlanSpec,
     ws: &mut [Lanes],
+    visit: F,
+) -> Result<(), Error>
+where
+    F: FnMut(usize, &StepView<'_>),
+{
+    backward_rows(world, params, spec, ws, &RowSpans::full(world), visit)
+}
+
+/// [`soft_backward_portable`] computing `V_t` only on the rows `rows` names:
+/// elsewhere the values, and the log-policies the visitor could read, are
+/// stale. For visitors that read only the cells `rows` was built from.
+#[inline(always)]
+pub(crate) fn backward_rows<F>(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    ws: &mut [Lanes],
+    rows: &RowSpans,
     mut visit: F,
 ) -> Result<(), Error>
 where
@@ -556,17 +661,22 @@ where
     let beta_c1: Lanes = per_lane!(l => params.beta[l] * c1);
     let bc1 = load(&beta_c1);
     let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
+    let w = world.width().max(1);
     for t in (0..world.horizon()).rev() {
+        // Rows where V_{t+1} is known (`next`) and where V_t is wanted (`cur`).
+        let next = rows.rows(t + 1);
+        let cur = rows.rows(t);
+        let (n0, n1) = (next.0 * w, (next.1 * w).min(s));
+        let (c0, c1_) = (cur.0 * w, (cur.1 * w).min(s));
         // Y(n) = what landing on n is worth from a non-goal cell; z = beta c1 Y
         // goes into `expo` with its range per lane.
         let mut zq_max = [Vec4::NEG_INFINITY; QUADS];
         let mut zq_min = [Vec4::INFINITY; QUADS];
-        for (n, ((yn, zn), vn)) in backup
-            .iter_mut()
-            .zip(expo.iter_mut())
-            .zip(value.iter())
-            .enumerate()
-        {
+        let bk = backup.get_mut(n0..n1).unwrap_or_default();
+        let ex = expo.get_mut(n0..n1).unwrap_or_default();
+        let va = value.get(n0..n1).unwrap_or_default();
+        for (i, ((yn, zn), vn)) in bk.iter_mut().zip(ex.iter_mut()).zip(va).enumerate() {
+            let n = n0 + i;
             let r: Lanes = if n == goal {
                 [goal_reward; LANES]
             } else {
@@ -594,42 +704,50 @@ where
                 goal_backup,
             },
         );
+        if c0 >= c1_ {
+            continue;
+        }
         let spread_ok = (0..LANES).all(|l| z_max[l] - z_min[l] <= FACTORED_SPREAD);
         if factorable && spread_ok {
             // Shift z only when exp(z) could leave the normal f32 range.
             let needs_shift = (0..LANES).any(|l| z_max[l] > EXP_SAFE || z_min[l] < -EXP_SAFE);
             let shift = if needs_shift { z_max } else { ZERO };
+            let expo_next = expo.get_mut(n0..n1).unwrap_or_default();
             if needs_shift {
-                for z in expo.iter_mut() {
+                for z in expo_next.iter_mut() {
                     for l in 0..LANES {
                         z[l] -= shift[l];
                     }
                 }
             }
-            for e in expo.as_flattened_mut() {
+            for e in expo_next.as_flattened_mut() {
                 *e = math::fast_exp(*e);
             }
             // sum_a E(m_a) per cell and its logarithm; then sum_b Y(m_b) into
             // `expo`, which is no longer needed.
-            stencil_sum(world, expo, value);
-            for v in value.as_flattened_mut() {
+            stencil_sum(world, expo, value, cur);
+            let value_cur = value.get_mut(c0..c1_).unwrap_or_default();
+            for v in value_cur.as_flattened_mut() {
                 *v = math::fast_ln(*v);
             }
-            stencil_sum(world, backup, expo);
+            stencil_sum(world, backup, expo, cur);
             let shift_q = load(&shift);
             let inv_beta = load(&params.inv_beta);
-            for (v, sum_y) in value.iter_mut().zip(expo.iter()) {
+            let sums = expo.get(c0..c1_).unwrap_or_default();
+            let value_cur = value.get_mut(c0..c1_).unwrap_or_default();
+            for (v, sum_y) in value_cur.iter_mut().zip(sums) {
                 let lin = map1(&load(sum_y), |x| x * c2);
                 let lg = map2(&load(v), &shift_q, |a, b| a + b);
                 let out = map2(&map2(&lg, &inv_beta, |a, b| a * b), &lin, |a, b| a + b);
                 store(v, &out);
             }
-            if let Some(v) = value.get_mut(goal) {
+            if let Some(v) = value.get_mut(goal).filter(|_| (c0..c1_).contains(&goal)) {
                 // Four equal actions: V = Q + ln(4) / beta.
                 *v = per_lane!(l => goal_backup[l] + ln4[l]);
             }
         } else {
-            for (cell, (v, m)) in value.iter_mut().zip(moves.iter()).enumerate() {
+            let cells = value.iter_mut().zip(moves.iter()).enumerate();
+            for (cell, (v, m)) in cells.take(c1_).skip(c0) {
                 let q = if cell == goal {
                     [goal_backup; ACTIONS]
                 } else {
@@ -977,6 +1095,70 @@ mod tests {
             .unwrap();
             assert_eq!(lp_a, lp_b);
             assert_eq!(a[..100], b[..100]);
+        }
+    }
+
+    #[test]
+    fn row_restricted_pass_gives_the_full_pass_log_policies_at_the_demo_states() {
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(5, &mut colours);
+        let w = World::paper(&colours);
+        let thetas: [Vec4; 8] =
+            core::array::from_fn(|i| Vec4::new(0.5, -1.0, 0.2 * i as f32, 0.7).normalize());
+        // Short walks from a corner and from the middle: few rows needed early on.
+        let mut a = Trajectory::at(0);
+        for _ in 0..6 {
+            let s = a.states()[a.len()] as usize;
+            a.push(3, w.step_cell(s, 3) as u16).unwrap();
+        }
+        let mut b = Trajectory::at(55);
+        for _ in 0..3 {
+            let s = b.states()[b.len()] as usize;
+            b.push(1, w.step_cell(s, 1) as u16).unwrap();
+        }
+        let mut rows = RowSpans::empty();
+        rows.add(&w, &a);
+        rows.add(&w, &b);
+        assert!(rows.rows(1).1 - rows.rows(1).0 < w.height());
+        for beta in [0.3f32, 1.0, 30.0] {
+            let params = LaneParams::new(&thetas, &[beta]).unwrap();
+            let read = |ws: &mut [Lanes], restricted: bool| {
+                let mut out = std::vec::Vec::new();
+                let visit = |t: usize, v: &StepView<'_>| {
+                    for d in [&a, &b] {
+                        if t < d.len() {
+                            out.push(v.log_policy(d.step(t).0));
+                        }
+                    }
+                };
+                if restricted {
+                    backward_rows(&w, &params, &PlanSpec::UNBIASED, ws, &rows, visit).unwrap();
+                } else {
+                    soft_backward_portable(&w, &params, &PlanSpec::UNBIASED, ws, visit).unwrap();
+                }
+                out
+            };
+            let mut ws = std::boxed::Box::new(workspace());
+            let full = read(&mut ws[..], false);
+            let part = read(&mut ws[..], true);
+            assert_eq!(full.len(), part.len());
+            for (f, p) in full
+                .iter()
+                .flatten()
+                .flatten()
+                .zip(part.iter().flatten().flatten())
+            {
+                // Same operations per cell; only a shift chosen over fewer
+                // cells (large beta) may round differently.
+                if beta <= 1.0 {
+                    assert_eq!(f.to_bits(), p.to_bits(), "beta {beta}");
+                } else {
+                    assert!(
+                        (f - p).abs() <= 1e-5 * f.abs().max(1.0),
+                        "beta {beta}: {f} {p}"
+                    );
+                }
+            }
         }
     }
 
