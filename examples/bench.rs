@@ -1,8 +1,10 @@
 //! Benchmarks of the hot operations on the paper's configuration (MODEL.md §11).
 //!
-//! `cargo run --release --example bench -- --json` prints one JSON object of
-//! median milliseconds (after a warm-up, at least 5 repeats); without `--json`
-//! a readable table.
+//! `cargo run --release --features std --example bench -- --json` prints one
+//! JSON object of median milliseconds (after a warm-up, at least 5 repeats);
+//! without `--json` a readable table. `--record` also appends `key,value,commit`
+//! lines to `benches/trend.csv`. The path used (threads, SIMD copy) goes to
+//! stderr. `demo_update_1t_ms` is always one thread on the portable pass.
 
 use betafit::active::{
     blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
@@ -35,6 +37,8 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
 
 fn main() {
     let json = std::env::args().any(|a| a == "--json");
+    let record = std::env::args().any(|a| a == "--record");
+    eprintln!("path: {}", path_description());
     let mut colours = [0u8; 100];
     random_colours(1, &mut colours);
     let world = World::paper(&colours);
@@ -85,6 +89,30 @@ fn main() {
             .unwrap();
         }),
     ));
+    {
+        // One thread, no run-time dispatch: the portable pass a C host or a
+        // firmware gets, called block by block as the serial update does.
+        let mut out = vec![0.0f32; thetas.len()];
+        results.push((
+            "demo_update_1t_ms",
+            median_ms(|| {
+                for (block, o) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
+                    let params = plan::LaneParams::new(block, &[1.0]).unwrap();
+                    let ll = betafit::feedback::demonstrations_lanes_portable(
+                        &world,
+                        &params,
+                        &plan::PlanSpec::UNBIASED,
+                        &demos,
+                        &mut ws[..],
+                    );
+                    o.copy_from_slice(&ll[..o.len()]);
+                }
+                let mut logw = out.clone();
+                betafit::posterior::normalise(&mut logw);
+                std::hint::black_box(&logw);
+            }),
+        ));
+    }
     results.push((
         "comparison_update_ms",
         median_ms(|| {
@@ -229,6 +257,34 @@ fn main() {
         }),
     ));
 
+    if record {
+        let commit = std::process::Command::new("git")
+            .args(["rev-parse", "--short", "HEAD"])
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .and_then(|o| String::from_utf8(o.stdout).ok())
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .unwrap_or_else(|| "unknown".to_string());
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/trend.csv");
+        let _ = std::fs::create_dir_all(path.parent().unwrap());
+        let new_file = !path.exists();
+        let mut text = String::new();
+        if new_file {
+            text.push_str("key,value,commit\n");
+        }
+        for (k, v) in &results {
+            text.push_str(&format!("{k},{v:.6},{commit}\n"));
+        }
+        use std::io::Write;
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .and_then(|mut f| f.write_all(text.as_bytes()))
+            .expect("cannot append to benches/trend.csv");
+    }
     if json {
         let body: Vec<String> = results
             .iter()
@@ -240,5 +296,27 @@ fn main() {
         for (k, v) in &results {
             println!("{k:<28} {v:>12.4}");
         }
+    }
+}
+
+/// Which threads and SIMD copy the `std` build uses for demonstration updates.
+fn path_description() -> String {
+    #[cfg(feature = "std")]
+    {
+        let simd = if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx512f") {
+            "avx512f copy"
+        } else if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2") {
+            "avx2 copy"
+        } else {
+            "portable"
+        };
+        format!(
+            "std feature: {} threads, {simd} (run-time dispatch); demo_update_1t_ms: 1 thread, portable",
+            betafit::parallel::threads()
+        )
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        "no std feature: 1 thread, portable pass for every key".to_string()
     }
 }

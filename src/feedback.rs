@@ -373,12 +373,36 @@ pub fn demonstrations_lanes(
     demos: &[Trajectory],
     ws: &mut [Lanes],
 ) -> Lanes {
+    demo_lanes(world, params, spec, demos, ws, true)
+}
+
+/// [`demonstrations_lanes`] on the portable pass: no run-time SIMD dispatch
+/// even with the `std` feature (what a C host or a firmware runs; same bits).
+pub fn demonstrations_lanes_portable(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+) -> Lanes {
+    demo_lanes(world, params, spec, demos, ws, false)
+}
+
+#[inline(always)]
+fn demo_lanes(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    dispatch: bool,
+) -> Lanes {
     let mut rows = plan::RowSpans::empty();
     for d in demos {
         rows.add(world, d);
     }
     let mut acc = [0.0f32; LANES];
-    let _ = plan::soft_backward_rows(world, params, spec, ws, &rows, |t, view| {
+    let visit = |t: usize, view: &plan::StepView<'_>| {
         for d in demos.iter().filter(|d| t < d.len()) {
             let (s, _, a) = d.step(t);
             let lp = view.log_policy(s);
@@ -387,7 +411,12 @@ pub fn demonstrations_lanes(
                 acc[l] += la[l];
             }
         }
-    });
+    };
+    let _ = if dispatch {
+        plan::soft_backward_rows(world, params, spec, ws, &rows, visit)
+    } else {
+        plan::backward_rows(world, params, spec, ws, &rows, visit)
+    };
     acc
 }
 

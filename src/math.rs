@@ -234,6 +234,20 @@ const LN_POLY: [f32; 9] = [
 /// vector operation (same results as [`fast_exp`] bit for bit).
 #[inline(always)]
 pub fn exp_lanes(x: &Lanes) -> Lanes {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        sse::map_quads(x, sse::exp4)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        exp_lanes_generic(x)
+    }
+}
+
+/// [`exp_lanes`] in portable Rust (the auto-vectoriser's version).
+#[inline(always)]
+#[allow(dead_code)]
+fn exp_lanes_generic(x: &Lanes) -> Lanes {
     let x = per_lane!(l => fmin(fmax(x[l], -87.0), 88.0));
     let shifted = per_lane!(l => x[l] * LOG2E + ROUND_MAGIC);
     let n = per_lane!(l => shifted[l] - ROUND_MAGIC);
@@ -252,6 +266,22 @@ pub fn exp_lanes(x: &Lanes) -> Lanes {
 /// Lane-wise [`fast_ln`], stage by stage (same results bit for bit).
 #[inline(always)]
 pub fn ln_lanes(x: &Lanes) -> Lanes {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        sse::map_quads(x, sse::ln4)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        ln_lanes_generic(x)
+    }
+}
+
+/// [`ln_lanes`] in portable Rust. On x86_64 the auto-vectoriser turns it into
+/// a mix of vector and scalar code (the integer steps defeat it), hence the
+/// explicit SSE2 version there.
+#[inline(always)]
+#[allow(dead_code)]
+fn ln_lanes_generic(x: &Lanes) -> Lanes {
     let mut shifted = [0u32; LANES];
     for l in 0..LANES {
         shifted[l] = x[l].to_bits().wrapping_sub(0x3f35_04f3);
@@ -268,6 +298,74 @@ pub fn ln_lanes(x: &Lanes) -> Lanes {
         let y = p[l] * m[l] * z - 0.5 * z + m[l];
         y + e[l] * core::f32::consts::LN_2
     })
+}
+
+/// [`fast_exp`] and [`fast_ln`] four lanes at a time: float steps as
+/// `glam::Vec4` (SSE2 on x86_64), integer steps on `[u32; 4]`, which LLVM
+/// vectorises as one quad. The same operations in the same order as the
+/// scalar versions, hence the same results bit for bit.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+mod sse {
+    use super::{Lanes, EXP_POLY, LN2_HI, LN2_LO, LN_POLY, LOG2E, ROUND_MAGIC};
+    use glam::Vec4;
+
+    /// Apply a four-lane function to each quad of a block.
+    #[inline(always)]
+    pub(super) fn map_quads(x: &Lanes, f: impl Fn(Vec4) -> Vec4) -> Lanes {
+        let mut out = [0.0f32; super::LANES];
+        for (o, i) in out.chunks_exact_mut(4).zip(x.chunks_exact(4)) {
+            f(Vec4::from_slice(i)).write_to_slice(o);
+        }
+        out
+    }
+
+    #[inline(always)]
+    fn bits(v: Vec4) -> [u32; 4] {
+        v.to_array().map(f32::to_bits)
+    }
+
+    #[inline(always)]
+    fn from_bits(b: [u32; 4]) -> Vec4 {
+        Vec4::from_array(b.map(f32::from_bits))
+    }
+
+    #[inline(always)]
+    pub(super) fn exp4(x: Vec4) -> Vec4 {
+        let x = x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0));
+        let shifted = x * LOG2E + Vec4::splat(ROUND_MAGIC);
+        let n = shifted - Vec4::splat(ROUND_MAGIC);
+        let r = x - n * LN2_HI - n * LN2_LO;
+        let mut p = Vec4::splat(EXP_POLY[0]);
+        for &c in &EXP_POLY[1..] {
+            p = p * r + Vec4::splat(c);
+        }
+        let y = p * (r * r) + r + Vec4::ONE;
+        let sb = bits(shifted);
+        let scale: [u32; 4] = core::array::from_fn(|i| {
+            sb[i]
+                .wrapping_sub(ROUND_MAGIC.to_bits())
+                .wrapping_add(127)
+                .wrapping_shl(23)
+        });
+        y * from_bits(scale)
+    }
+
+    #[inline(always)]
+    pub(super) fn ln4(x: Vec4) -> Vec4 {
+        let xb = bits(x);
+        let shifted: [u32; 4] = core::array::from_fn(|i| xb[i].wrapping_sub(0x3f35_04f3));
+        let e = Vec4::from_array(shifted.map(|s| ((s as i32) >> 23) as f32));
+        let mant: [u32; 4] =
+            core::array::from_fn(|i| (shifted[i] & 0x007f_ffff).wrapping_add(0x3f35_04f3));
+        let m = from_bits(mant) - Vec4::ONE;
+        let z = m * m;
+        let mut p = Vec4::splat(LN_POLY[0]);
+        for &c in &LN_POLY[1..] {
+            p = p * m + Vec4::splat(c);
+        }
+        let y = p * m * z - 0.5 * z + m;
+        y + e * core::f32::consts::LN_2
+    }
 }
 
 #[cfg(test)]
@@ -298,9 +396,12 @@ mod tests {
             let e = exp_lanes(&x);
             let pos: Lanes = core::array::from_fn(|l| 1.0e-3 * (i * LANES + l + 1) as f32);
             let g = ln_lanes(&pos);
+            let (eg, gg) = (exp_lanes_generic(&x), ln_lanes_generic(&pos));
             for l in 0..LANES {
                 assert_eq!(e[l].to_bits(), fast_exp(x[l]).to_bits());
                 assert_eq!(g[l].to_bits(), fast_ln(pos[l]).to_bits());
+                assert_eq!(eg[l].to_bits(), e[l].to_bits());
+                assert_eq!(gg[l].to_bits(), g[l].to_bits());
             }
         }
     }
