@@ -363,7 +363,9 @@ pub(crate) fn demonstrations_serial(
 }
 
 /// Summed log-likelihood of validated demonstrations for one block of lanes
-/// (hypotheses, or beta values of one hypothesis) under a planner.
+/// (hypotheses, or beta values of one hypothesis) under a planner. The pass
+/// plans only the rows of the grid the demonstrations' log-policies depend on,
+/// so `ws` holds no meaningful `V_0` afterwards.
 pub fn demonstrations_lanes(
     world: &World,
     params: &LaneParams,
@@ -371,8 +373,36 @@ pub fn demonstrations_lanes(
     demos: &[Trajectory],
     ws: &mut [Lanes],
 ) -> Lanes {
+    demo_lanes(world, params, spec, demos, ws, true)
+}
+
+/// [`demonstrations_lanes`] on the portable pass: no run-time SIMD dispatch
+/// even with the `std` feature (what a C host or a firmware runs; same bits).
+pub fn demonstrations_lanes_portable(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+) -> Lanes {
+    demo_lanes(world, params, spec, demos, ws, false)
+}
+
+#[inline(always)]
+fn demo_lanes(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    dispatch: bool,
+) -> Lanes {
+    let mut rows = plan::RowSpans::empty();
+    for d in demos {
+        rows.add(world, d);
+    }
     let mut acc = [0.0f32; LANES];
-    let _ = plan::soft_backward(world, params, spec, ws, |t, view| {
+    let visit = |t: usize, view: &plan::StepView<'_>| {
         for d in demos.iter().filter(|d| t < d.len()) {
             let (s, _, a) = d.step(t);
             let lp = view.log_policy(s);
@@ -381,7 +411,12 @@ pub fn demonstrations_lanes(
                 acc[l] += la[l];
             }
         }
-    });
+    };
+    let _ = if dispatch {
+        plan::soft_backward_rows(world, params, spec, ws, &rows, visit)
+    } else {
+        plan::backward_rows(world, params, spec, ws, &rows, visit)
+    };
     acc
 }
 
