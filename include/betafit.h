@@ -22,6 +22,9 @@
  *   bf_learner_storage_size bytes, 8-aligned) is lent to it by bf_learner_init and
  *   stays the caller's: keep it alive and untouched while the learner is used. To
  *   move or persist a posterior, bf_learner_save an image and bf_learner_load it.
+ * - bf_calibration likewise must not be copied or moved after bf_calibration_init;
+ *   its storage (BF_CALIBRATION_STORAGE_BYTES) is lent to it the same way and holds
+ *   the records the library wrote: do not write into it.
  * - Trajectories, options and images are borrowed for the duration of a call only.
  */
 
@@ -69,6 +72,39 @@
 
 // The second trajectory of a comparison was preferred.
 #define BF_PREFER_B 1
+
+// Words of a `bf_calibration`.
+#define BF_CALIBRATION_WORDS 48
+
+// Bytes of slack in a calibration's storage for aligning the records to 16.
+#define BF_CALIBRATION_STORAGE_SLACK 8
+
+// Storage bytes per record of capacity.
+#define BF_CALIBRATION_STORAGE_PER_RECORD 416
+
+// Storage bytes per cell of the world (planning workspace of the fit).
+#define BF_CALIBRATION_STORAGE_PER_CELL 96
+
+// Largest capacity of a calibration set.
+#define BF_MAX_CALIBRATION 4096
+
+// Largest number of options of a calibration choice.
+#define BF_MAX_CALIBRATION_OPTIONS 8
+
+// Points of the beta grid of `bf_calibration_fit_bayes` (MODEL.md §7b: 61
+// log-spaced points over `[0.001, 1000]`, normal prior on `log beta` with
+// mean 0 and standard deviation 2).
+#define BF_BETA_GRID_POINTS 61
+
+// The estimate is inside the range.
+#define BF_BOUND_NONE 0
+
+// The estimate is `beta_min` (0.001): the answers look random.
+#define BF_BOUND_LOWER 1
+
+// The estimate is `beta_max` (1000): every answer was (near) optimal and the
+// maximum-likelihood estimate does not exist; prefer `bf_calibration_fit_bayes`.
+#define BF_BOUND_UPPER 2
 
 // Words of a `bf_learner`.
 #define BF_LEARNER_WORDS 64
@@ -200,16 +236,18 @@ typedef struct bf_world {
     uint64_t _opaque[BF_WORLD_WORDS];
 } bf_world;
 
-// A learner, in caller memory. Do not copy it: it remembers its own address
-// and refuses to work (`BF_STATUS_MOVED`) at another; to move a posterior,
-// save an image and load it into another learner. A zeroed learner is
-// "not initialised". Not thread-safe: serialise the calls on one learner.
-typedef struct bf_learner {
-    uint64_t _opaque[BF_LEARNER_WORDS];
-} bf_learner;
+// A calibration set of one feedback type, in caller memory. Do not copy it
+// (calls on a copy return `BF_STATUS_MOVED`); its storage is lent to it as a
+// learner's is. A zeroed calibration is "not initialised".
+typedef struct bf_calibration {
+    uint64_t _opaque[BF_CALIBRATION_WORDS];
+} bf_calibration;
 
-// A feedback type: one of `BF_FEEDBACK_*`.
-typedef uint32_t bf_feedback;
+// A reward: one weight per colour (red, blue, green, yellow). Passed by value.
+typedef struct bf_reward {
+    // The weights.
+    float w[4];
+} bf_reward;
 
 // A trajectory `(s_0, a_0, ..., s_L)` borrowed from the caller for the call:
 // `n_cells = L + 1` cells and `n_actions = L` actions (`actions` may be NULL
@@ -234,6 +272,41 @@ typedef struct bf_features {
     float goal;
 } bf_features;
 
+// The maximum-likelihood beta of a calibration set.
+typedef struct bf_beta_mle {
+    // The estimate.
+    float beta;
+    // The log-likelihood of the set at the estimate.
+    float log_likelihood;
+    // `BF_BOUND_NONE`, or the bound of `[0.001, 1000]` the estimate sits at.
+    uint32_t bound;
+} bf_beta_mle;
+
+// The Bayesian beta of a calibration set.
+typedef struct bf_beta_bayes {
+    // The posterior median.
+    float median;
+    // The 5 % quantile.
+    float q05;
+    // The 95 % quantile.
+    float q95;
+    // The quantile asked for.
+    float q;
+    // The `q` quantile.
+    float quantile;
+} bf_beta_bayes;
+
+// A feedback type: one of `BF_FEEDBACK_*`.
+typedef uint32_t bf_feedback;
+
+// A learner, in caller memory. Do not copy it: it remembers its own address
+// and refuses to work (`BF_STATUS_MOVED`) at another; to move a posterior,
+// save an image and load it into another learner. A zeroed learner is
+// "not initialised". Not thread-safe: serialise the calls on one learner.
+typedef struct bf_learner {
+    uint64_t _opaque[BF_LEARNER_WORDS];
+} bf_learner;
+
 // Summaries of a posterior (MODEL.md §6).
 typedef struct bf_summary {
     // Posterior mean `sum_i w_i theta_i`.
@@ -245,12 +318,6 @@ typedef struct bf_summary {
     // Index of the MAP hypothesis (lowest on ties).
     uint32_t map_index;
 } bf_summary;
-
-// A reward: one weight per colour (red, blue, green, yellow). Passed by value.
-typedef struct bf_reward {
-    // The weights.
-    float w[4];
-} bf_reward;
 
 // Regret of the posterior mean against a true reward (MODEL.md §10).
 typedef struct bf_regret {
@@ -332,6 +399,72 @@ const char *bf_status_str(uint32_t status);
 
 // The library version, e.g. "0.1.0" (static, NUL-terminated).
 const char *bf_version(void);
+
+// Bytes of storage a calibration set of `capacity` records needs on `world`
+// (also `BF_CALIBRATION_STORAGE_BYTES(capacity, cells)`).
+bf_status bf_calibration_storage_size(const struct bf_world *world,
+                                      size_t capacity,
+                                      size_t *out_bytes);
+
+// Initialise an empty calibration set of up to `capacity` records
+// (1..=`BF_MAX_CALIBRATION`) on a copy of `world`. `storage` (8-aligned,
+// `storage_len` bytes, at least `bf_calibration_storage_size`) is lent to it
+// until it is initialised again or abandoned.
+bf_status bf_calibration_init(struct bf_calibration *cal,
+                              const struct bf_world *world,
+                              size_t capacity,
+                              void *storage,
+                              size_t storage_len);
+
+// Remove every record (the set may then take another feedback type).
+bf_status bf_calibration_clear(struct bf_calibration *cal);
+
+// The number of records.
+bf_status bf_calibration_count(const struct bf_calibration *cal, size_t *out);
+
+// Add a demonstration given while optimising the known reward `theta`.
+bf_status bf_calibration_add_demonstration(struct bf_calibration *cal,
+                                           struct bf_reward theta,
+                                           const struct bf_trajectory *demonstration);
+
+// Add a comparison of `a` and `b` (`preferred`: `BF_PREFER_A` or
+// `BF_PREFER_B`) made under the known reward `theta`.
+bf_status bf_calibration_add_comparison(struct bf_calibration *cal,
+                                        struct bf_reward theta,
+                                        const struct bf_trajectory *a,
+                                        const struct bf_trajectory *b,
+                                        uint32_t preferred);
+
+// Add an e-stop after `stop` transitions (`0..=L`; `L`: not stopped) of the
+// robot's `trajectory`, judged under the known reward `theta`.
+bf_status bf_calibration_add_estop(struct bf_calibration *cal,
+                                   struct bf_reward theta,
+                                   const struct bf_trajectory *trajectory,
+                                   size_t stop);
+
+// Add a general choice of option `chosen` among `n_options`
+// (1..=`BF_MAX_CALIBRATION_OPTIONS`) under the known reward `theta`.
+bf_status bf_calibration_add_choice(struct bf_calibration *cal,
+                                    struct bf_reward theta,
+                                    const struct bf_features *options,
+                                    size_t n_options,
+                                    size_t chosen);
+
+// Maximum-likelihood beta (MODEL.md §7a) over `[0.001, 1000]`: a 61-point
+// scan, golden-section refinement and the bound rule. Uses the set's
+// workspace (scratch); the records are unchanged.
+bf_status bf_calibration_fit_mle(struct bf_calibration *cal, struct bf_beta_mle *out);
+
+// Bayesian beta (MODEL.md §7b) on the default grid (`BF_BETA_GRID_POINTS`
+// points over `[0.001, 1000]`, normal prior on `log beta`, mean 0, sd 2):
+// median, 5 % / 95 % quantiles and the `q` quantile (`q` in [0, 1]). Always
+// defined, also when the maximum-likelihood estimate is not. Uses the set's
+// workspace (scratch).
+bf_status bf_calibration_fit_bayes(struct bf_calibration *cal, float q, struct bf_beta_bayes *out);
+
+// The feedback type of a calibration set's records (`BF_FEEDBACK_*`);
+// `BF_STATUS_EMPTY_CALIBRATION` when it has none.
+bf_status bf_calibration_feedback(const struct bf_calibration *cal, bf_feedback *out);
 
 // CRC-32 of `data[..len]`, for firmware that checks its own flash records.
 bf_status bf_crc32(const uint8_t *data, size_t len, uint32_t *out);
@@ -548,3 +681,10 @@ bf_status bf_hypotheses_fibonacci(float *out, size_t len);
 #define BF_LEARNER_STORAGE_WORDS(n, cells) ((BF_LEARNER_STORAGE_BYTES(n, cells) + 7u) / 8u)
 /* Bytes of a learner image for n hypotheses (equal to bf_learner_image_size). */
 #define BF_LEARNER_IMAGE_BYTES(n) (60u + 4u * (size_t)(n))
+/* Bytes of calibration storage for `capacity` records on a world of `cells`
+ * cells (equal to bf_calibration_storage_size), and the same in words. */
+#define BF_CALIBRATION_STORAGE_BYTES(capacity, cells) \
+    (BF_CALIBRATION_STORAGE_SLACK + BF_CALIBRATION_STORAGE_PER_RECORD * (size_t)(capacity) + \
+     BF_CALIBRATION_STORAGE_PER_CELL * (size_t)(cells))
+#define BF_CALIBRATION_STORAGE_WORDS(capacity, cells) \
+    ((BF_CALIBRATION_STORAGE_BYTES(capacity, cells) + 7u) / 8u)

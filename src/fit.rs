@@ -476,7 +476,8 @@ impl Evaluator<'_, '_, '_> {
             level = next;
             width = m;
         }
-        self.batch(&pts[..n]);
+        let n = n.min(LANES);
+        self.batch(pts.get(..n).unwrap_or(&pts));
         self.cached(x).unwrap_or(f64::NEG_INFINITY)
     }
 }
@@ -507,21 +508,28 @@ pub fn fit_mle(
     };
     let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
     let mut fs = [0.0f64; SCAN_POINTS];
+    // No indexing below (get() with fallbacks that cannot occur): the C ABI
+    // reaches this function and must contain no panic path.
     for (xc, fc) in xs.chunks(LANES).zip(fs.chunks_mut(LANES)) {
         ev.batch(xc);
-        fc.copy_from_slice(&ev.vals[..fc.len()]);
-    }
-    let mut best = 0;
-    for (k, &f) in fs.iter().enumerate() {
-        if f >= fs[best] {
-            best = k;
+        for (f, v) in fc.iter_mut().zip(ev.vals) {
+            *f = v;
         }
     }
-    let lo = xs[best.saturating_sub(1)];
-    let hi = xs[(best + 1).min(SCAN_POINTS - 1)];
+    let mut best = 0;
+    let mut f_best = f64::NEG_INFINITY;
+    for (k, &f) in fs.iter().enumerate() {
+        if k == 0 || f >= f_best {
+            best = k;
+            f_best = f;
+        }
+    }
+    let point = |k: usize| xs.get(k).copied().unwrap_or(0.0);
+    let lo = point(best.saturating_sub(1));
+    let hi = point((best + 1).min(SCAN_POINTS - 1));
     let mut g = Golden::new(lo, hi);
     ev.batch(&[g.c, g.d]);
-    let (mut fc, mut fd) = (ev.vals[0], ev.vals[1]);
+    let [mut fc, mut fd, ..] = ev.vals;
     while g.open() {
         let up = fd >= fc;
         let (g2, x) = g.step(up);
@@ -537,8 +545,12 @@ pub fn fit_mle(
     }
     let mid = 0.5 * (g.lo + g.hi);
     ev.batch(&[mid]);
-    let f_mid = ev.vals[0];
-    let (f_min, f_max) = (fs[0], fs[SCAN_POINTS - 1]);
+    let [f_mid, ..] = ev.vals;
+    let (f_min, f_max) = (fs.first().copied(), fs.last().copied());
+    let (f_min, f_max) = (
+        f_min.unwrap_or(f64::NEG_INFINITY),
+        f_max.unwrap_or(f64::NEG_INFINITY),
+    );
     Ok(if f_max >= f_mid {
         MleFit {
             beta: range.max,
@@ -733,12 +745,13 @@ impl<'a> BetaPosterior<'a> {
         for (b, &l) in self.logp.iter().enumerate() {
             let p = math::exp64(f64::from(l - m)) / total;
             if p > 0.0 && cum + p >= q {
-                x = self.grid.log_beta(b) - 0.5 * h + h * ((q - cum) / p).clamp(0.0, 1.0);
+                // max/min, not clamp: clamp has an assertion (a panic path).
+                x = self.grid.log_beta(b) - 0.5 * h + h * ((q - cum) / p).max(0.0).min(1.0);
                 break;
             }
             cum += p;
         }
-        math::exp64(x.clamp(x0, xl)) as f32
+        math::exp64(x.max(x0).min(xl)) as f32
     }
 
     /// The median.

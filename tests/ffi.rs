@@ -2,8 +2,11 @@
 //! durable images (bit-identical round trip; every truncation and byte flip
 //! refused), and observations equal to the core's posterior update.
 
-use betafit::feedback::{Observation, Preference};
+use betafit::feedback::{FeedbackType, Observation, Preference};
 use betafit::ffi::*;
+use betafit::fit::{
+    fit_bayes, fit_mle, BetaGrid, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
+};
 use betafit::plan;
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::world::{Features, Trajectory, World, WorldConfig};
@@ -781,4 +784,466 @@ fn hypotheses_from_the_c_api_are_the_core_spiral() {
     let p = 1f32.exp() / (1.0 + 1f32.exp());
     assert!((lw[1].exp() - p).abs() < 1e-6, "{lw:?}");
     let _ = f.l();
+}
+
+// ---------------------------------------------------------------------------
+// Calibration sets and beta fitting.
+
+/// Random-walk trajectories from random starts (each step a successor the
+/// dynamics can produce), owned as cells and actions.
+fn walks(world: &World, k: usize, seed: u64) -> Vec<(Vec<u16>, Vec<u8>)> {
+    use rand_core::RngCore;
+    let mut rng = betafit::rng::SplitMix64::new(seed);
+    (0..k)
+        .map(|_| {
+            let mut cell = (rng.next_u32() as usize) % (world.cells() - 1);
+            let (mut cells, mut actions) = (vec![cell as u16], vec![]);
+            let len = 1 + (rng.next_u32() as usize) % world.horizon();
+            for _ in 0..len {
+                if cell == world.goal() {
+                    break;
+                }
+                let a = (rng.next_u32() % 4) as usize;
+                cell = world.moves(cell)[a];
+                cells.push(cell as u16);
+                actions.push(a as u8);
+            }
+            (cells, actions)
+        })
+        .collect()
+}
+
+fn core_traj(t: &(Vec<u16>, Vec<u8>)) -> Trajectory {
+    Trajectory::new(&t.0, &t.1).unwrap()
+}
+
+fn c_traj(t: &(Vec<u16>, Vec<u8>)) -> bf_trajectory {
+    traj(&t.0, &t.1)
+}
+
+/// A calibration set with its own storage, heap-pinned.
+struct Cal {
+    world: Box<bf_world>,
+    cal: Box<bf_calibration>,
+    storage: Vec<u64>,
+}
+
+impl Cal {
+    fn new(capacity: usize) -> Self {
+        let mut world: Box<bf_world> = Box::new(zeroed());
+        assert_eq!(
+            unsafe { bf_world_init(&mut *world, &config(&COLOURS)) },
+            bf_status::Ok
+        );
+        let mut bytes = 0;
+        assert_eq!(
+            unsafe { bf_calibration_storage_size(&*world, capacity, &mut bytes) },
+            bf_status::Ok
+        );
+        assert_eq!(
+            bytes,
+            BF_CALIBRATION_STORAGE_SLACK
+                + BF_CALIBRATION_STORAGE_PER_RECORD * capacity
+                + BF_CALIBRATION_STORAGE_PER_CELL * CELLS
+        );
+        let mut storage = vec![0u64; bytes.div_ceil(8)];
+        let mut cal: Box<bf_calibration> = Box::new(zeroed());
+        assert_eq!(
+            unsafe {
+                bf_calibration_init(
+                    &mut *cal,
+                    &*world,
+                    capacity,
+                    storage.as_mut_ptr().cast(),
+                    bytes,
+                )
+            },
+            bf_status::Ok
+        );
+        Cal {
+            world,
+            cal,
+            storage,
+        }
+    }
+
+    fn c(&mut self) -> *mut bf_calibration {
+        &mut *self.cal
+    }
+
+    fn words(&self) -> Vec<u64> {
+        let w: &[u64] = unsafe {
+            std::slice::from_raw_parts(
+                (&*self.cal as *const bf_calibration).cast(),
+                BF_CALIBRATION_WORDS,
+            )
+        };
+        w.to_vec()
+    }
+
+    fn count(&self) -> usize {
+        let mut n = usize::MAX;
+        assert_eq!(
+            unsafe { bf_calibration_count(&*self.cal, &mut n) },
+            bf_status::Ok
+        );
+        n
+    }
+}
+
+const CAL_THETAS: [[f32; 4]; 3] = [
+    [1.0, -0.5, 0.2, 0.0],
+    [-0.3, 0.8, 0.0, 0.4],
+    [0.1, 0.1, -1.0, 0.6],
+];
+
+/// Simulated calibration answers of every type with beta 2, in both forms.
+fn calibration_sets() -> Vec<(FeedbackType, Vec<CalibrationObservation>, Cal)> {
+    use betafit::plan::{Agent, PlanSpec};
+    let world = core_world();
+    let pool = walks(&world, 12, 7);
+    let mut rng = betafit::rng::SplitMix64::new(11);
+    let mut ws = Box::new(plan::workspace());
+    let mut table = vec![0.0f32; plan::value_table_len(&world)];
+    let mut out = Vec::new();
+    for kind in [
+        FeedbackType::Demonstration,
+        FeedbackType::Comparison,
+        FeedbackType::EStop,
+        FeedbackType::Choice,
+    ] {
+        let mut cal = Cal::new(24);
+        let mut set = Vec::new();
+        for (r, th) in CAL_THETAS.iter().enumerate() {
+            let theta = Vec4::from_array(*th);
+            let reward = bf_reward { w: *th };
+            for i in 0..4 {
+                let (answer, s) = match kind {
+                    FeedbackType::Demonstration => {
+                        let agent = Agent {
+                            theta,
+                            beta: 2.0,
+                            spec: PlanSpec::UNBIASED,
+                        };
+                        let t = betafit::sample::demonstration(
+                            &world, &agent, i, &mut *ws, &mut table, &mut rng,
+                        )
+                        .unwrap();
+                        let (cells, actions) = (t.states().to_vec(), t.actions().to_vec());
+                        let s = unsafe {
+                            bf_calibration_add_demonstration(
+                                cal.c(),
+                                reward,
+                                &traj(&cells, &actions),
+                            )
+                        };
+                        (CalibrationAnswer::Demonstration(t), s)
+                    }
+                    FeedbackType::Comparison => {
+                        let (a, b) = (&pool[(3 * r + i) % 12], &pool[(5 * r + 2 * i + 1) % 12]);
+                        let (ta, tb) = (core_traj(a), core_traj(b));
+                        let ra = theta.dot(world.features(&ta, 1.0).phi);
+                        let rb = theta.dot(world.features(&tb, 1.0).phi);
+                        let p = betafit::sample::comparison(2.0, ra, rb, &mut rng).unwrap();
+                        let pc = if p == Preference::A {
+                            BF_PREFER_A
+                        } else {
+                            BF_PREFER_B
+                        };
+                        let s = unsafe {
+                            bf_calibration_add_comparison(
+                                cal.c(),
+                                reward,
+                                &c_traj(a),
+                                &c_traj(b),
+                                pc,
+                            )
+                        };
+                        (
+                            CalibrationAnswer::Comparison {
+                                a: ta,
+                                b: tb,
+                                preferred: p,
+                            },
+                            s,
+                        )
+                    }
+                    FeedbackType::EStop => {
+                        let t = &pool[(4 * r + i) % 12];
+                        let tt = core_traj(t);
+                        let stop =
+                            betafit::sample::estop(&world, &tt, theta, 2.0, 1.0, &mut rng).unwrap();
+                        let s =
+                            unsafe { bf_calibration_add_estop(cal.c(), reward, &c_traj(t), stop) };
+                        (CalibrationAnswer::EStop { traj: tt, stop }, s)
+                    }
+                    FeedbackType::Choice => {
+                        let opts: Vec<Features> = (0..3)
+                            .map(|j| world.features(&core_traj(&pool[(r + i + 4 * j) % 12]), 1.0))
+                            .collect();
+                        let c_opts: Vec<bf_features> = opts
+                            .iter()
+                            .map(|f| bf_features {
+                                phi: f.phi.to_array(),
+                                goal: f.goal,
+                            })
+                            .collect();
+                        let chosen = (r + i) % 3;
+                        let s = unsafe {
+                            bf_calibration_add_choice(
+                                cal.c(),
+                                reward,
+                                c_opts.as_ptr(),
+                                c_opts.len(),
+                                chosen,
+                            )
+                        };
+                        (CalibrationAnswer::choice(&opts, chosen).unwrap(), s)
+                    }
+                };
+                assert_eq!(s, bf_status::Ok, "{kind:?}");
+                set.push(CalibrationObservation {
+                    reward: theta,
+                    answer,
+                });
+            }
+        }
+        out.push((kind, set, cal));
+    }
+    out
+}
+
+#[test]
+fn calibration_fits_through_the_c_api_equal_the_core_fits_bit_for_bit() {
+    let world = core_world();
+    let mut ws = Box::new(plan::workspace());
+    for (kind, set, mut cal) in calibration_sets() {
+        assert_eq!(cal.count(), set.len());
+        let mut k = u32::MAX;
+        assert_eq!(
+            unsafe { bf_calibration_feedback(&*cal.cal, &mut k) },
+            bf_status::Ok
+        );
+        assert_eq!(k as usize, kind.index());
+
+        let want = fit_mle(&world, &set, BetaRange::DEFAULT, &mut *ws).unwrap();
+        let mut got = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut got) },
+            bf_status::Ok
+        );
+        assert_eq!(got.beta.to_bits(), want.beta.to_bits(), "{kind:?}");
+        assert_eq!(
+            got.log_likelihood.to_bits(),
+            want.log_likelihood.to_bits(),
+            "{kind:?}"
+        );
+        let bound = match want.bound {
+            None => BF_BOUND_NONE,
+            Some(Bound::Lower) => BF_BOUND_LOWER,
+            Some(Bound::Upper) => BF_BOUND_UPPER,
+        };
+        assert_eq!(got.bound, bound);
+
+        let mut logp = vec![0.0f32; BetaGrid::DEFAULT.len()];
+        let post = fit_bayes(&world, &set, &BetaGrid::DEFAULT, &mut *ws, &mut logp).unwrap();
+        let s = post.summary();
+        for q in [0.0, 0.25, 0.5, 0.9, 1.0] {
+            let mut got = bf_beta_bayes::default();
+            assert_eq!(
+                unsafe { bf_calibration_fit_bayes(cal.c(), q, &mut got) },
+                bf_status::Ok
+            );
+            assert_eq!(got.median.to_bits(), s.median.to_bits(), "{kind:?}");
+            assert_eq!(got.q05.to_bits(), s.q05.to_bits());
+            assert_eq!(got.q95.to_bits(), s.q95.to_bits());
+            assert_eq!(got.q, q);
+            assert_eq!(got.quantile.to_bits(), post.quantile(q).unwrap().to_bits());
+        }
+        // The fit found something near the simulated rationality (beta 2).
+        assert!(s.q05 < s.median && s.median < s.q95, "{kind:?} {s:?}");
+    }
+}
+
+#[test]
+fn invalid_calibration_calls_return_their_status_and_change_nothing() {
+    let world = core_world();
+    let pool = walks(&world, 2, 3);
+    let r = bf_reward {
+        w: [1.0, 0.0, 0.0, 0.0],
+    };
+    let (a, b) = (c_traj(&pool[0]), c_traj(&pool[1]));
+    let mut cal = Cal::new(2);
+    let mut mle = bf_beta_mle {
+        beta: -7.0,
+        ..Default::default()
+    };
+    let mut bayes = bf_beta_bayes {
+        median: -7.0,
+        ..Default::default()
+    };
+    unsafe {
+        // Empty set: the fits refuse and write nothing.
+        assert_eq!(
+            bf_calibration_fit_mle(cal.c(), &mut mle),
+            bf_status::EmptyCalibration
+        );
+        assert_eq!(
+            bf_calibration_fit_bayes(cal.c(), 0.5, &mut bayes),
+            bf_status::EmptyCalibration
+        );
+        let mut k = 99;
+        assert_eq!(
+            bf_calibration_feedback(&*cal.cal, &mut k),
+            bf_status::EmptyCalibration
+        );
+        assert_eq!((mle.beta, bayes.median, k), (-7.0, -7.0, 99));
+        assert_eq!(
+            bf_calibration_add_comparison(cal.c(), r, &a, &b, BF_PREFER_B),
+            bf_status::Ok
+        );
+        let words = cal.words();
+        let storage = cal.storage.clone();
+        let bad_cell = [0u16, 200];
+        let bad_traj = traj(&bad_cell, &[3]);
+        let jump = traj(&[0, 5], &[3]);
+        let nan = bf_reward {
+            w: [f32::NAN, 0.0, 0.0, 0.0],
+        };
+        let huge = bf_reward {
+            w: [2.0e6, 0.0, 0.0, 0.0],
+        };
+        let cases: Vec<(bf_status, bf_status)> = vec![
+            (
+                bf_calibration_add_comparison(cal.c(), r, &a, &b, 2),
+                bf_status::ChoiceOutOfRange,
+            ),
+            (
+                bf_calibration_add_comparison(cal.c(), r, ptr::null(), &b, 0),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_calibration_add_comparison(cal.c(), nan, &a, &b, 0),
+                bf_status::NotFinite,
+            ),
+            (
+                bf_calibration_add_comparison(cal.c(), huge, &a, &b, 0),
+                bf_status::Magnitude,
+            ),
+            (
+                bf_calibration_add_comparison(cal.c(), r, &a, &bad_traj, 0),
+                bf_status::CellOutOfRange,
+            ),
+            (
+                bf_calibration_add_comparison(cal.c(), r, &a, &jump, 0),
+                bf_status::ImpossibleTransition,
+            ),
+            (
+                bf_calibration_add_estop(cal.c(), r, &a, 0),
+                bf_status::MixedFeedback,
+            ),
+            (
+                bf_calibration_add_demonstration(cal.c(), r, &a),
+                bf_status::MixedFeedback,
+            ),
+            (
+                bf_calibration_add_choice(cal.c(), r, ptr::null(), 9, 0),
+                bf_status::OptionCount,
+            ),
+            (
+                bf_calibration_fit_bayes(cal.c(), f32::NAN, &mut bayes),
+                bf_status::Parameter,
+            ),
+            (
+                bf_calibration_fit_bayes(cal.c(), 1.5, &mut bayes),
+                bf_status::Parameter,
+            ),
+            (
+                bf_calibration_fit_mle(cal.c(), ptr::null_mut()),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_calibration_fit_mle(ptr::null_mut(), &mut mle),
+                bf_status::NullPointer,
+            ),
+        ];
+        for (i, (got, want)) in cases.iter().enumerate() {
+            assert_eq!(got, want, "case {i}");
+            assert_eq!(cal.words(), words, "case {i} changed the handle");
+            assert_eq!(cal.storage, storage, "case {i} changed the storage");
+        }
+        assert_eq!((mle.beta, bayes.median), (-7.0, -7.0));
+        // Capacity: the third record does not fit.
+        assert_eq!(
+            bf_calibration_add_comparison(cal.c(), r, &b, &a, BF_PREFER_A),
+            bf_status::Ok
+        );
+        let (words, storage) = (cal.words(), cal.storage.clone());
+        assert_eq!(
+            bf_calibration_add_comparison(cal.c(), r, &b, &a, BF_PREFER_A),
+            bf_status::Capacity
+        );
+        assert_eq!((cal.words(), &cal.storage), (words, &storage));
+        // Clearing lets the set take another type.
+        assert_eq!(bf_calibration_clear(cal.c()), bf_status::Ok);
+        assert_eq!(cal.count(), 0);
+        assert_eq!(bf_calibration_add_estop(cal.c(), r, &a, 0), bf_status::Ok);
+        // Objects of another kind, zeroed, moved.
+        let mut zero: bf_calibration = zeroed();
+        assert_eq!(
+            bf_calibration_fit_mle(&mut zero, &mut mle),
+            bf_status::NotInitialised
+        );
+        let mut f = Fixture::new(4);
+        assert_eq!(
+            bf_calibration_fit_mle(f.l().cast(), &mut mle),
+            bf_status::WrongKind
+        );
+        let mut copy: Box<bf_calibration> = Box::new(std::ptr::read(&*cal.cal));
+        assert_eq!(
+            bf_calibration_fit_mle(&mut *copy, &mut mle),
+            bf_status::Moved
+        );
+        // Init: capacity, storage size and alignment.
+        let mut fresh: Box<bf_calibration> = Box::new(zeroed());
+        let mut st = vec![0u64; 4096];
+        assert_eq!(
+            bf_calibration_init(&mut *fresh, &*cal.world, 0, st.as_mut_ptr().cast(), 32768),
+            bf_status::Capacity
+        );
+        assert_eq!(
+            bf_calibration_init(
+                &mut *fresh,
+                &*cal.world,
+                BF_MAX_CALIBRATION + 1,
+                st.as_mut_ptr().cast(),
+                32768
+            ),
+            bf_status::Capacity
+        );
+        assert_eq!(
+            bf_calibration_init(&mut *fresh, &*cal.world, 100, st.as_mut_ptr().cast(), 32768),
+            bf_status::BufferTooSmall
+        );
+        assert_eq!(
+            bf_calibration_init(
+                &mut *fresh,
+                &*cal.world,
+                2,
+                st.as_mut_ptr().cast::<u8>().add(4).cast(),
+                4096
+            ),
+            bf_status::Misaligned
+        );
+        assert_eq!(
+            bf_calibration_init(&mut *fresh, &*cal.world, 2, ptr::null_mut(), 4096),
+            bf_status::NullPointer
+        );
+        assert_eq!(
+            zeroed::<[u64; BF_CALIBRATION_WORDS]>(),
+            std::mem::transmute::<bf_calibration, [u64; BF_CALIBRATION_WORDS]>(std::ptr::read(
+                &*fresh
+            ))
+        );
+    }
 }

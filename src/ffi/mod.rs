@@ -23,6 +23,7 @@
 // in this module's docs, rather than in a `# Safety` section per function.
 #![allow(clippy::missing_safety_doc)]
 
+pub mod calibration;
 pub mod crc32;
 /// cbindgen:ignore
 pub(crate) mod image;
@@ -30,6 +31,7 @@ pub mod learner;
 pub mod person;
 pub mod world;
 
+pub use calibration::*;
 pub use crc32::bf_crc32;
 pub use learner::*;
 pub use person::*;
@@ -562,12 +564,14 @@ pub(crate) mod tag {
     pub const LEARNER: u64 = u64::from_le_bytes(*b"bfLEARN1");
     /// "bfPERSN1".
     pub const PERSON: u64 = u64::from_le_bytes(*b"bfPERSN1");
+    /// "bfCALIB1".
+    pub const CALIBRATION: u64 = u64::from_le_bytes(*b"bfCALIB1");
 
     /// The status for an object whose tag is `found` where `want` is needed.
     pub fn check(found: u64, want: u64) -> super::FfiResult<()> {
         if found == want {
             Ok(())
-        } else if [WORLD, LEARNER, PERSON].contains(&found) {
+        } else if [WORLD, LEARNER, PERSON, CALIBRATION].contains(&found) {
             Err(super::bf_status::WrongKind)
         } else {
             Err(super::bf_status::NotInitialised)

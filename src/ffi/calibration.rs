@@ -1,0 +1,491 @@
+//! Calibration sets and beta fitting (MODEL.md §7a, §7b).
+//!
+//! A `bf_calibration` (384 bytes) holds a copy of the world, the feedback
+//! type of its records, their count and a tag; the records (each an answer
+//! and the known reward `theta'` the person was asked to optimise) and the
+//! planning workspace of the fit live in a caller buffer (`storage`) lent to
+//! it by `bf_calibration_init`.
+//!
+//! Storage layout (from the first 16-byte boundary, at most 8 bytes in):
+//! `capacity` records of `BF_CALIBRATION_STORAGE_PER_RECORD` bytes, then
+//! `3 S` lanes of workspace (`BF_CALIBRATION_STORAGE_PER_CELL` bytes per cell).
+//! The records are written only by the library and only after they were
+//! validated against the world; the storage is lent, not shared: a caller
+//! that writes into it breaks the contract (unlike a learner's, a record is
+//! not plain data that could be re-validated).
+
+use super::world::{bf_world, world_of, WorldRaw};
+use super::{
+    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, put, read,
+    reward, slice, status, tag, trajectory, write, FfiResult,
+};
+use crate::feedback::{FeedbackType, Preference};
+use crate::fit::{
+    self, BetaGrid, BetaPosterior, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
+};
+use crate::math::Lanes;
+use crate::world::{Features, World};
+use core::ffi::c_void;
+use core::mem::{align_of, size_of};
+
+/// Words of a `bf_calibration`.
+pub const BF_CALIBRATION_WORDS: usize = 48;
+/// Bytes of slack in a calibration's storage for aligning the records to 16.
+pub const BF_CALIBRATION_STORAGE_SLACK: usize = 8;
+/// Storage bytes per record of capacity.
+pub const BF_CALIBRATION_STORAGE_PER_RECORD: usize = 416;
+/// Storage bytes per cell of the world (planning workspace of the fit).
+pub const BF_CALIBRATION_STORAGE_PER_CELL: usize = 96;
+/// Largest capacity of a calibration set.
+pub const BF_MAX_CALIBRATION: usize = 4096;
+/// Largest number of options of a calibration choice.
+pub const BF_MAX_CALIBRATION_OPTIONS: usize = 8;
+/// Points of the beta grid of `bf_calibration_fit_bayes` (MODEL.md §7b: 61
+/// log-spaced points over `[0.001, 1000]`, normal prior on `log beta` with
+/// mean 0 and standard deviation 2).
+pub const BF_BETA_GRID_POINTS: usize = 61;
+
+/// The estimate is inside the range.
+pub const BF_BOUND_NONE: u32 = 0;
+/// The estimate is `beta_min` (0.001): the answers look random.
+pub const BF_BOUND_LOWER: u32 = 1;
+/// The estimate is `beta_max` (1000): every answer was (near) optimal and the
+/// maximum-likelihood estimate does not exist; prefer `bf_calibration_fit_bayes`.
+pub const BF_BOUND_UPPER: u32 = 2;
+
+/// No record yet: the set takes the type of its first record.
+const NO_KIND: u32 = u32::MAX;
+
+const _: () = {
+    assert!(size_of::<CalibrationObservation>() <= BF_CALIBRATION_STORAGE_PER_RECORD);
+    assert!(BF_CALIBRATION_STORAGE_PER_RECORD.is_multiple_of(16));
+    assert!(align_of::<CalibrationObservation>() <= 16);
+    assert!(BF_CALIBRATION_STORAGE_PER_CELL == 3 * size_of::<Lanes>());
+    assert!(BF_MAX_CALIBRATION_OPTIONS == fit::MAX_CALIBRATION_OPTIONS);
+};
+
+/// A calibration set of one feedback type, in caller memory. Do not copy it
+/// (calls on a copy return `BF_STATUS_MOVED`); its storage is lent to it as a
+/// learner's is. A zeroed calibration is "not initialised".
+#[allow(non_camel_case_types)]
+#[repr(C)]
+pub struct bf_calibration {
+    _opaque: [u64; BF_CALIBRATION_WORDS],
+}
+
+/// The Rust side of a `bf_calibration`.
+#[repr(C)]
+struct CalibrationHandle {
+    magic: u64,
+    this: usize,
+    storage: *mut u8,
+    storage_len: usize,
+    capacity: u32,
+    count: u32,
+    kind: u32,
+    _pad: u32,
+    world: WorldRaw,
+}
+
+const _: () = {
+    assert!(size_of::<CalibrationHandle>() <= size_of::<bf_calibration>());
+    assert!(align_of::<CalibrationHandle>() <= align_of::<bf_calibration>());
+};
+
+/// Storage bytes for `capacity` records on a world of `cells` cells.
+const fn storage_bytes(capacity: usize, cells: usize) -> usize {
+    BF_CALIBRATION_STORAGE_SLACK
+        + BF_CALIBRATION_STORAGE_PER_RECORD * capacity
+        + BF_CALIBRATION_STORAGE_PER_CELL * cells
+}
+
+/// A validated calibration: handle, world, the records' base and the workspace.
+struct Bound_<'a> {
+    h: &'a mut CalibrationHandle,
+    world: World,
+    records: *mut CalibrationObservation,
+    ws: &'a mut [Lanes],
+}
+
+/// Validate a calibration pointer and what it holds.
+///
+/// # Safety
+/// `cal` is NULL or points to a live `bf_calibration`, initialised or zeroed,
+/// that nothing else accesses during the call; if initialised, its storage is
+/// still lent to it.
+unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
+    let addr = cal as usize;
+    // SAFETY: forwarded; `CalibrationHandle` is plain data that fits (asserted).
+    let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
+    tag::check(h.magic, tag::CALIBRATION)?;
+    if h.this != addr {
+        return Err(bf_status::Moved);
+    }
+    let world = h.world.world().map_err(|_| bf_status::StorageCorrupt)?;
+    let capacity = h.capacity as usize;
+    let kind_ok = (h.count == 0 && h.kind == NO_KIND) || super::feedback_type(h.kind).is_ok();
+    if capacity == 0 || capacity > BF_MAX_CALIBRATION || h.count > h.capacity || !kind_ok {
+        return Err(bf_status::StorageCorrupt);
+    }
+    if h.storage.is_null()
+        || h.storage.align_offset(8) != 0
+        || h.storage_len < storage_bytes(capacity, world.cells())
+    {
+        return Err(bf_status::StorageCorrupt);
+    }
+    let pad = h.storage.align_offset(16).min(BF_CALIBRATION_STORAGE_SLACK);
+    // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
+    // disjoint from the handle) and is lent to this calibration; its length is
+    // re-checked above, so `pad + capacity records + 3 S lanes` is inside it,
+    // the records start 16-aligned and the workspace 4-aligned (416 c is a
+    // multiple of 16).
+    let (records, ws) = unsafe {
+        let base = h.storage.add(pad);
+        let ws = base.add(BF_CALIBRATION_STORAGE_PER_RECORD * capacity);
+        (
+            base.cast::<CalibrationObservation>(),
+            core::slice::from_raw_parts_mut(ws.cast::<Lanes>(), 3 * world.cells()),
+        )
+    };
+    Ok(Bound_ {
+        h,
+        world,
+        records,
+        ws,
+    })
+}
+
+impl<'a> Bound_<'a> {
+    /// The world, the records added so far, and the workspace.
+    fn split(self) -> (World, &'a [CalibrationObservation], &'a mut [Lanes]) {
+        // SAFETY: the first `count <= capacity` records were written by `add`
+        // (validated) into the lent storage; the workspace is a disjoint region.
+        let set = unsafe { core::slice::from_raw_parts(self.records, self.h.count as usize) };
+        (self.world, set, self.ws)
+    }
+
+    /// Add one record completely or not at all.
+    fn add(&mut self, theta: &bf_reward, answer: CalibrationAnswer) -> FfiResult<()> {
+        let reward = reward(theta)?;
+        let kind = answer.kind().index() as u32;
+        if self.h.count != 0 && self.h.kind != kind {
+            return Err(bf_status::MixedFeedback);
+        }
+        answer.as_observation().check(&self.world)?;
+        if self.h.count >= self.h.capacity {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: `count < capacity` (checked): the slot is inside the records
+        // region of the lent storage, 16-aligned, and not borrowed elsewhere.
+        unsafe {
+            self.records
+                .add(self.h.count as usize)
+                .write(CalibrationObservation { reward, answer });
+        }
+        self.h.count += 1;
+        self.h.kind = kind;
+        Ok(())
+    }
+}
+
+/// Bytes of storage a calibration set of `capacity` records needs on `world`
+/// (also `BF_CALIBRATION_STORAGE_BYTES(capacity, cells)`).
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_storage_size(
+    world: *const bf_world,
+    capacity: usize,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `world`.
+        let w = unsafe { world_of(world) }?;
+        if capacity == 0 || capacity > BF_MAX_CALIBRATION {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, storage_bytes(capacity, w.cells())) }
+    })())
+}
+
+/// Initialise an empty calibration set of up to `capacity` records
+/// (1..=`BF_MAX_CALIBRATION`) on a copy of `world`. `storage` (8-aligned,
+/// `storage_len` bytes, at least `bf_calibration_storage_size`) is lent to it
+/// until it is initialised again or abandoned.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_init(
+    cal: *mut bf_calibration,
+    world: *const bf_world,
+    capacity: usize,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> bf_status {
+    status((|| {
+        check_ptr(cal)?;
+        // SAFETY: the caller guarantees `world`.
+        let w = unsafe { world_of(world) }?;
+        if capacity == 0 || capacity > BF_MAX_CALIBRATION {
+            return Err(bf_status::Capacity);
+        }
+        let storage = storage.cast::<u8>();
+        check_ptr(storage.cast::<u64>())?;
+        if storage_len < storage_bytes(capacity, w.cells()) {
+            return Err(bf_status::BufferTooSmall);
+        }
+        let (s, c) = (storage as usize, cal as usize);
+        if c < s.saturating_add(storage_len) && s < c.saturating_add(size_of::<bf_calibration>()) {
+            return Err(bf_status::Parameter);
+        }
+        // SAFETY: checked non-null and aligned; the caller guarantees writable
+        // `bf_calibration` memory.
+        let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
+        *h = CalibrationHandle {
+            magic: tag::CALIBRATION,
+            this: c,
+            storage,
+            storage_len,
+            capacity: capacity as u32,
+            count: 0,
+            kind: NO_KIND,
+            _pad: 0,
+            world: WorldRaw::from_world(&w),
+        };
+        Ok(())
+    })())
+}
+
+/// Remove every record (the set may then take another feedback type).
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_clear(cal: *mut bf_calibration) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `cal`.
+        let b = unsafe { bind(cal) }?;
+        b.h.count = 0;
+        b.h.kind = NO_KIND;
+        Ok(())
+    })())
+}
+
+/// The number of records.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_count(
+    cal: *const bf_calibration,
+    out: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `cal`; nothing is written through it.
+        let b = unsafe { bind(cal.cast_mut()) }?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, b.h.count as usize) }
+    })())
+}
+
+/// Add a demonstration given while optimising the known reward `theta`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_add_demonstration(
+    cal: *mut bf_calibration,
+    theta: bf_reward,
+    demonstration: *const bf_trajectory,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees the trajectory and its arrays.
+        let t = unsafe { trajectory(read(demonstration)?) }?;
+        // SAFETY: the caller guarantees `cal`.
+        let mut b = unsafe { bind(cal) }?;
+        b.add(&theta, CalibrationAnswer::Demonstration(t))
+    })())
+}
+
+/// Add a comparison of `a` and `b` (`preferred`: `BF_PREFER_A` or
+/// `BF_PREFER_B`) made under the known reward `theta`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_add_comparison(
+    cal: *mut bf_calibration,
+    theta: bf_reward,
+    a: *const bf_trajectory,
+    b: *const bf_trajectory,
+    preferred: u32,
+) -> bf_status {
+    status((|| {
+        let preferred = match preferred {
+            super::BF_PREFER_A => Preference::A,
+            super::BF_PREFER_B => Preference::B,
+            _ => return Err(bf_status::ChoiceOutOfRange),
+        };
+        // SAFETY: the caller guarantees both trajectories and their arrays.
+        let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
+        // SAFETY: the caller guarantees `cal`.
+        let mut c = unsafe { bind(cal) }?;
+        c.add(
+            &theta,
+            CalibrationAnswer::Comparison {
+                a: ta,
+                b: tb,
+                preferred,
+            },
+        )
+    })())
+}
+
+/// Add an e-stop after `stop` transitions (`0..=L`; `L`: not stopped) of the
+/// robot's `trajectory`, judged under the known reward `theta`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_add_estop(
+    cal: *mut bf_calibration,
+    theta: bf_reward,
+    trajectory: *const bf_trajectory,
+    stop: usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees the trajectory and its arrays.
+        let traj = unsafe { super::trajectory(read(trajectory)?) }?;
+        // SAFETY: the caller guarantees `cal`.
+        let mut b = unsafe { bind(cal) }?;
+        b.add(&theta, CalibrationAnswer::EStop { traj, stop })
+    })())
+}
+
+/// Add a general choice of option `chosen` among `n_options`
+/// (1..=`BF_MAX_CALIBRATION_OPTIONS`) under the known reward `theta`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_add_choice(
+    cal: *mut bf_calibration,
+    theta: bf_reward,
+    options: *const bf_features,
+    n_options: usize,
+    chosen: usize,
+) -> bf_status {
+    status((|| {
+        if n_options == 0 || n_options > BF_MAX_CALIBRATION_OPTIONS {
+            return Err(bf_status::OptionCount);
+        }
+        // SAFETY: the caller guarantees `n_options` options.
+        let given = unsafe { slice(options, n_options) }?;
+        let mut opts = [Features::ZERO; BF_MAX_CALIBRATION_OPTIONS];
+        for (o, g) in opts.iter_mut().zip(given) {
+            *o = features(g)?;
+        }
+        let answer = CalibrationAnswer::choice(opts.get(..given.len()).unwrap_or(&[]), chosen)?;
+        // SAFETY: the caller guarantees `cal`.
+        let mut b = unsafe { bind(cal) }?;
+        b.add(&theta, answer)
+    })())
+}
+
+/// The maximum-likelihood beta of a calibration set.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct bf_beta_mle {
+    /// The estimate.
+    pub beta: f32,
+    /// The log-likelihood of the set at the estimate.
+    pub log_likelihood: f32,
+    /// `BF_BOUND_NONE`, or the bound of `[0.001, 1000]` the estimate sits at.
+    pub bound: u32,
+}
+
+/// Maximum-likelihood beta (MODEL.md §7a) over `[0.001, 1000]`: a 61-point
+/// scan, golden-section refinement and the bound rule. Uses the set's
+/// workspace (scratch); the records are unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_fit_mle(
+    cal: *mut bf_calibration,
+    out: *mut bf_beta_mle,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `cal`.
+        let b = unsafe { bind(cal) }?;
+        let (world, set, ws) = b.split();
+        let f = fit::fit_mle(&world, set, BetaRange::DEFAULT, ws)?;
+        let value = bf_beta_mle {
+            beta: f.beta,
+            log_likelihood: f.log_likelihood,
+            bound: match f.bound {
+                None => BF_BOUND_NONE,
+                Some(Bound::Lower) => BF_BOUND_LOWER,
+                Some(Bound::Upper) => BF_BOUND_UPPER,
+            },
+        };
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, value) }
+    })())
+}
+
+/// The Bayesian beta of a calibration set.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct bf_beta_bayes {
+    /// The posterior median.
+    pub median: f32,
+    /// The 5 % quantile.
+    pub q05: f32,
+    /// The 95 % quantile.
+    pub q95: f32,
+    /// The quantile asked for.
+    pub q: f32,
+    /// The `q` quantile.
+    pub quantile: f32,
+}
+
+/// Bayesian beta (MODEL.md §7b) on the default grid (`BF_BETA_GRID_POINTS`
+/// points over `[0.001, 1000]`, normal prior on `log beta`, mean 0, sd 2):
+/// median, 5 % / 95 % quantiles and the `q` quantile (`q` in [0, 1]). Always
+/// defined, also when the maximum-likelihood estimate is not. Uses the set's
+/// workspace (scratch).
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_fit_bayes(
+    cal: *mut bf_calibration,
+    q: f32,
+    out: *mut bf_beta_bayes,
+) -> bf_status {
+    status((|| {
+        if !(0.0..=1.0).contains(&q) {
+            return Err(bf_status::Parameter);
+        }
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `cal`.
+        let b = unsafe { bind(cal) }?;
+        let (world, set, ws) = b.split();
+        let mut logp = [0.0f32; BF_BETA_GRID_POINTS];
+        let p: BetaPosterior<'_> = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
+        let s = p.summary();
+        let value = bf_beta_bayes {
+            median: s.median,
+            q05: s.q05,
+            q95: s.q95,
+            q,
+            quantile: p.quantile(q)?,
+        };
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, value) }
+    })())
+}
+
+/// The feedback type of a calibration set's records (`BF_FEEDBACK_*`);
+/// `BF_STATUS_EMPTY_CALIBRATION` when it has none.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_feedback(
+    cal: *const bf_calibration,
+    out: *mut bf_feedback,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `cal`; nothing is written through it.
+        let b = unsafe { bind(cal.cast_mut()) }?;
+        if b.h.count == 0 {
+            return Err(bf_status::EmptyCalibration);
+        }
+        let k: FeedbackType = super::feedback_type(b.h.kind)?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, k.index() as u32) }
+    })())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_abi_grid_has_the_default_grid_s_points() {
+        assert_eq!(super::BF_BETA_GRID_POINTS, super::BetaGrid::DEFAULT.len());
+    }
+}
