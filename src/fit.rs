@@ -728,6 +728,8 @@ impl<'a> BetaPosterior<'a> {
         Ok(self.quantile_unchecked(f64::from(q)))
     }
 
+    // max/min instead of clamp on purpose: clamp asserts its bounds (a panic path).
+    #[allow(clippy::manual_clamp)]
     fn quantile_unchecked(&self, q: f64) -> f32 {
         let m = self.logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let total: f64 = self
@@ -745,7 +747,6 @@ impl<'a> BetaPosterior<'a> {
         for (b, &l) in self.logp.iter().enumerate() {
             let p = math::exp64(f64::from(l - m)) / total;
             if p > 0.0 && cum + p >= q {
-                // max/min, not clamp: clamp has an assertion (a panic path).
                 x = self.grid.log_beta(b) - 0.5 * h + h * ((q - cum) / p).max(0.0).min(1.0);
                 break;
             }
