@@ -118,6 +118,9 @@
 // Storage bytes per cell of the world (planning workspace).
 #define BF_LEARNER_STORAGE_PER_CELL 96
 
+// Scratch bytes per block of 8 hypotheses for query selection.
+#define BF_SELECTION_SCRATCH_PER_BLOCK 224
+
 // Words of a `bf_person`.
 #define BF_PERSON_WORDS 48
 
@@ -332,6 +335,26 @@ typedef struct bf_regret {
     // `|mean - theta_star|^2`.
     float reward_mse;
 } bf_regret;
+
+// A comparison design: two trajectories to compare.
+typedef struct bf_comparison {
+    // The first trajectory (answer `BF_PREFER_A`).
+    struct bf_trajectory a;
+    // The second trajectory (answer `BF_PREFER_B`).
+    struct bf_trajectory b;
+} bf_comparison;
+
+// The design chosen by a `bf_learner_select_*` call.
+typedef struct bf_selection {
+    // Feedback type of the chosen design (`BF_FEEDBACK_*`).
+    uint32_t kind;
+    // Index of the chosen design among the candidates.
+    uint32_t index;
+    // Its expected information gain, nats (MODEL.md §9).
+    float eig;
+    // Each type's best EIG among the candidates offered; -1 for types not offered.
+    float best_eig[4];
+} bf_selection;
 
 // A simulated person, in caller memory. Plain data: it may be copied, and a
 // copy continues the same random stream independently.
@@ -588,6 +611,31 @@ bf_status bf_learner_load(struct bf_learner *learner, const uint8_t *image, size
 
 // Reward error `|a - b|^2`.
 bf_status bf_reward_mse(struct bf_reward a, struct bf_reward b, float *out);
+
+// Bytes of scratch `bf_learner_select_*` need for this learner
+// (`BF_SELECTION_SCRATCH_PER_BLOCK * ceil(N / 8)`; 8-aligned).
+bf_status bf_learner_selection_scratch_size(const struct bf_learner *learner, size_t *out_bytes);
+
+// Choose the comparison of largest expected information gain (exact, with
+// the learner's comparison beta) among `n_candidates` designs; ties go to
+// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
+// bytes) holds the prepared belief for the call. The posterior is unchanged.
+bf_status bf_learner_select_comparison(const struct bf_learner *learner,
+                                       const struct bf_comparison *candidates,
+                                       size_t n_candidates,
+                                       void *scratch,
+                                       size_t scratch_len,
+                                       struct bf_selection *out);
+
+// Choose the e-stop design (a robot trajectory to show) of largest expected
+// information gain (exact, with the learner's e-stop beta) among
+// `n_candidates`; ties go to the first. Scratch as `bf_learner_select_comparison`.
+bf_status bf_learner_select_estop(const struct bf_learner *learner,
+                                  const struct bf_trajectory *candidates,
+                                  size_t n_candidates,
+                                  void *scratch,
+                                  size_t scratch_len,
+                                  struct bf_selection *out);
 
 // Initialise a person on a copy of `world` with true reward `theta`, true
 // beta per feedback type (`betas[BF_FEEDBACK_*]`, `n_betas` = 4) and a seed.

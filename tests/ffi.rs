@@ -1247,3 +1247,174 @@ fn invalid_calibration_calls_return_their_status_and_change_nothing() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------
+// Query selection.
+
+#[test]
+fn selection_through_the_c_api_equals_the_core_eig_bit_for_bit() {
+    use betafit::active::{blocks_needed, eig_comparison, eig_estop, Belief, HypBlock};
+    let world = core_world();
+    let mut f = Fixture::new(37);
+    observe_some(&mut f);
+    assert_eq!(
+        unsafe { bf_learner_set_beta(f.l(), BF_FEEDBACK_COMPARISON, 1.7) },
+        bf_status::Ok
+    );
+    assert_eq!(
+        unsafe { bf_learner_set_beta(f.l(), BF_FEEDBACK_ESTOP, 0.6) },
+        bf_status::Ok
+    );
+    let mut thetas = vec![Vec4::ZERO; 37];
+    super_fibonacci(&mut thetas);
+    let logw = f.log_weights();
+    let mut blocks = vec![HypBlock::EMPTY; blocks_needed(37)];
+    let belief = Belief::rewards(&thetas, &logw, &mut blocks).unwrap();
+
+    let pool = walks(&world, 9, 21);
+    let mut bytes = 0;
+    assert_eq!(
+        unsafe { bf_learner_selection_scratch_size(&*f.learner, &mut bytes) },
+        bf_status::Ok
+    );
+    assert_eq!(bytes, BF_SELECTION_SCRATCH_PER_BLOCK * 37usize.div_ceil(8));
+    let mut scratch = vec![0u64; bytes / 8];
+
+    let pairs: Vec<(usize, usize)> = (0..9)
+        .flat_map(|i| (i + 1..9).map(move |j| (i, j)))
+        .collect();
+    let designs: Vec<bf_comparison> = pairs
+        .iter()
+        .map(|&(i, j)| bf_comparison {
+            a: c_traj(&pool[i]),
+            b: c_traj(&pool[j]),
+        })
+        .collect();
+    let eigs: Vec<f32> = pairs
+        .iter()
+        .map(|&(i, j)| {
+            eig_comparison(
+                &world,
+                &belief,
+                1.7,
+                &core_traj(&pool[i]),
+                &core_traj(&pool[j]),
+            )
+            .unwrap()
+        })
+        .collect();
+    // The first of the largest, found by a plain scan.
+    let best = (0..eigs.len()).fold(0, |b, j| if eigs[j] > eigs[b] { j } else { b });
+    let before = f.snapshot();
+    let mut sel = bf_selection::default();
+    assert_eq!(
+        unsafe {
+            bf_learner_select_comparison(
+                &*f.learner,
+                designs.as_ptr(),
+                designs.len(),
+                scratch.as_mut_ptr().cast(),
+                bytes,
+                &mut sel,
+            )
+        },
+        bf_status::Ok
+    );
+    assert_eq!(f.snapshot(), before, "selection changed the learner");
+    assert_eq!(sel.kind, BF_FEEDBACK_COMPARISON);
+    assert_eq!(sel.index as usize, best);
+    assert_eq!(sel.eig.to_bits(), eigs[best].to_bits());
+    assert_eq!(sel.best_eig, [-1.0, eigs[best], -1.0, -1.0]);
+    assert!(sel.eig > 0.0);
+
+    let trajs: Vec<bf_trajectory> = pool.iter().map(c_traj).collect();
+    let eigs: Vec<f32> = pool
+        .iter()
+        .map(|t| eig_estop(&world, &belief, 0.6, &core_traj(t)).unwrap())
+        .collect();
+    let best = (0..eigs.len()).fold(0, |b, j| if eigs[j] > eigs[b] { j } else { b });
+    let mut sel = bf_selection::default();
+    assert_eq!(
+        unsafe {
+            bf_learner_select_estop(
+                &*f.learner,
+                trajs.as_ptr(),
+                trajs.len(),
+                scratch.as_mut_ptr().cast(),
+                bytes,
+                &mut sel,
+            )
+        },
+        bf_status::Ok
+    );
+    assert_eq!((sel.kind, sel.index as usize), (BF_FEEDBACK_ESTOP, best));
+    assert_eq!(sel.eig.to_bits(), eigs[best].to_bits());
+
+    // Bad inputs: their status, `out` untouched.
+    let untouched = bf_selection {
+        index: 77,
+        ..Default::default()
+    };
+    let jump = [0u16, 5];
+    let mut bad = designs.clone();
+    bad[3].b = traj(&jump, &[3]);
+    let s = scratch.as_mut_ptr().cast();
+    let cases = unsafe {
+        [
+            (
+                bf_learner_select_comparison(&*f.learner, designs.as_ptr(), 0, s, bytes, &mut sel),
+                bf_status::NoCandidates,
+            ),
+            (
+                bf_learner_select_comparison(
+                    &*f.learner,
+                    bad.as_ptr(),
+                    bad.len(),
+                    s,
+                    bytes,
+                    &mut sel,
+                ),
+                bf_status::ImpossibleTransition,
+            ),
+            (
+                bf_learner_select_comparison(
+                    &*f.learner,
+                    designs.as_ptr(),
+                    3,
+                    s,
+                    bytes - 1,
+                    &mut sel,
+                ),
+                bf_status::BufferTooSmall,
+            ),
+            (
+                bf_learner_select_comparison(
+                    &*f.learner,
+                    designs.as_ptr(),
+                    3,
+                    ptr::null_mut(),
+                    bytes,
+                    &mut sel,
+                ),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_learner_select_estop(&*f.learner, trajs.as_ptr(), 3, s, bytes, ptr::null_mut()),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_learner_select_estop(ptr::null(), trajs.as_ptr(), 3, s, bytes, &mut sel),
+                bf_status::NullPointer,
+            ),
+        ]
+    };
+    for (i, (got, want)) in cases.iter().enumerate() {
+        assert_eq!(got, want, "case {i}");
+    }
+    sel = untouched;
+    assert_eq!(
+        unsafe { bf_learner_select_estop(&*f.learner, trajs.as_ptr(), 0, s, bytes, &mut sel) },
+        bf_status::NoCandidates
+    );
+    assert_eq!(sel, untouched);
+}

@@ -20,6 +20,7 @@ use super::{
     feedback_type, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
     BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
+use crate::active;
 use crate::feedback::{self, Observation, Preference};
 use crate::math::{self, Lanes};
 use crate::posterior;
@@ -797,5 +798,220 @@ pub unsafe extern "C" fn bf_reward_mse(a: bf_reward, b: bf_reward, out: *mut f32
         let (a, b) = (reward(&a)?, reward(&b)?);
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, crate::metrics::reward_mse(a, b)) }
+    })())
+}
+
+/// Bytes of scratch `bf_learner_select_*` need for this learner
+/// (`BF_SELECTION_SCRATCH_PER_BLOCK * ceil(N / 8)`; 8-aligned).
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_selection_scratch_size(
+    learner: *const bf_learner,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let bytes = BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len());
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Scratch bytes per block of 8 hypotheses for query selection.
+pub const BF_SELECTION_SCRATCH_PER_BLOCK: usize = 224;
+
+const _: () = {
+    assert!(BF_SELECTION_SCRATCH_PER_BLOCK == size_of::<active::HypBlock>());
+    assert!(core::mem::align_of::<active::HypBlock>() <= 8);
+};
+
+/// A comparison design: two trajectories to compare.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct bf_comparison {
+    /// The first trajectory (answer `BF_PREFER_A`).
+    pub a: bf_trajectory,
+    /// The second trajectory (answer `BF_PREFER_B`).
+    pub b: bf_trajectory,
+}
+
+/// The design chosen by a `bf_learner_select_*` call.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct bf_selection {
+    /// Feedback type of the chosen design (`BF_FEEDBACK_*`).
+    pub kind: u32,
+    /// Index of the chosen design among the candidates.
+    pub index: u32,
+    /// Its expected information gain, nats (MODEL.md §9).
+    pub eig: f32,
+    /// Each type's best EIG among the candidates offered; -1 for types not offered.
+    pub best_eig: [f32; 4],
+}
+
+/// The belief of a bound learner, prepared in caller scratch.
+///
+/// # Safety
+/// `scratch` is valid for `scratch_len` bytes that nothing else accesses
+/// during the call.
+unsafe fn belief<'a>(
+    b: &Bound<'_>,
+    scratch: *mut c_void,
+    scratch_len: usize,
+) -> FfiResult<active::Belief<'a>> {
+    let blocks = active::blocks_needed(b.thetas.len());
+    if scratch_len < BF_SELECTION_SCRATCH_PER_BLOCK * blocks {
+        return Err(bf_status::BufferTooSmall);
+    }
+    let p = scratch.cast::<active::HypBlock>();
+    check_ptr(p.cast::<u64>())?;
+    let (s, len) = (p as usize, scratch_len);
+    let st = b.h.storage as usize;
+    if s < st.saturating_add(b.h.storage_len) && st < s.saturating_add(len) {
+        return Err(bf_status::Parameter);
+    }
+    // SAFETY: non-null, 8-aligned (>= HypBlock's alignment, asserted), long
+    // enough for `blocks` blocks (checked), disjoint from the learner's storage
+    // (checked); the caller lends it for the call. Every HypBlock bit pattern
+    // of plain f32s is valid, and `Belief::rewards` overwrites each block.
+    let storage = unsafe { core::slice::from_raw_parts_mut(p, blocks) };
+    Ok(active::Belief::rewards(b.thetas, b.logw, storage)?)
+}
+
+/// Keep the best of designs `(index, eig)` in order: the first of equal EIGs wins.
+fn choose(
+    kind: crate::feedback::FeedbackType,
+    eigs: impl Iterator<Item = f32>,
+) -> FfiResult<bf_selection> {
+    let mut best: Option<(usize, f32)> = None;
+    for (j, e) in eigs.enumerate() {
+        if best.is_none_or(|(_, b)| e > b) {
+            best = Some((j, e));
+        }
+    }
+    let (index, eig) = best.ok_or(bf_status::NoCandidates)?;
+    let mut best_eig = [-1.0; 4];
+    if let Some(slot) = best_eig.get_mut(kind.index()) {
+        *slot = eig;
+    }
+    Ok(bf_selection {
+        kind: kind.index() as u32,
+        index: index as u32,
+        eig,
+        best_eig,
+    })
+}
+
+/// Choose the comparison of largest expected information gain (exact, with
+/// the learner's comparison beta) among `n_candidates` designs; ties go to
+/// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
+/// bytes) holds the prepared belief for the call. The posterior is unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_comparison(
+    learner: *const bf_learner,
+    candidates: *const bf_comparison,
+    n_candidates: usize,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        if n_candidates == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        if n_candidates > u32::MAX as usize {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: the caller guarantees `n_candidates` designs.
+        let designs = unsafe { slice(candidates, n_candidates) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        // Validate every design before any work: a status, never a partial answer.
+        for d in designs {
+            // SAFETY: the caller guarantees each design's arrays.
+            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+            b.world.check(&ta)?;
+            b.world.check(&tb)?;
+        }
+        let kind = crate::feedback::FeedbackType::Comparison;
+        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
+        let mut err = Ok(());
+        let eigs = designs.iter().map(|d| {
+            // SAFETY: as above (validated in the first pass).
+            let pair = unsafe { (trajectory(&d.a), trajectory(&d.b)) };
+            match pair {
+                (Ok(ta), Ok(tb)) => active::eig_comparison(&b.world, &belief, beta, &ta, &tb)
+                    .unwrap_or_else(|e| {
+                        err = Err(e.into());
+                        f32::NEG_INFINITY
+                    }),
+                (Err(e), _) | (_, Err(e)) => {
+                    err = Err(e);
+                    f32::NEG_INFINITY
+                }
+            }
+        });
+        let sel = choose(kind, eigs);
+        err?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel?) }
+    })())
+}
+
+/// Choose the e-stop design (a robot trajectory to show) of largest expected
+/// information gain (exact, with the learner's e-stop beta) among
+/// `n_candidates`; ties go to the first. Scratch as `bf_learner_select_comparison`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_estop(
+    learner: *const bf_learner,
+    candidates: *const bf_trajectory,
+    n_candidates: usize,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        if n_candidates == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        if n_candidates > u32::MAX as usize {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: the caller guarantees `n_candidates` trajectories.
+        let designs = unsafe { slice(candidates, n_candidates) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        for d in designs {
+            // SAFETY: the caller guarantees each trajectory's arrays.
+            b.world.check(&unsafe { trajectory(d) }?)?;
+        }
+        let kind = crate::feedback::FeedbackType::EStop;
+        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
+        let mut err = Ok(());
+        let eigs = designs.iter().map(|d| {
+            // SAFETY: as above (validated in the first pass).
+            match unsafe { trajectory(d) } {
+                Ok(t) => active::eig_estop(&b.world, &belief, beta, &t).unwrap_or_else(|e| {
+                    err = Err(e.into());
+                    f32::NEG_INFINITY
+                }),
+                Err(e) => {
+                    err = Err(e);
+                    f32::NEG_INFINITY
+                }
+            }
+        });
+        let sel = choose(kind, eigs);
+        err?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel?) }
     })())
 }
