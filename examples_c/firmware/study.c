@@ -15,8 +15,10 @@
  * between the firmware and the host build. The exit status is 0, or the
  * bf_status of the first failed call.
  *
- * Two steps use the study's own code because the C API does not offer them
- * yet (see the HOOK comments): beta fitting and query selection.
+ * Query selection uses the study's own code (HOOK(select)): the C API's
+ * bf_learner_select_comparison needs a prepared belief of 28 bytes per
+ * hypothesis (28 000 bytes at N = 1000) of scratch, which does not fit the
+ * 64 KiB RAM budget beside the learner's storage and the stack.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -28,13 +30,6 @@
 #include "study_data.h"
 
 
-/* The beta grid of MODEL.md section 7b: 61 points, 10 per decade over
- * [0.001, 1000], normal prior on log beta (mean 0, standard deviation 2). */
-#define GRID 61
-#define LOG_BETA_MIN (-6.907755279f) /* ln 0.001 */
-#define LOG_BETA_STEP (0.2302585093f) /* ln 10 / 10 */
-#define PRIOR_SD 2.0f
-
 #define ROUNDS 10
 #define PAIRS (FW_POOL * (FW_POOL - 1) / 2)
 #define START_CELL 0u
@@ -42,18 +37,15 @@
 static bf_world world;
 static bf_learner learner;
 static bf_person person;
-/* Lent to the learner; the calibration learner uses it first. */
+static bf_calibration calibration;
+#define CAL_RECORDS (FW_CAL_REWARDS * FW_CAL_PER)
+/* Lent to the learner; the calibration set uses it first (one phase at a time). */
 static uint64_t storage[BF_LEARNER_STORAGE_WORDS(FW_N, FW_CELLS)];
-/* Scratch used by one phase at a time: the calibration hypotheses
- * (beta_b * theta' for every grid point b), then, HOOK(select), a copy of the
- * learner's log-weights for the study's own information gain (goes away with
- * a selection entry point in the C API). */
-static union {
-    float cal_hypotheses[GRID][4];
-    float log_weights[FW_N];
-} scratch;
-#define cal_hypotheses scratch.cal_hypotheses
-#define log_weights scratch.log_weights
+_Static_assert(sizeof storage >= BF_CALIBRATION_STORAGE_BYTES(CAL_RECORDS, FW_CELLS),
+               "the calibration set shares the learner's storage");
+/* HOOK(select): a copy of the learner's log-weights for the study's own
+ * information gain (see comparison_eig). */
+static float log_weights[FW_N];
 /* Features of the pool's trajectories (the designs of the rounds). */
 static bf_features pool_features[FW_POOL];
 /* Pairs (i, j), i < j, of pool trajectories already asked. */
@@ -109,89 +101,40 @@ static bf_reward reward4(const float w[4])
     return r;
 }
 
-static float grid_log_beta(int b)
-{
-    return LOG_BETA_MIN + (float)b * LOG_BETA_STEP;
-}
-
-/* Quantile q of a posterior over the grid (normalised log-probabilities),
- * each point's mass spread uniformly in log beta over its own cell
- * (MODEL.md 7b), clipped to the grid's ends. */
-static float grid_quantile(const float logp[GRID], float q)
-{
-    float cdf = 0.0f;
-    for (int b = 0; b < GRID; b++) {
-        float m = fw_expf(logp[b]);
-        if (m > 0.0f && cdf + m >= q) {
-            float x = grid_log_beta(b) - 0.5f * LOG_BETA_STEP +
-                      (q - cdf) / m * LOG_BETA_STEP;
-            if (x < grid_log_beta(0)) {
-                x = grid_log_beta(0);
-            }
-            if (x > grid_log_beta(GRID - 1)) {
-                x = grid_log_beta(GRID - 1);
-            }
-            return fw_expf(x);
-        }
-        cdf += m;
-    }
-    return fw_expf(grid_log_beta(GRID - 1));
-}
-
 /*
- * HOOK(fit): Bayesian beta (MODEL.md 7b) for one feedback type from the
- * stored calibration answers, with the learner itself. For comparisons (and
- * every choice model) P(obs | theta, beta) depends on beta * theta only, and
- * soft value iteration with reward beta * theta and rationality 1 gives the
- * policy of reward theta and rationality beta (V scales with beta; the goal
- * reward is 0). So a learner whose hypotheses are beta_b * theta' for the 61
- * grid values, all at beta 1, holds in its log-weights the grid posterior
- * over beta; the 4 calibration rewards are chained by carrying the weights
- * over. Replace by the C API's fitting entry point when it exists.
+ * Bayesian beta (MODEL.md 7b, the default 61-point grid) for one feedback
+ * type from the stored calibration answers: a calibration set of the 4
+ * rewards x 5 answers, fitted by bf_calibration_fit_bayes (its median).
  */
 static int calibrate(bf_feedback kind, float *beta_out)
 {
-    float logp[GRID];
-    for (int b = 0; b < GRID; b++) {
-        float z = grid_log_beta(b) / PRIOR_SD;
-        logp[b] = -0.5f * z * z;
-    }
+    CHECK(bf_calibration_init(&calibration, &world, CAL_RECORDS, storage, sizeof storage));
     for (int r = 0; r < FW_CAL_REWARDS; r++) {
-        for (int b = 0; b < GRID; b++) {
-            float beta = fw_expf(grid_log_beta(b));
-            for (int c = 0; c < 4; c++) {
-                cal_hypotheses[b][c] = beta * fw_cal_theta[r][c];
-            }
-        }
-        CHECK(bf_learner_init_hypotheses(&learner, &world, &cal_hypotheses[0][0],
-                                         4u * GRID, storage, sizeof storage));
-        CHECK(bf_learner_set_log_weights(&learner, logp, GRID));
-        if (kind == BF_FEEDBACK_DEMONSTRATION) {
-            bf_trajectory demos[FW_CAL_PER];
-            for (int i = 0; i < FW_CAL_PER; i++) {
-                demos[i] = traj(&fw_cal_demos[r][i]);
-            }
-            CHECK(bf_learner_observe_demonstrations(&learner, demos, FW_CAL_PER));
-        } else {
-            for (int i = 0; i < FW_CAL_PER; i++) {
+        bf_reward theta = reward4(fw_cal_theta[r]);
+        for (int i = 0; i < FW_CAL_PER; i++) {
+            if (kind == BF_FEEDBACK_DEMONSTRATION) {
+                bf_trajectory d = traj(&fw_cal_demos[r][i]);
+                CHECK(bf_calibration_add_demonstration(&calibration, theta, &d));
+            } else {
                 const fw_comparison *c = &fw_cal_comparisons[r][i];
                 bf_trajectory a = traj(&fw_pool[c->a]);
                 bf_trajectory b = traj(&fw_pool[c->b]);
-                CHECK(bf_learner_observe_comparison(
-                    &learner, &a, &b, c->preferred ? BF_PREFER_B : BF_PREFER_A));
+                CHECK(bf_calibration_add_comparison(&calibration, theta, &a, &b,
+                                                    c->preferred ? BF_PREFER_B : BF_PREFER_A));
             }
         }
-        CHECK(bf_learner_log_weights(&learner, logp, GRID));
     }
-    *beta_out = grid_quantile(logp, 0.5f);
+    bf_beta_bayes fit;
+    CHECK(bf_calibration_fit_bayes(&calibration, 0.5f, &fit));
+    *beta_out = fit.median;
     out_str(kind == BF_FEEDBACK_DEMONSTRATION ? "calibration demonstration:"
                                               : "calibration comparison:");
     out_str(" beta=");
-    out_f32(*beta_out, 4);
+    out_f32(fit.median, 4);
     out_str(" q05=");
-    out_f32(grid_quantile(logp, 0.05f), 4);
+    out_f32(fit.q05, 4);
     out_str(" q95=");
-    out_f32(grid_quantile(logp, 0.95f), 4);
+    out_f32(fit.q95, 4);
     out_str(" true=");
     out_f32(kind == BF_FEEDBACK_DEMONSTRATION ? fw_beta_star_demo : fw_beta_star_comp, 4);
     out_nl();
