@@ -315,7 +315,9 @@ fn comparison_kernel(belief: &Belief<'_>, beta: f32, d_phi: Vec4, d_goal: f32) -
         tot_h += f64::from(hsum(&acc_h));
     }
     let total = belief.total;
-    let pa = tot_p.clamp(0.0, total);
+    // max/min, not clamp: clamp asserts `0 <= total` (a panic path the C ABI reaches).
+    #[allow(clippy::manual_clamp)]
+    let pa = tot_p.max(0.0).min(total);
     finish(&[pa, total - pa], tot_h, total)
 }
 
