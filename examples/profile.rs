@@ -1,5 +1,7 @@
 //! Runs one benchmark operation a given number of times, for instruction
 //! counting: `valgrind --tool=callgrind target/release/examples/profile demo 3`.
+//! Built with `--features std` it runs one thread, and `demo` then counts the
+//! run-time selected (AVX2) copy of the pass.
 //! Operations (same inputs as examples/bench.rs): demo, demo1t, comparison,
 //! estop, fit_demos, fit_comparisons, eig_comparisons, eig_estops, eig_demos.
 
@@ -25,6 +27,10 @@ fn run_ops(reps: usize, mut f: impl FnMut()) {
 }
 
 fn main() {
+    // With `--features std`, one thread, so that callgrind counts the
+    // run-time selected SIMD copy of the pass in the measured loop.
+    #[cfg(feature = "std")]
+    betafit::parallel::set_threads(1);
     let args: Vec<String> = std::env::args().collect();
     let op = args
         .get(1)

@@ -114,11 +114,11 @@ pub fn log_sum_exp(xs: &[f32]) -> f32 {
     m + ln(s)
 }
 
-const LOG2E: f32 = core::f32::consts::LOG2_E;
-const LN2_HI: f32 = 0.693_359_4;
-const LN2_LO: f32 = -2.121_944_4e-4;
+pub(crate) const LOG2E: f32 = core::f32::consts::LOG2_E;
+pub(crate) const LN2_HI: f32 = 0.693_359_4;
+pub(crate) const LN2_LO: f32 = -2.121_944_4e-4;
 /// Adding and subtracting 1.5 * 2^23 rounds an f32 of magnitude < 2^22 to an integer.
-const ROUND_MAGIC: f32 = 12_582_912.0;
+pub(crate) const ROUND_MAGIC: f32 = 12_582_912.0;
 
 /// `exp(x)` for one value, branch-free, relative error below 3 ulp on
 /// `[-87, 88]`; inputs below -87 give a value near `e^-87` rather than a
@@ -197,6 +197,103 @@ pub fn map2(a: &Quads, b: &Quads, f: impl Fn(glam::Vec4, glam::Vec4) -> glam::Ve
     core::array::from_fn(|q| f(a[q], b[q]))
 }
 
+/// One block of [`LANES`] values held in SIMD registers, so that a hot loop is
+/// written once and compiled for the portable [`Quads`] and, under `std` on
+/// x86_64, for one 256-bit AVX register. Every implementation performs the same
+/// IEEE operations in the same order (nothing fused), so the results are the
+/// same bits whichever block type runs.
+pub(crate) trait Block: Copy {
+    /// Load a block.
+    fn load(a: &Lanes) -> Self;
+    /// Store a block.
+    fn store(self, a: &mut Lanes);
+    /// Every lane `x`.
+    fn splat(x: f32) -> Self;
+    /// Lane-wise `self + b`.
+    fn add(self, b: Self) -> Self;
+    /// Lane-wise `self - b`.
+    fn sub(self, b: Self) -> Self;
+    /// Lane-wise `self * b`.
+    fn mul(self, b: Self) -> Self;
+    /// Lane-wise [`fmin`].
+    fn min(self, b: Self) -> Self;
+    /// Lane-wise [`fmax`].
+    fn max(self, b: Self) -> Self;
+    /// Lane-wise [`fast_exp`], bit for bit.
+    fn exp(self) -> Self;
+    /// Lane-wise [`fast_ln`], bit for bit.
+    fn ln(self) -> Self;
+}
+
+impl Block for Quads {
+    #[inline(always)]
+    fn load(a: &Lanes) -> Self {
+        load(a)
+    }
+    #[inline(always)]
+    fn store(self, a: &mut Lanes) {
+        store(a, &self)
+    }
+    #[inline(always)]
+    fn splat(x: f32) -> Self {
+        [glam::Vec4::splat(x); QUADS]
+    }
+    #[inline(always)]
+    fn add(self, b: Self) -> Self {
+        map2(&self, &b, |x, y| x + y)
+    }
+    #[inline(always)]
+    fn sub(self, b: Self) -> Self {
+        map2(&self, &b, |x, y| x - y)
+    }
+    #[inline(always)]
+    fn mul(self, b: Self) -> Self {
+        map2(&self, &b, |x, y| x * y)
+    }
+    #[inline(always)]
+    fn min(self, b: Self) -> Self {
+        map2(&self, &b, glam::Vec4::min)
+    }
+    #[inline(always)]
+    fn max(self, b: Self) -> Self {
+        map2(&self, &b, glam::Vec4::max)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        map1(&self, exp_quad)
+    }
+    #[inline(always)]
+    fn ln(self) -> Self {
+        map1(&self, ln_quad)
+    }
+}
+
+/// [`fast_exp`] on one `Vec4`.
+#[inline(always)]
+fn exp_quad(x: glam::Vec4) -> glam::Vec4 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        sse::exp4(x)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        glam::Vec4::from_array(x.to_array().map(fast_exp))
+    }
+}
+
+/// [`fast_ln`] on one `Vec4`.
+#[inline(always)]
+fn ln_quad(x: glam::Vec4) -> glam::Vec4 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        sse::ln4(x)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        glam::Vec4::from_array(x.to_array().map(fast_ln))
+    }
+}
+
 /// Evaluate an expression for every lane; a loop the compiler vectorises.
 macro_rules! per_lane {
     ($l:ident => $e:expr) => {{
@@ -209,7 +306,7 @@ macro_rules! per_lane {
 }
 pub(crate) use per_lane;
 
-const EXP_POLY: [f32; 6] = [
+pub(crate) const EXP_POLY: [f32; 6] = [
     1.987_569_1e-4,
     1.398_199_9e-3,
     8.333_452e-3,
@@ -218,7 +315,7 @@ const EXP_POLY: [f32; 6] = [
     0.5,
 ];
 
-const LN_POLY: [f32; 9] = [
+pub(crate) const LN_POLY: [f32; 9] = [
     7.037_683_6e-2,
     -1.151_461e-1,
     1.167_699_9e-1,
@@ -365,6 +462,222 @@ mod sse {
         }
         let y = p * m * z - 0.5 * z + m;
         y + e * core::f32::consts::LN_2
+    }
+}
+
+/// [`Block`] as one 256-bit AVX register, for the run-time selected AVX2 copy
+/// of the backward pass (`std` on x86_64 only).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[allow(unsafe_code)]
+pub(crate) mod avx {
+    use super::{Block, Lanes, EXP_POLY, LN2_HI, LN2_LO, LN_POLY, LOG2E, ROUND_MAGIC};
+    use core::arch::x86_64::*;
+
+    /// Eight lanes in one AVX register. A value is only created and used in
+    /// code compiled with AVX2 that runs after the CPU was found to have it
+    /// (`plan`'s run-time dispatch): that is what makes the calls below sound.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx(__m256);
+
+    // Each method calls an `#[target_feature(enable = "avx2")]` function: the
+    // intrinsics inline into it, and it inlines into the AVX2 copy of the pass
+    // that calls the method (intrinsics called from the method itself would
+    // stay out-of-line calls, the method having no AVX2).
+    //
+    // SAFETY (every `unsafe` below): the CPU has AVX2 wherever an `Avx` exists
+    // (see the type); `load`/`store` go through `&Lanes` / `&mut Lanes`, valid
+    // for eight unaligned f32.
+    impl Block for Avx {
+        #[inline(always)]
+        fn load(a: &Lanes) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: &Lanes) -> __m256 {
+                unsafe { _mm256_loadu_ps(a.as_ptr()) }
+            }
+            Avx(unsafe { f(a) })
+        }
+        #[inline(always)]
+        fn store(self, a: &mut Lanes) {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(v: __m256, a: &mut Lanes) {
+                unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
+            }
+            unsafe { f(self.0, a) }
+        }
+        #[inline(always)]
+        fn splat(x: f32) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(x: f32) -> __m256 {
+                _mm256_set1_ps(x)
+            }
+            Avx(unsafe { f(x) })
+        }
+        #[inline(always)]
+        fn add(self, b: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> __m256 {
+                _mm256_add_ps(a, b)
+            }
+            Avx(unsafe { f(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn sub(self, b: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> __m256 {
+                _mm256_sub_ps(a, b)
+            }
+            Avx(unsafe { f(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn mul(self, b: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> __m256 {
+                _mm256_mul_ps(a, b)
+            }
+            Avx(unsafe { f(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn min(self, b: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> __m256 {
+                _mm256_min_ps(a, b)
+            }
+            Avx(unsafe { f(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn max(self, b: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> __m256 {
+                _mm256_max_ps(a, b)
+            }
+            Avx(unsafe { f(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn exp(self) -> Self {
+            Avx(unsafe { exp8(self.0) })
+        }
+        #[inline(always)]
+        fn ln(self) -> Self {
+            Avx(unsafe { ln8(self.0) })
+        }
+    }
+
+    /// The steps of [`super::fast_exp`], in its order, on eight lanes.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn exp8(x: __m256) -> __m256 {
+        let x = _mm256_min_ps(
+            _mm256_max_ps(x, _mm256_set1_ps(-87.0)),
+            _mm256_set1_ps(88.0),
+        );
+        let magic = _mm256_set1_ps(ROUND_MAGIC);
+        let shifted = _mm256_add_ps(_mm256_mul_ps(x, _mm256_set1_ps(LOG2E)), magic);
+        let n = _mm256_sub_ps(shifted, magic);
+        let r = _mm256_sub_ps(
+            _mm256_sub_ps(x, _mm256_mul_ps(n, _mm256_set1_ps(LN2_HI))),
+            _mm256_mul_ps(n, _mm256_set1_ps(LN2_LO)),
+        );
+        let mut p = _mm256_set1_ps(EXP_POLY[0]);
+        for &c in &EXP_POLY[1..] {
+            p = _mm256_add_ps(_mm256_mul_ps(p, r), _mm256_set1_ps(c));
+        }
+        let y = _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(p, _mm256_mul_ps(r, r)), r),
+            _mm256_set1_ps(1.0),
+        );
+        let bits = _mm256_castps_si256(shifted);
+        let nb = _mm256_sub_epi32(bits, _mm256_set1_epi32(ROUND_MAGIC.to_bits() as i32));
+        let scale = _mm256_slli_epi32(_mm256_add_epi32(nb, _mm256_set1_epi32(127)), 23);
+        _mm256_mul_ps(y, _mm256_castsi256_ps(scale))
+    }
+
+    /// The steps of [`super::fast_ln`], in its order, on eight lanes.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn ln8(x: __m256) -> __m256 {
+        let bits = _mm256_castps_si256(x);
+        let shifted = _mm256_sub_epi32(bits, _mm256_set1_epi32(0x3f35_04f3));
+        let e = _mm256_cvtepi32_ps(_mm256_srai_epi32(shifted, 23));
+        let mant = _mm256_add_epi32(
+            _mm256_and_si256(shifted, _mm256_set1_epi32(0x007f_ffff)),
+            _mm256_set1_epi32(0x3f35_04f3),
+        );
+        let m = _mm256_sub_ps(_mm256_castsi256_ps(mant), _mm256_set1_ps(1.0));
+        let z = _mm256_mul_ps(m, m);
+        let mut p = _mm256_set1_ps(LN_POLY[0]);
+        for &c in &LN_POLY[1..] {
+            p = _mm256_add_ps(_mm256_mul_ps(p, m), _mm256_set1_ps(c));
+        }
+        let y = _mm256_add_ps(
+            _mm256_sub_ps(
+                _mm256_mul_ps(_mm256_mul_ps(p, m), z),
+                _mm256_mul_ps(_mm256_set1_ps(0.5), z),
+            ),
+            m,
+        );
+        _mm256_add_ps(y, _mm256_mul_ps(e, _mm256_set1_ps(core::f32::consts::LN_2)))
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::super::{fast_exp, fast_ln, Block, Lanes, Quads};
+        use super::Avx;
+
+        #[test]
+        fn avx_block_equals_the_portable_block_bit_for_bit() {
+            if !std::is_x86_feature_detected!("avx2") {
+                return; // nothing to compare on this CPU
+            }
+            for i in 0..4000 {
+                let x: Lanes = core::array::from_fn(|l| -100.0 + 0.05 * (8 * i + l) as f32);
+                let pos: Lanes =
+                    core::array::from_fn(|l| 1.0e-30 * 1.02f32.powi((8 * i + l) as i32 / 4));
+                let b: Lanes = core::array::from_fn(|l| 0.3 - 0.1 * l as f32);
+                let (mut a, mut q) = ([[0.0f32; 8]; 7], [[0.0f32; 8]; 7]);
+                let (xa, xq, ba, bq) = (
+                    Avx::load(&x),
+                    Quads::load(&x),
+                    Avx::load(&b),
+                    Quads::load(&b),
+                );
+                for (k, (va, vq)) in [
+                    (xa.exp(), xq.exp()),
+                    (Avx::load(&pos).ln(), Quads::load(&pos).ln()),
+                    (xa.add(ba), xq.add(bq)),
+                    (xa.sub(ba), xq.sub(bq)),
+                    (xa.mul(ba), xq.mul(bq)),
+                    (xa.min(ba), xq.min(bq)),
+                    (xa.max(ba), xq.max(bq)),
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    va.store(&mut a[k]);
+                    vq.store(&mut q[k]);
+                }
+                for l in 0..8 {
+                    assert_eq!(a[0][l].to_bits(), fast_exp(x[l]).to_bits(), "exp({})", x[l]);
+                    assert_eq!(
+                        a[1][l].to_bits(),
+                        fast_ln(pos[l]).to_bits(),
+                        "ln({})",
+                        pos[l]
+                    );
+                }
+                for k in 0..7 {
+                    let (ab, qb) = (a[k].map(f32::to_bits), q[k].map(f32::to_bits));
+                    assert_eq!(ab, qb, "operation {k}");
+                }
+            }
+        }
     }
 }
 

@@ -8,7 +8,7 @@
 //! `log pi_t(.|s)` at the cells it needs without any table over time.
 
 use crate::error::{check_beta, check_discount, Error};
-use crate::math::{self, load, map1, map2, per_lane, store, Lanes, Quads, LANES, QUADS};
+use crate::math::{self, load, per_lane, store, Block, Lanes, Quads, LANES};
 use crate::world::{Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HORIZON};
 use glam::Vec4;
 
@@ -332,75 +332,6 @@ fn exp_lanes_exact(x: &Lanes) -> Lanes {
 /// Largest `|beta c1 Y|` whose exponential is used unshifted.
 const EXP_SAFE: f32 = 80.0;
 
-/// `dst[s] = sum over the four moves b of src[m_b(s)]` for every cell, with
-/// moves off the grid landing on `s` itself: a stencil over rows, so no index
-/// is computed or checked per cell. The goal's entry is not meaningful (the
-/// goal is absorbing) and is overwritten by the caller. Only rows
-/// `rows.0 .. rows.1` of `dst` are written (they read one row more each side).
-fn stencil_sum(world: &World, src: &[Lanes], dst: &mut [Lanes], rows: (usize, usize)) {
-    let w = world.width().max(1);
-    let h = src.len() / w;
-    let (y0, y1) = rows;
-    let sum4 = |a: &Lanes, b: &Lanes, c: &Lanes, d: &Lanes| -> Quads {
-        let (a, b, c, d) = (load(a), load(b), load(c), load(d));
-        core::array::from_fn(|q| (a[q] + b[q]) + (c[q] + d[q]))
-    };
-    let row_pairs = dst.chunks_exact_mut(w).zip(src.chunks_exact(w)).enumerate();
-    for (y, (out, row)) in row_pairs.skip(y0).take(y1.saturating_sub(y0)) {
-        let up = if y > 0 {
-            src.chunks_exact(w).nth(y - 1)
-        } else {
-            None
-        };
-        let down = if y + 1 < h {
-            src.chunks_exact(w).nth(y + 1)
-        } else {
-            None
-        };
-        let up = up.unwrap_or(row);
-        let down = down.unwrap_or(row);
-        if w == 1 {
-            if let (Some(o), Some(u), Some(d), Some(r)) =
-                (out.first_mut(), up.first(), down.first(), row.first())
-            {
-                store(o, &sum4(u, d, r, r));
-            }
-            continue;
-        }
-        // Interior columns: left is x - 1, right is x + 1.
-        let interior = out
-            .iter_mut()
-            .skip(1)
-            .zip(up.iter().skip(1))
-            .zip(down.iter().skip(1))
-            .zip(row.iter())
-            .zip(row.iter().skip(2));
-        for ((((o, u), d), l), r) in interior {
-            store(o, &sum4(u, d, l, r));
-        }
-        // Edges: a move off the grid stays on the cell itself.
-        if let (Some(o), Some(u), Some(d), Some(x), Some(r)) = (
-            out.first_mut(),
-            up.first(),
-            down.first(),
-            row.first(),
-            row.get(1),
-        ) {
-            store(o, &sum4(u, d, x, r));
-        }
-        let last = w - 1;
-        if let (Some(o), Some(u), Some(d), Some(l), Some(x)) = (
-            out.get_mut(last),
-            up.get(last),
-            down.get(last),
-            row.get(last - 1),
-            row.get(last),
-        ) {
-            store(o, &sum4(u, d, l, x));
-        }
-    }
-}
-
 /// Rows of the grid on which each `V_t` is needed, `t = 0..=T`: a
 /// demonstration's likelihood reads `log pi_t` at its own `s_t`, which depends
 /// on `V_{t+1}` one cell around `s_t`, on `V_{t+2}` two cells around, and so
@@ -528,6 +459,7 @@ where
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 mod simd {
     use super::*;
+    use crate::math::avx::Avx;
 
     /// Whether the CPU runs AVX-512F (cached by std).
     pub(super) fn has_avx512() -> bool {
@@ -551,7 +483,7 @@ mod simd {
     where
         F: FnMut(usize, &StepView<'_>),
     {
-        backward_rows(world, params, spec, ws, rows, visit)
+        backward_rows_in::<Avx, F>(world, params, spec, ws, rows, visit)
     }
 
     #[target_feature(enable = "avx2")]
@@ -566,7 +498,7 @@ mod simd {
     where
         F: FnMut(usize, &StepView<'_>),
     {
-        backward_rows(world, params, spec, ws, rows, visit)
+        backward_rows_in::<Avx, F>(world, params, spec, ws, rows, visit)
     }
 
     /// The AVX-512 copy; the caller has checked [`has_avx512`].
@@ -633,6 +565,23 @@ pub(crate) fn backward_rows<F>(
     spec: &PlanSpec,
     ws: &mut [Lanes],
     rows: &RowSpans,
+    visit: F,
+) -> Result<(), Error>
+where
+    F: FnMut(usize, &StepView<'_>),
+{
+    backward_rows_in::<Quads, F>(world, params, spec, ws, rows, visit)
+}
+
+/// The backward pass with its hot loops on the SIMD block type `B` (see
+/// [`math::Block`]): the same bits for every `B`.
+#[inline(always)]
+fn backward_rows_in<B: Block, F>(
+    world: &World,
+    params: &LaneParams,
+    spec: &PlanSpec,
+    ws: &mut [Lanes],
+    rows: &RowSpans,
     mut visit: F,
 ) -> Result<(), Error>
 where
@@ -654,12 +603,16 @@ where
     let gamma = spec.gamma;
     let goal_reward = world.goal_reward();
     let moves = world.move_table();
+    let colours = world.colours();
     let eps = world.eps();
     let c2 = eps / 3.0;
     let c1 = 1.0 - eps - c2;
     let factorable = !matches!(spec.bias, Bias::Optimism(_));
+    let unbiased = matches!(spec.bias, Bias::None);
     let beta_c1: Lanes = per_lane!(l => params.beta[l] * c1);
-    let bc1 = load(&beta_c1);
+    let bc1 = B::load(&beta_c1);
+    let gamma_b = B::splat(gamma);
+    let theta = params.theta.map(|t| B::load(&t));
     let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
     let w = world.width().max(1);
     for t in (0..world.horizon()).rev() {
@@ -670,27 +623,52 @@ where
         let (c0, c1_) = (cur.0 * w, (cur.1 * w).min(s));
         // Y(n) = what landing on n is worth from a non-goal cell; z = beta c1 Y
         // goes into `expo` with its range per lane.
-        let mut zq_max = [Vec4::NEG_INFINITY; QUADS];
-        let mut zq_min = [Vec4::INFINITY; QUADS];
+        let mut z_max = B::splat(f32::NEG_INFINITY);
+        let mut z_min = B::splat(f32::INFINITY);
         let bk = backup.get_mut(n0..n1).unwrap_or_default();
         let ex = expo.get_mut(n0..n1).unwrap_or_default();
         let va = value.get(n0..n1).unwrap_or_default();
-        for (i, ((yn, zn), vn)) in bk.iter_mut().zip(ex.iter_mut()).zip(va).enumerate() {
-            let n = n0 + i;
-            let r: Lanes = if n == goal {
-                [goal_reward; LANES]
-            } else {
-                params.theta[world.colour(n) & 3]
-            };
-            *yn = backup_value(spec, &r, vn, gamma);
-            let z = map2(&bc1, &load(yn), |b, y| b * y);
-            store(zn, &z);
-            zq_max = map2(&zq_max, &z, Vec4::max);
-            zq_min = map2(&zq_min, &z, Vec4::min);
+        let cols = colours.get(n0..n1).unwrap_or_default();
+        if unbiased {
+            for (((yn, zn), vn), &c) in bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(cols) {
+                let r = theta.get(usize::from(c & 3)).copied().unwrap_or(theta[0]);
+                let y = r.add(gamma_b.mul(B::load(vn)));
+                y.store(yn);
+                let z = bc1.mul(y);
+                z.store(zn);
+                z_max = z_max.max(z);
+                z_min = z_min.min(z);
+            }
+        } else {
+            for (((yn, zn), vn), &c) in bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(cols) {
+                *yn = backup_value(spec, &params.theta[usize::from(c & 3)], vn, gamma);
+                let z = bc1.mul(B::load(yn));
+                z.store(zn);
+                z_max = z_max.max(z);
+                z_min = z_min.min(z);
+            }
         }
-        let (mut z_max, mut z_min) = (ZERO, ZERO);
-        store(&mut z_max, &zq_max);
-        store(&mut z_min, &zq_min);
+        if (n0..n1).contains(&goal) {
+            // The goal earns R_goal on landing; recompute the range with it.
+            let vg = value.get(goal).copied().unwrap_or(ZERO);
+            let yg = backup_value(spec, &[goal_reward; LANES], &vg, gamma);
+            if let Some(y) = backup.get_mut(goal) {
+                *y = yg;
+            }
+            let zg = bc1.mul(B::load(&yg));
+            if let Some(z) = expo.get_mut(goal) {
+                zg.store(z);
+            }
+            (z_max, z_min) = (B::splat(f32::NEG_INFINITY), B::splat(f32::INFINITY));
+            for z in expo.get(n0..n1).unwrap_or_default() {
+                let z = B::load(z);
+                z_max = z_max.max(z);
+                z_min = z_min.min(z);
+            }
+        }
+        let (mut zmax, mut zmin) = (ZERO, ZERO);
+        z_max.store(&mut zmax);
+        z_min.store(&mut zmin);
         let vg = value.get(goal).copied().unwrap_or(ZERO);
         let goal_backup = backup_value(spec, &ZERO, &vg, gamma);
         visit(
@@ -707,40 +685,25 @@ where
         if c0 >= c1_ {
             continue;
         }
-        let spread_ok = (0..LANES).all(|l| z_max[l] - z_min[l] <= FACTORED_SPREAD);
+        let spread_ok = (0..LANES).all(|l| zmax[l] - zmin[l] <= FACTORED_SPREAD);
         if factorable && spread_ok {
             // Shift z only when exp(z) could leave the normal f32 range.
-            let needs_shift = (0..LANES).any(|l| z_max[l] > EXP_SAFE || z_min[l] < -EXP_SAFE);
-            let shift = if needs_shift { z_max } else { ZERO };
-            let expo_next = expo.get_mut(n0..n1).unwrap_or_default();
-            if needs_shift {
-                for z in expo_next.iter_mut() {
-                    for l in 0..LANES {
-                        z[l] -= shift[l];
-                    }
-                }
+            let needs_shift = (0..LANES).any(|l| zmax[l] > EXP_SAFE || zmin[l] < -EXP_SAFE);
+            let shift = if needs_shift { zmax } else { ZERO };
+            let shift_b = B::load(&shift);
+            for e in expo.get_mut(n0..n1).unwrap_or_default() {
+                B::load(e).sub(shift_b).exp().store(e);
             }
-            for e in expo_next.as_flattened_mut() {
-                *e = math::fast_exp(*e);
-            }
-            // sum_a E(m_a) per cell and its logarithm; then sum_b Y(m_b) into
-            // `expo`, which is no longer needed.
-            stencil_sum(world, expo, value, cur);
-            let value_cur = value.get_mut(c0..c1_).unwrap_or_default();
-            for v in value_cur.as_flattened_mut() {
-                *v = math::fast_ln(*v);
-            }
-            stencil_sum(world, backup, expo, cur);
-            let shift_q = load(&shift);
-            let inv_beta = load(&params.inv_beta);
-            let sums = expo.get(c0..c1_).unwrap_or_default();
-            let value_cur = value.get_mut(c0..c1_).unwrap_or_default();
-            for (v, sum_y) in value_cur.iter_mut().zip(sums) {
-                let lin = map1(&load(sum_y), |x| x * c2);
-                let lg = map2(&load(v), &shift_q, |a, b| a + b);
-                let out = map2(&map2(&lg, &inv_beta, |a, b| a * b), &lin, |a, b| a + b);
-                store(v, &out);
-            }
+            factored_rows::<B>(
+                w,
+                expo,
+                backup,
+                value,
+                cur,
+                shift_b,
+                B::load(&params.inv_beta),
+                B::splat(c2),
+            );
             if let Some(v) = value.get_mut(goal).filter(|_| (c0..c1_).contains(&goal)) {
                 // Four equal actions: V = Q + ln(4) / beta.
                 *v = per_lane!(l => goal_backup[l] + ln4[l]);
@@ -762,6 +725,102 @@ where
     Ok(())
 }
 
+/// The factored update on rows `rows.0 .. rows.1`: with `E = exp(z - shift)`
+/// and `Y` on the rows around, `V = (ln sum_a E(m_a) + shift) / beta + c2 sum_b
+/// Y(m_b)`, the four-move sums taken as a row stencil (a move off the grid
+/// lands on the cell itself), so no index is computed per cell. The goal's
+/// entry is not meaningful and is overwritten by the caller.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn factored_rows<B: Block>(
+    w: usize,
+    expo: &[Lanes],
+    backup: &[Lanes],
+    value: &mut [Lanes],
+    rows: (usize, usize),
+    shift: B,
+    inv_beta: B,
+    c2: B,
+) {
+    let h = expo.len() / w;
+    #[inline(always)]
+    fn sum4<B: Block>(u: &Lanes, d: &Lanes, l: &Lanes, r: &Lanes) -> B {
+        (B::load(u).add(B::load(d))).add(B::load(l).add(B::load(r)))
+    }
+    /// One cell from the four-move neighbours of E and of Y.
+    #[inline(always)]
+    fn one<B: Block>(k: (B, B, B), e: [&Lanes; 4], y: [&Lanes; 4]) -> B {
+        let (shift, inv_beta, c2) = k;
+        let lg = sum4::<B>(e[0], e[1], e[2], e[3]).ln().add(shift);
+        lg.mul(inv_beta)
+            .add(sum4::<B>(y[0], y[1], y[2], y[3]).mul(c2))
+    }
+    let k = (shift, inv_beta, c2);
+    fn row_of(a: &[Lanes], y: usize, w: usize) -> &[Lanes] {
+        a.get(y * w..(y + 1) * w).unwrap_or_default()
+    }
+    fn at(a: &[Lanes], x: usize) -> &Lanes {
+        a.get(x).unwrap_or(&ZERO)
+    }
+    for y in rows.0..rows.1.min(h) {
+        let (re, ry) = (row_of(expo, y, w), row_of(backup, y, w));
+        let (ue, uy) = if y > 0 {
+            (row_of(expo, y - 1, w), row_of(backup, y - 1, w))
+        } else {
+            (re, ry)
+        };
+        let (de, dy) = if y + 1 < h {
+            (row_of(expo, y + 1, w), row_of(backup, y + 1, w))
+        } else {
+            (re, ry)
+        };
+        let out = value.get_mut(y * w..(y + 1) * w).unwrap_or_default();
+        if w == 1 {
+            if let (Some(o), Some(ue), Some(de), Some(xe), Some(uy), Some(dy), Some(xy)) = (
+                out.first_mut(),
+                ue.first(),
+                de.first(),
+                re.first(),
+                uy.first(),
+                dy.first(),
+                ry.first(),
+            ) {
+                one(k, [ue, de, xe, xe], [uy, dy, xy, xy]).store(o);
+            }
+            continue;
+        }
+        // Interior columns: left is x - 1, right is x + 1.
+        let interior = out
+            .iter_mut()
+            .skip(1)
+            .zip(ue.iter().skip(1).zip(de.iter().skip(1)))
+            .zip(re.iter().zip(re.iter().skip(2)))
+            .zip(uy.iter().skip(1).zip(dy.iter().skip(1)))
+            .zip(ry.iter().zip(ry.iter().skip(2)));
+        for ((((o, (ue, de)), (le, rie)), (uy, dy)), (ly, riy)) in interior {
+            one(k, [ue, de, le, rie], [uy, dy, ly, riy]).store(o);
+        }
+        // Edges: a move off the grid stays on the cell itself.
+        let last = w - 1;
+        let first = one(
+            k,
+            [at(ue, 0), at(de, 0), at(re, 0), at(re, 1)],
+            [at(uy, 0), at(dy, 0), at(ry, 0), at(ry, 1)],
+        );
+        let end = one(
+            k,
+            [at(ue, last), at(de, last), at(re, last - 1), at(re, last)],
+            [at(uy, last), at(dy, last), at(ry, last - 1), at(ry, last)],
+        );
+        if let Some(o) = out.first_mut() {
+            first.store(o);
+        }
+        if let Some(o) = out.get_mut(last) {
+            end.store(o);
+        }
+    }
+}
+
 #[inline(always)]
 fn backup_value(spec: &PlanSpec, r: &Lanes, v: &Lanes, gamma: f32) -> Lanes {
     let mut y = [0.0; LANES];
@@ -772,7 +831,10 @@ fn backup_value(spec: &PlanSpec, r: &Lanes, v: &Lanes, gamma: f32) -> Lanes {
             }
         }
         Bias::None | Bias::Optimism(_) => {
-            store(&mut y, &map2(&load(r), &load(v), |r, v| r + gamma * v));
+            store(
+                &mut y,
+                &math::map2(&load(r), &load(v), |r, v| r + gamma * v),
+            );
         }
     }
     y
