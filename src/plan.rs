@@ -9,7 +9,9 @@
 
 use crate::error::{check_beta, check_discount, Error};
 use crate::math::{self, load, per_lane, store, Block, Lanes, Quads, LANES};
-use crate::world::{Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HORIZON};
+use crate::world::{
+    Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HEIGHT, MAX_HORIZON, MAX_WIDTH,
+};
 use glam::Vec4;
 
 /// How a planner departs from the unbiased soft-optimal agent (§8).
@@ -332,68 +334,130 @@ fn exp_lanes_exact(x: &Lanes) -> Lanes {
 /// Largest `|beta c1 Y|` whose exponential is used unshifted.
 const EXP_SAFE: f32 = 80.0;
 
-/// Rows of the grid on which each `V_t` is needed, `t = 0..=T`: a
-/// demonstration's likelihood reads `log pi_t` at its own `s_t`, which depends
-/// on `V_{t+1}` one cell around `s_t`, on `V_{t+2}` two cells around, and so
-/// on. The rows needed therefore grow by one each side per step backwards from
-/// the states, and a backward pass that serves only demonstrations can skip
-/// the other rows (the same cell values bit for bit where they are computed).
+/// Cells of the grid on which each `V_t` is needed, as one column span per
+/// row, `t = 0..=T`: a demonstration's likelihood reads `log pi_t` at its own
+/// `s_t`, which depends on `V_{t+1}` at the cells the four moves reach from
+/// `s_t`, on `V_{t+2}` two moves around, and so on. The needed cells therefore
+/// grow by one move per step backwards from the states, and a backward pass
+/// that serves only demonstrations can skip the others (the same cell values
+/// bit for bit where they are computed).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct RowSpans {
-    /// `(first, end)` rows of `V_t`; `first >= end` is empty.
-    spans: [(u8, u8); MAX_HORIZON + 1],
+    /// `spans[t][y] = (first, end)` columns of row `y` of `V_t`; `first >= end`
+    /// is empty.
+    spans: [[Span; MAX_HEIGHT]; MAX_HORIZON + 1],
+}
+
+/// Columns `first .. end` of one row.
+type Span = (u8, u8);
+
+const EMPTY_SPAN: Span = (0, 0);
+
+/// The smallest span holding both.
+fn hull(a: Span, b: Span) -> Span {
+    if a.0 >= a.1 {
+        b
+    } else if b.0 >= b.1 {
+        a
+    } else {
+        (a.0.min(b.0), a.1.max(b.1))
+    }
 }
 
 impl RowSpans {
-    /// No rows needed at any time.
+    /// No cells needed at any time.
     pub(crate) const fn empty() -> Self {
         RowSpans {
-            spans: [(0, 0); MAX_HORIZON + 1],
+            spans: [[EMPTY_SPAN; MAX_HEIGHT]; MAX_HORIZON + 1],
         }
     }
 
-    /// Every row at every time: the full pass.
+    /// Every cell at every time: the full pass.
     pub(crate) fn full(world: &World) -> Self {
-        let h = world.height().min(u8::MAX as usize) as u8;
+        let w = world.width().min(MAX_WIDTH) as u8;
+        let mut row = [EMPTY_SPAN; MAX_HEIGHT];
+        for sp in row.iter_mut().take(world.height()) {
+            *sp = (0, w);
+        }
         RowSpans {
-            spans: [(0, h); MAX_HORIZON + 1],
+            spans: [row; MAX_HORIZON + 1],
         }
     }
 
-    /// Add the rows a (validated) trajectory's log-policies need.
+    /// Add the cells a (validated) trajectory's log-policies need.
     pub(crate) fn add(&mut self, world: &World, traj: &Trajectory) {
-        let w = world.width().max(1) as i32;
-        let h = world.height() as i32;
-        let (mut lo, mut hi) = (i32::MAX, i32::MIN); // rows of V_t, inclusive
+        let w = world.width().clamp(1, MAX_WIDTH);
+        let h = world.height().min(MAX_HEIGHT);
+        // Cells of V_t needed (with s_t), as spans per row.
+        let mut cur = [EMPTY_SPAN; MAX_HEIGHT];
         for t in 0..world.horizon() {
             if t < traj.len() {
-                let row = i32::from(traj.states().get(t).copied().unwrap_or(0)) / w;
-                lo = lo.min(row);
-                hi = hi.max(row);
+                let s = usize::from(traj.states().get(t).copied().unwrap_or(0));
+                let (x, y) = ((s % w) as u8, s / w);
+                if let Some(sp) = cur.get_mut(y) {
+                    *sp = hull(*sp, (x, x + 1));
+                }
             }
-            if lo > hi {
+            if cur.iter().all(|sp| sp.0 >= sp.1) {
                 continue;
             }
-            // V_{t+1} is needed one row further out than V_t and s_t.
-            lo = (lo - 1).max(0);
-            hi = (hi + 1).min(h - 1);
-            if let Some(sp) = self.spans.get_mut(t + 1) {
-                let (a, b) = (lo as u8, (hi + 1) as u8);
-                *sp = if sp.0 >= sp.1 {
-                    (a, b)
+            // V_{t+1} is needed one move further out: left and right in the
+            // same row (or the cell itself at a wall), and the rows above and below.
+            let mut next = [EMPTY_SPAN; MAX_HEIGHT];
+            for (y, n) in next.iter_mut().enumerate().take(h) {
+                let c = cur[y];
+                let mut sp = if c.0 < c.1 {
+                    (c.0.saturating_sub(1), (c.1 + 1).min(w as u8))
                 } else {
-                    (sp.0.min(a), sp.1.max(b))
+                    EMPTY_SPAN
                 };
+                if y > 0 {
+                    sp = hull(sp, cur[y - 1]);
+                }
+                if let Some(&below) = cur.get(y + 1).filter(|_| y + 1 < h) {
+                    sp = hull(sp, below);
+                }
+                *n = sp;
             }
+            if let Some(row) = self.spans.get_mut(t + 1) {
+                for (r, &n) in row.iter_mut().zip(&next) {
+                    *r = hull(*r, n);
+                }
+            }
+            cur = next;
         }
     }
 
-    /// Rows of `V_t` as `(first, end)`.
+    /// Column spans per row of `V_t`.
     #[inline]
-    fn rows(&self, t: usize) -> (usize, usize) {
-        let (a, b) = self.spans.get(t).copied().unwrap_or((0, 0));
-        (usize::from(a), usize::from(b))
+    fn at(&self, t: usize) -> &[Span; MAX_HEIGHT] {
+        self.spans.get(t).unwrap_or(&[EMPTY_SPAN; MAX_HEIGHT])
     }
+
+    /// Whether `cell` is in the spans of `V_t`.
+    #[inline]
+    fn contains(&self, t: usize, world: &World, cell: usize) -> bool {
+        let w = world.width().max(1);
+        let (x, y) = (cell % w, cell / w);
+        self.at(t)
+            .get(y)
+            .is_some_and(|sp| usize::from(sp.0) <= x && x < usize::from(sp.1))
+    }
+}
+
+/// The cell ranges `y * w + first .. y * w + end` of the non-empty spans.
+#[inline(always)]
+fn segments(
+    spans: &[Span; MAX_HEIGHT],
+    w: usize,
+    h: usize,
+) -> impl Iterator<Item = (usize, usize, usize, usize)> + '_ {
+    spans
+        .iter()
+        .enumerate()
+        .take(h)
+        .filter(|(_, sp)| sp.0 < sp.1)
+        .map(move |(y, sp)| (y, usize::from(sp.0), usize::from(sp.1).min(w), y * w))
 }
 
 /// Largest spread of `beta * c1 * Y` over the cells for which the factored
@@ -612,58 +676,59 @@ where
     let beta_c1: Lanes = per_lane!(l => params.beta[l] * c1);
     let bc1 = B::load(&beta_c1);
     let gamma_b = B::splat(gamma);
-    let theta = params.theta.map(|t| B::load(&t));
+    // Landing rewards: one of the four colours' weights, or R_goal (index 4).
+    let mut reward_lanes = [[goal_reward; LANES]; COLOURS + 1];
+    reward_lanes[..COLOURS].copy_from_slice(&params.theta);
+    let rewards = reward_lanes.map(|r| B::load(&r));
+    let mut reward_of = [0u8; MAX_CELLS];
+    for (k, &c) in reward_of.iter_mut().zip(colours) {
+        *k = c & 3;
+    }
+    if let Some(k) = reward_of.get_mut(goal) {
+        *k = COLOURS as u8;
+    }
+    let reward_of = reward_of.get(..s).unwrap_or_default();
     let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
     let w = world.width().max(1);
+    let h = s / w;
     for t in (0..world.horizon()).rev() {
-        // Rows where V_{t+1} is known (`next`) and where V_t is wanted (`cur`).
-        let next = rows.rows(t + 1);
-        let cur = rows.rows(t);
-        let (n0, n1) = (next.0 * w, (next.1 * w).min(s));
-        let (c0, c1_) = (cur.0 * w, (cur.1 * w).min(s));
-        // Y(n) = what landing on n is worth from a non-goal cell; z = beta c1 Y
-        // goes into `expo` with its range per lane.
+        // Cells where V_{t+1} is known (`next`) and where V_t is wanted (`cur`).
+        let next = rows.at(t + 1);
+        let cur = rows.at(t);
+        // Y(n) = what landing on n is worth from a non-goal cell, z = beta c1 Y
+        // with its range per lane. Without optimism, E = exp(z) goes into
+        // `expo` in the same loop; it is recomputed below in the rare case
+        // that z must be shifted first.
         let mut z_max = B::splat(f32::NEG_INFINITY);
         let mut z_min = B::splat(f32::INFINITY);
-        let bk = backup.get_mut(n0..n1).unwrap_or_default();
-        let ex = expo.get_mut(n0..n1).unwrap_or_default();
-        let va = value.get(n0..n1).unwrap_or_default();
-        let cols = colours.get(n0..n1).unwrap_or_default();
-        if unbiased {
-            for (((yn, zn), vn), &c) in bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(cols) {
-                let r = theta.get(usize::from(c & 3)).copied().unwrap_or(theta[0]);
-                let y = r.add(gamma_b.mul(B::load(vn)));
-                y.store(yn);
-                let z = bc1.mul(y);
-                z.store(zn);
-                z_max = z_max.max(z);
-                z_min = z_min.min(z);
-            }
-        } else {
-            for (((yn, zn), vn), &c) in bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(cols) {
-                *yn = backup_value(spec, &params.theta[usize::from(c & 3)], vn, gamma);
-                let z = bc1.mul(B::load(yn));
-                z.store(zn);
-                z_max = z_max.max(z);
-                z_min = z_min.min(z);
-            }
-        }
-        if (n0..n1).contains(&goal) {
-            // The goal earns R_goal on landing; recompute the range with it.
-            let vg = value.get(goal).copied().unwrap_or(ZERO);
-            let yg = backup_value(spec, &[goal_reward; LANES], &vg, gamma);
-            if let Some(y) = backup.get_mut(goal) {
-                *y = yg;
-            }
-            let zg = bc1.mul(B::load(&yg));
-            if let Some(z) = expo.get_mut(goal) {
-                zg.store(z);
-            }
-            (z_max, z_min) = (B::splat(f32::NEG_INFINITY), B::splat(f32::INFINITY));
-            for z in expo.get(n0..n1).unwrap_or_default() {
-                let z = B::load(z);
-                z_max = z_max.max(z);
-                z_min = z_min.min(z);
+        for (_, x0, x1, base) in segments(next, w, h) {
+            let (lo, hi) = (base + x0, (base + x1).min(s));
+            let bk = backup.get_mut(lo..hi).unwrap_or_default();
+            let ex = expo.get_mut(lo..hi).unwrap_or_default();
+            let va = value.get(lo..hi).unwrap_or_default();
+            let kinds = reward_of.get(lo..hi).unwrap_or_default();
+            let cells = bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(kinds);
+            if unbiased {
+                for (((yn, en), vn), &k) in cells {
+                    let r = rewards.get(usize::from(k)).copied().unwrap_or(rewards[0]);
+                    let y = r.add(gamma_b.mul(B::load(vn)));
+                    y.store(yn);
+                    let z = bc1.mul(y);
+                    z_max = z_max.max(z);
+                    z_min = z_min.min(z);
+                    z.exp().store(en);
+                }
+            } else {
+                for (((yn, en), vn), &k) in cells {
+                    let r = reward_lanes.get(usize::from(k)).unwrap_or(&ZERO);
+                    *yn = backup_value(spec, r, vn, gamma);
+                    let z = bc1.mul(B::load(yn));
+                    z_max = z_max.max(z);
+                    z_min = z_min.min(z);
+                    if factorable {
+                        z.exp().store(en);
+                    }
+                }
             }
         }
         let (mut zmax, mut zmin) = (ZERO, ZERO);
@@ -682,7 +747,7 @@ where
                 goal_backup,
             },
         );
-        if c0 >= c1_ {
+        if segments(cur, w, h).next().is_none() {
             continue;
         }
         let spread_ok = (0..LANES).all(|l| zmax[l] - zmin[l] <= FACTORED_SPREAD);
@@ -691,58 +756,63 @@ where
             let needs_shift = (0..LANES).any(|l| zmax[l] > EXP_SAFE || zmin[l] < -EXP_SAFE);
             let shift = if needs_shift { zmax } else { ZERO };
             let shift_b = B::load(&shift);
-            for e in expo.get_mut(n0..n1).unwrap_or_default() {
-                B::load(e).sub(shift_b).exp().store(e);
+            if needs_shift {
+                for (_, x0, x1, base) in segments(next, w, h) {
+                    let (lo, hi) = (base + x0, (base + x1).min(s));
+                    let ex = expo.get_mut(lo..hi).unwrap_or_default();
+                    for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
+                        bc1.mul(B::load(y)).sub(shift_b).exp().store(e);
+                    }
+                }
             }
             factored_rows::<B>(
-                w,
+                (w, h),
                 expo,
                 backup,
                 value,
                 cur,
-                shift_b,
-                B::load(&params.inv_beta),
-                B::splat(c2),
+                (shift_b, B::load(&params.inv_beta), B::splat(c2)),
             );
-            if let Some(v) = value.get_mut(goal).filter(|_| (c0..c1_).contains(&goal)) {
+            if let Some(v) = value
+                .get_mut(goal)
+                .filter(|_| rows.contains(t, world, goal))
+            {
                 // Four equal actions: V = Q + ln(4) / beta.
                 *v = per_lane!(l => goal_backup[l] + ln4[l]);
             }
         } else {
-            let cells = value.iter_mut().zip(moves.iter()).enumerate();
-            for (cell, (v, m)) in cells.take(c1_).skip(c0) {
-                let q = if cell == goal {
-                    [goal_backup; ACTIONS]
-                } else {
-                    let y = m.map(|n| backup.get(n as usize).copied().unwrap_or(ZERO));
-                    q_from_moves(world, spec, &y)
-                };
-                let (mx, lse) = max_and_log_sum_exp(&q, &params.beta);
-                *v = per_lane!(l => mx[l] + params.inv_beta[l] * lse[l]);
+            for (_, x0, x1, base) in segments(cur, w, h) {
+                let cells = value.iter_mut().zip(moves.iter()).enumerate();
+                for (cell, (v, m)) in cells.take(base + x1).skip(base + x0) {
+                    let q = if cell == goal {
+                        [goal_backup; ACTIONS]
+                    } else {
+                        let y = m.map(|n| backup.get(n as usize).copied().unwrap_or(ZERO));
+                        q_from_moves(world, spec, &y)
+                    };
+                    let (mx, lse) = max_and_log_sum_exp(&q, &params.beta);
+                    *v = per_lane!(l => mx[l] + params.inv_beta[l] * lse[l]);
+                }
             }
         }
     }
     Ok(())
 }
 
-/// The factored update on rows `rows.0 .. rows.1`: with `E = exp(z - shift)`
-/// and `Y` on the rows around, `V = (ln sum_a E(m_a) + shift) / beta + c2 sum_b
+/// The factored update on the cells of `spans`: with `E = exp(z - shift)` and
+/// `Y` known one move around, `V = (ln sum_a E(m_a) + shift) / beta + c2 sum_b
 /// Y(m_b)`, the four-move sums taken as a row stencil (a move off the grid
 /// lands on the cell itself), so no index is computed per cell. The goal's
 /// entry is not meaningful and is overwritten by the caller.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn factored_rows<B: Block>(
-    w: usize,
+    (w, h): (usize, usize),
     expo: &[Lanes],
     backup: &[Lanes],
     value: &mut [Lanes],
-    rows: (usize, usize),
-    shift: B,
-    inv_beta: B,
-    c2: B,
+    spans: &[Span; MAX_HEIGHT],
+    k: (B, B, B),
 ) {
-    let h = expo.len() / w;
     #[inline(always)]
     fn sum4<B: Block>(u: &Lanes, d: &Lanes, l: &Lanes, r: &Lanes) -> B {
         (B::load(u).add(B::load(d))).add(B::load(l).add(B::load(r)))
@@ -755,14 +825,16 @@ fn factored_rows<B: Block>(
         lg.mul(inv_beta)
             .add(sum4::<B>(y[0], y[1], y[2], y[3]).mul(c2))
     }
-    let k = (shift, inv_beta, c2);
     fn row_of(a: &[Lanes], y: usize, w: usize) -> &[Lanes] {
         a.get(y * w..(y + 1) * w).unwrap_or_default()
     }
     fn at(a: &[Lanes], x: usize) -> &Lanes {
         a.get(x).unwrap_or(&ZERO)
     }
-    for y in rows.0..rows.1.min(h) {
+    fn tail(a: &[Lanes], from: usize) -> &[Lanes] {
+        a.get(from..).unwrap_or_default()
+    }
+    for (y, x0, x1, base) in segments(spans, w, h) {
         let (re, ry) = (row_of(expo, y, w), row_of(backup, y, w));
         let (ue, uy) = if y > 0 {
             (row_of(expo, y - 1, w), row_of(backup, y - 1, w))
@@ -774,49 +846,55 @@ fn factored_rows<B: Block>(
         } else {
             (re, ry)
         };
-        let out = value.get_mut(y * w..(y + 1) * w).unwrap_or_default();
+        let out = value.get_mut(base..base + w).unwrap_or_default();
         if w == 1 {
-            if let (Some(o), Some(ue), Some(de), Some(xe), Some(uy), Some(dy), Some(xy)) = (
-                out.first_mut(),
-                ue.first(),
-                de.first(),
-                re.first(),
-                uy.first(),
-                dy.first(),
-                ry.first(),
-            ) {
-                one(k, [ue, de, xe, xe], [uy, dy, xy, xy]).store(o);
+            if let Some(o) = out.first_mut() {
+                let (xe, xy) = (at(re, 0), at(ry, 0));
+                one(
+                    k,
+                    [at(ue, 0), at(de, 0), xe, xe],
+                    [at(uy, 0), at(dy, 0), xy, xy],
+                )
+                .store(o);
             }
             continue;
         }
         // Interior columns: left is x - 1, right is x + 1.
-        let interior = out
-            .iter_mut()
-            .skip(1)
-            .zip(ue.iter().skip(1).zip(de.iter().skip(1)))
-            .zip(re.iter().zip(re.iter().skip(2)))
-            .zip(uy.iter().skip(1).zip(dy.iter().skip(1)))
-            .zip(ry.iter().zip(ry.iter().skip(2)));
-        for ((((o, (ue, de)), (le, rie)), (uy, dy)), (ly, riy)) in interior {
-            one(k, [ue, de, le, rie], [uy, dy, ly, riy]).store(o);
+        let (i0, i1) = (x0.max(1), x1.min(w - 1));
+        if i0 < i1 {
+            let interior = out
+                .get_mut(i0..i1)
+                .unwrap_or_default()
+                .iter_mut()
+                .zip(tail(ue, i0).iter().zip(tail(de, i0)))
+                .zip(tail(re, i0 - 1).iter().zip(tail(re, i0 + 1)))
+                .zip(tail(uy, i0).iter().zip(tail(dy, i0)))
+                .zip(tail(ry, i0 - 1).iter().zip(tail(ry, i0 + 1)));
+            for ((((o, (ue, de)), (le, rie)), (uy, dy)), (ly, riy)) in interior {
+                one(k, [ue, de, le, rie], [uy, dy, ly, riy]).store(o);
+            }
         }
         // Edges: a move off the grid stays on the cell itself.
-        let last = w - 1;
-        let first = one(
-            k,
-            [at(ue, 0), at(de, 0), at(re, 0), at(re, 1)],
-            [at(uy, 0), at(dy, 0), at(ry, 0), at(ry, 1)],
-        );
-        let end = one(
-            k,
-            [at(ue, last), at(de, last), at(re, last - 1), at(re, last)],
-            [at(uy, last), at(dy, last), at(ry, last - 1), at(ry, last)],
-        );
-        if let Some(o) = out.first_mut() {
-            first.store(o);
+        if x0 == 0 {
+            let v = one(
+                k,
+                [at(ue, 0), at(de, 0), at(re, 0), at(re, 1)],
+                [at(uy, 0), at(dy, 0), at(ry, 0), at(ry, 1)],
+            );
+            if let Some(o) = out.first_mut() {
+                v.store(o);
+            }
         }
-        if let Some(o) = out.get_mut(last) {
-            end.store(o);
+        let last = w - 1;
+        if x1 == w {
+            let v = one(
+                k,
+                [at(ue, last), at(de, last), at(re, last - 1), at(re, last)],
+                [at(uy, last), at(dy, last), at(ry, last - 1), at(ry, last)],
+            );
+            if let Some(o) = out.get_mut(last) {
+                v.store(o);
+            }
         }
     }
 }
@@ -1181,7 +1259,12 @@ mod tests {
         let mut rows = RowSpans::empty();
         rows.add(&w, &a);
         rows.add(&w, &b);
-        assert!(rows.rows(1).1 - rows.rows(1).0 < w.height());
+        let cells_at = |t: usize| (0..w.cells()).filter(|&c| rows.contains(t, &w, c)).count();
+        assert!(
+            cells_at(1) < 12 && cells_at(3) < w.cells(),
+            "{}",
+            cells_at(1)
+        );
         for beta in [0.3f32, 1.0, 30.0] {
             let params = LaneParams::new(&thetas, &[beta]).unwrap();
             let read = |ws: &mut [Lanes], restricted: bool| {
@@ -1219,6 +1302,72 @@ mod tests {
                         (f - p).abs() <= 1e-5 * f.abs().max(1.0),
                         "beta {beta}: {f} {p}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn span_restricted_passes_give_the_full_pass_log_policies_for_random_walks_and_grids() {
+        use crate::rng::SplitMix64;
+        use rand_core::RngCore;
+        let mut rng = SplitMix64::new(11);
+        let thetas: [Vec4; 8] =
+            core::array::from_fn(|i| Vec4::new(-0.3, 0.9, 0.4 - 0.1 * i as f32, -0.6).normalize());
+        for (width, height, horizon) in
+            [(10, 10, 25), (7, 5, 12), (1, 6, 9), (9, 1, 9), (16, 16, 30)]
+        {
+            let cells = width * height;
+            let colours: std::vec::Vec<u8> =
+                (0..cells).map(|_| (rng.next_u32() % 4) as u8).collect();
+            let w = World::new(&crate::world::WorldConfig {
+                width,
+                height,
+                colours: &colours,
+                goal: cells - 1,
+                eps: 0.1,
+                horizon,
+                goal_reward: 0.5,
+            })
+            .unwrap();
+            for _ in 0..6 {
+                // One to three random walks, of random lengths, from random starts.
+                let mut demos = std::vec::Vec::new();
+                for _ in 0..1 + rng.next_u32() % 3 {
+                    let mut d = Trajectory::at((rng.next_u32() as usize % cells) as u16);
+                    let len = rng.next_u32() as usize % (horizon + 1);
+                    while d.len() < len && d.states()[d.len()] as usize != w.goal() {
+                        let s = d.states()[d.len()] as usize;
+                        let a = (rng.next_u32() % 4) as usize;
+                        d.push(a as u8, w.step_cell(s, a) as u16).unwrap();
+                    }
+                    demos.push(d);
+                }
+                let mut spans = RowSpans::empty();
+                for d in &demos {
+                    spans.add(&w, d);
+                }
+                for beta in [0.05f32, 1.0] {
+                    let params = LaneParams::new(&thetas, &[beta]).unwrap();
+                    let read = |ws: &mut [Lanes], restricted: bool| {
+                        let mut out = std::vec::Vec::new();
+                        let visit = |t: usize, v: &StepView<'_>| {
+                            for d in &demos {
+                                if t < d.len() {
+                                    out.push(v.log_policy(d.step(t).0));
+                                }
+                            }
+                        };
+                        let all = RowSpans::full(&w);
+                        let sp = if restricted { &spans } else { &all };
+                        backward_rows(&w, &params, &PlanSpec::UNBIASED, ws, sp, visit).unwrap();
+                        out
+                    };
+                    let mut ws = std::boxed::Box::new(workspace());
+                    let full = read(&mut ws[..], false);
+                    let part = read(&mut ws[..], true);
+                    // Same operations per cell and no shift at these betas: same bits.
+                    assert_eq!(full, part, "{width}x{height}, beta {beta}");
                 }
             }
         }
