@@ -691,6 +691,10 @@ where
     let ln4: Lanes = per_lane!(l => params.inv_beta[l] * core::f32::consts::LN_2 * 2.0);
     let w = world.width().max(1);
     let h = s / w;
+    // Whether exp(z) is taken in the backup loop: it is, unless the previous
+    // step needed a shift or the unfactored update (then it would be wasted).
+    // Either way the same values result.
+    let mut fuse = factorable;
     for t in (0..world.horizon()).rev() {
         // Cells where V_{t+1} is known (`next`) and where V_t is wanted (`cur`).
         let next = rows.at(t + 1);
@@ -716,7 +720,9 @@ where
                     let z = bc1.mul(y);
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
-                    z.exp().store(en);
+                    if fuse {
+                        z.exp().store(en);
+                    }
                 }
             } else {
                 for (((yn, en), vn), &k) in cells {
@@ -725,7 +731,7 @@ where
                     let z = bc1.mul(B::load(yn));
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
-                    if factorable {
+                    if fuse {
                         z.exp().store(en);
                     }
                 }
@@ -747,16 +753,18 @@ where
                 goal_backup,
             },
         );
+        let spread_ok = (0..LANES).all(|l| zmax[l] - zmin[l] <= FACTORED_SPREAD);
+        // Shift z only when exp(z) could leave the normal f32 range.
+        let needs_shift = (0..LANES).any(|l| zmax[l] > EXP_SAFE || zmin[l] < -EXP_SAFE);
+        let fused = fuse;
+        fuse = factorable && spread_ok && !needs_shift;
         if segments(cur, w, h).next().is_none() {
             continue;
         }
-        let spread_ok = (0..LANES).all(|l| zmax[l] - zmin[l] <= FACTORED_SPREAD);
         if factorable && spread_ok {
-            // Shift z only when exp(z) could leave the normal f32 range.
-            let needs_shift = (0..LANES).any(|l| zmax[l] > EXP_SAFE || zmin[l] < -EXP_SAFE);
             let shift = if needs_shift { zmax } else { ZERO };
             let shift_b = B::load(&shift);
-            if needs_shift {
+            if needs_shift || !fused {
                 for (_, x0, x1, base) in segments(next, w, h) {
                     let (lo, hi) = (base + x0, (base + x1).min(s));
                     let ex = expo.get_mut(lo..hi).unwrap_or_default();
