@@ -790,8 +790,11 @@ where
             }
         } else {
             for (_, x0, x1, base) in segments(cur, w, h) {
-                let cells = value.iter_mut().zip(moves.iter()).enumerate();
-                for (cell, (v, m)) in cells.take(base + x1).skip(base + x0) {
+                let (lo, hi) = (base + x0, base + x1);
+                let vals = value.get_mut(lo..hi).unwrap_or_default();
+                let cells = vals.iter_mut().zip(moves.get(lo..hi).unwrap_or_default());
+                for (i, (v, m)) in cells.enumerate() {
+                    let cell = lo + i;
                     let q = if cell == goal {
                         [goal_backup; ACTIONS]
                     } else {
