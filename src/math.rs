@@ -219,8 +219,9 @@ pub(crate) trait Block: Copy {
     fn min(self, b: Self) -> Self;
     /// Lane-wise [`fmax`].
     fn max(self, b: Self) -> Self;
-    /// Lane-wise [`fast_exp`], bit for bit.
-    fn exp(self) -> Self;
+    /// Lane-wise [`fast_exp`] for lanes known to be in `[-87, 88]` (the same
+    /// bits there, without the clamp); other lanes give unspecified values.
+    fn exp_in_range(self) -> Self;
     /// Lane-wise [`fast_ln`], bit for bit.
     fn ln(self) -> Self;
 }
@@ -259,25 +260,21 @@ impl Block for Quads {
         map2(&self, &b, glam::Vec4::max)
     }
     #[inline(always)]
-    fn exp(self) -> Self {
-        map1(&self, exp_quad)
+    fn exp_in_range(self) -> Self {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        {
+            map1(&self, sse::exp4_in_range)
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+        {
+            map1(&self, |x| {
+                glam::Vec4::from_array(x.to_array().map(fast_exp))
+            })
+        }
     }
     #[inline(always)]
     fn ln(self) -> Self {
         map1(&self, ln_quad)
-    }
-}
-
-/// [`fast_exp`] on one `Vec4`.
-#[inline(always)]
-fn exp_quad(x: glam::Vec4) -> glam::Vec4 {
-    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
-    {
-        sse::exp4(x)
-    }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
-    {
-        glam::Vec4::from_array(x.to_array().map(fast_exp))
     }
 }
 
@@ -428,7 +425,12 @@ mod sse {
 
     #[inline(always)]
     pub(super) fn exp4(x: Vec4) -> Vec4 {
-        let x = x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0));
+        exp4_in_range(x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0)))
+    }
+
+    /// [`exp4`] for inputs in `[-87, 88]`.
+    #[inline(always)]
+    pub(super) fn exp4_in_range(x: Vec4) -> Vec4 {
         let shifted = x * LOG2E + Vec4::splat(ROUND_MAGIC);
         let n = shifted - Vec4::splat(ROUND_MAGIC);
         let r = x - n * LN2_HI - n * LN2_LO;
@@ -561,8 +563,8 @@ pub(crate) mod avx {
             Avx(unsafe { f(self.0, b.0) })
         }
         #[inline(always)]
-        fn exp(self) -> Self {
-            Avx(unsafe { exp8(self.0) })
+        fn exp_in_range(self) -> Self {
+            Avx(unsafe { exp8_in_range(self.0) })
         }
         #[inline(always)]
         fn ln(self) -> Self {
@@ -570,14 +572,11 @@ pub(crate) mod avx {
         }
     }
 
-    /// The steps of [`super::fast_exp`], in its order, on eight lanes.
+    /// The steps of [`super::fast_exp`] after its clamp, in its order, on
+    /// eight lanes in `[-87, 88]`.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn exp8(x: __m256) -> __m256 {
-        let x = _mm256_min_ps(
-            _mm256_max_ps(x, _mm256_set1_ps(-87.0)),
-            _mm256_set1_ps(88.0),
-        );
+    fn exp8_in_range(x: __m256) -> __m256 {
         let magic = _mm256_set1_ps(ROUND_MAGIC);
         let shifted = _mm256_add_ps(_mm256_mul_ps(x, _mm256_set1_ps(LOG2E)), magic);
         let n = _mm256_sub_ps(shifted, magic);
@@ -642,6 +641,9 @@ pub(crate) mod avx {
                     core::array::from_fn(|l| 1.0e-30 * 1.02f32.powi((8 * i + l) as i32 / 4));
                 let b: Lanes = core::array::from_fn(|l| 0.3 - 0.1 * l as f32);
                 let (mut a, mut q) = ([[0.0f32; 8]; 7], [[0.0f32; 8]; 7]);
+                let clamped = Quads::load(&x)
+                    .max(Quads::splat(-87.0))
+                    .min(Quads::splat(88.0));
                 let (xa, xq, ba, bq) = (
                     Avx::load(&x),
                     Quads::load(&x),
@@ -649,7 +651,12 @@ pub(crate) mod avx {
                     Quads::load(&b),
                 );
                 for (k, (va, vq)) in [
-                    (xa.exp(), xq.exp()),
+                    (
+                        xa.max(Avx::splat(-87.0))
+                            .min(Avx::splat(88.0))
+                            .exp_in_range(),
+                        clamped.exp_in_range(),
+                    ),
                     (Avx::load(&pos).ln(), Quads::load(&pos).ln()),
                     (xa.add(ba), xq.add(bq)),
                     (xa.sub(ba), xq.sub(bq)),

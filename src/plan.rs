@@ -721,7 +721,8 @@ where
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
                     if fuse {
-                        z.exp().store(en);
+                        // Lanes out of range are recomputed with a shift below.
+                        z.exp_in_range().store(en);
                     }
                 }
             } else {
@@ -732,7 +733,8 @@ where
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
                     if fuse {
-                        z.exp().store(en);
+                        // Lanes out of range are recomputed with a shift below.
+                        z.exp_in_range().store(en);
                     }
                 }
             }
@@ -769,7 +771,8 @@ where
                     let (lo, hi) = (base + x0, (base + x1).min(s));
                     let ex = expo.get_mut(lo..hi).unwrap_or_default();
                     for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
-                        bc1.mul(B::load(y)).sub(shift_b).exp().store(e);
+                        // z - shift lies in [-60, 0], or z in [-80, 80].
+                        bc1.mul(B::load(y)).sub(shift_b).exp_in_range().store(e);
                     }
                 }
             }
