@@ -679,7 +679,11 @@ where
     // Landing rewards: one of the four colours' weights, or R_goal (index 4).
     let mut reward_lanes = [[goal_reward; LANES]; COLOURS + 1];
     reward_lanes[..COLOURS].copy_from_slice(&params.theta);
-    let rewards = reward_lanes.map(|r| B::load(&r));
+    // Padded to eight so that `k & 7` indexes it without a check.
+    let mut rewards = [B::splat(0.0); 8];
+    for (r, l) in rewards.iter_mut().zip(&reward_lanes) {
+        *r = B::load(l);
+    }
     let mut reward_of = [0u8; MAX_CELLS];
     for (k, &c) in reward_of.iter_mut().zip(colours) {
         *k = c & 3;
@@ -712,18 +716,23 @@ where
             let va = value.get(lo..hi).unwrap_or_default();
             let kinds = reward_of.get(lo..hi).unwrap_or_default();
             let cells = bk.iter_mut().zip(ex.iter_mut()).zip(va).zip(kinds);
-            if unbiased {
+            if unbiased && fuse {
                 for (((yn, en), vn), &k) in cells {
-                    let r = rewards.get(usize::from(k)).copied().unwrap_or(rewards[0]);
-                    let y = r.add(gamma_b.mul(B::load(vn)));
+                    let y = rewards[usize::from(k & 7)].add(gamma_b.mul(B::load(vn)));
                     y.store(yn);
                     let z = bc1.mul(y);
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
-                    if fuse {
-                        // Lanes out of range are recomputed with a shift below.
-                        z.exp_in_range().store(en);
-                    }
+                    // Lanes out of range are recomputed with a shift below.
+                    z.exp_in_range().store(en);
+                }
+            } else if unbiased {
+                for ((yn, vn), &k) in bk.iter_mut().zip(va).zip(kinds) {
+                    let y = rewards[usize::from(k & 7)].add(gamma_b.mul(B::load(vn)));
+                    y.store(yn);
+                    let z = bc1.mul(y);
+                    z_max = z_max.max(z);
+                    z_min = z_min.min(z);
                 }
             } else {
                 for (((yn, en), vn), &k) in cells {
