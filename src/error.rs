@@ -75,6 +75,9 @@ pub enum Error {
     /// An answer of another feedback type than its question, or a
     /// demonstration from another start cell.
     AnswerMismatch,
+    /// A policy cache used with another world, beta or hypothesis set than
+    /// it was built for.
+    CacheMismatch,
 }
 
 impl fmt::Display for Error {
@@ -159,6 +162,9 @@ impl fmt::Display for Error {
             Error::AnswerMismatch => {
                 f.write_str("the answer does not fit the question (type or start cell)")
             }
+            Error::CacheMismatch => f.write_str(
+                "the policy cache was built for another world, beta or hypothesis set",
+            ),
         }
     }
 }

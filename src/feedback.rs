@@ -281,7 +281,7 @@ pub const MAX_SCALED_RETURN: f32 = 1.0e30;
 
 /// Reject finite inputs whose scaled returns could overflow: a bound on
 /// `|return|` of anything the observation compares, times beta.
-fn check_scale(
+pub(crate) fn check_scale(
     world: &World,
     thetas: &[Vec4],
     beta: f32,

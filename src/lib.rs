@@ -13,6 +13,8 @@
 //!   lane block, `O(S)` workspace (§4);
 //! - [`feedback`]: log-likelihoods of each feedback type (§5);
 //! - [`posterior`]: hypothesis space and the exact posterior (§6);
+//! - [`policy_cache`]: for hosts, log-policies of every hypothesis cached
+//!   for one beta, so that demonstration updates are sums (§5);
 //! - [`fit`]: each feedback type's beta from calibration feedback, or
 //!   marginalised without it (§7);
 //! - [`sim`]: simulated people, optionally biased, answering any query (§8);
@@ -51,6 +53,7 @@ pub mod metrics;
 #[cfg(feature = "std")]
 pub mod parallel;
 pub mod plan;
+pub mod policy_cache;
 pub mod posterior;
 pub mod rng;
 pub mod sample;
@@ -65,6 +68,7 @@ pub use fit::{
 };
 pub use glam::Vec4;
 pub use math::{Lanes, LANES};
+pub use policy_cache::{policy_cache_len, PolicyCache};
 pub use posterior::{Posterior, Summary, MAX_HYPOTHESES};
 pub use sim::SimulatedHuman;
 pub use world::{

@@ -8,7 +8,8 @@ use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
 use crate::math::{self, Lanes, LANES};
 use crate::plan;
-use crate::world::World;
+use crate::policy_cache::PolicyCache;
+use crate::world::{Trajectory, World};
 use glam::Vec4;
 
 /// Largest number of hypotheses.
@@ -218,6 +219,28 @@ impl<'a> Posterior<'a> {
         }
         // Everything is valid: the accumulation below cannot fail.
         feedback::add_log_likelihoods(world, self.thetas, beta, obs, ws, self.logw)?;
+        normalise(self.logw);
+        Ok(())
+    }
+
+    /// Update with demonstrations through a [`PolicyCache`] built for this
+    /// posterior's hypotheses, `world` and `beta`: the same result as
+    /// [`update`](Self::update) with [`Observation::Demonstrations`] (within
+    /// f32 rounding of the log-policies), in `O(N L)` additions for `L`
+    /// demonstrated steps. Checks the cache matches
+    /// ([`Error::CacheMismatch`]) and every demonstration is valid; on error
+    /// nothing has changed.
+    pub fn update_cached(
+        &mut self,
+        world: &World,
+        beta: f32,
+        demos: &[Trajectory],
+        cache: &PolicyCache<'_>,
+    ) -> Result<(), Error> {
+        check_beta(beta)?;
+        cache.check_update(world, self.thetas, beta, demos, self.logw.len())?;
+        // Valid, and every added term finite: the largest weight stays finite.
+        cache.accumulate(demos, self.logw);
         normalise(self.logw);
         Ok(())
     }

@@ -276,6 +276,7 @@ impl From<Error> for bf_status {
             Error::BetaGridPoints { .. } => bf_status::BetaGridPoints,
             Error::NoCandidates => bf_status::NoCandidates,
             Error::AnswerMismatch => bf_status::AnswerMismatch,
+            Error::CacheMismatch => bf_status::ConfigMismatch,
         }
     }
 }
