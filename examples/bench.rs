@@ -5,6 +5,8 @@
 //! without `--json` a readable table. `--record` also appends `key,value,commit`
 //! lines to `benches/trend.csv`. The path used (threads, SIMD copy) goes to
 //! stderr. `demo_update_1t_ms` is always one thread on the portable pass.
+//! `demo_update_cached_ms` is the same update through a built
+//! `PolicyCache` (the build is `policy_cache_build_ms`, not included).
 
 use betafit::active::{
     blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
@@ -110,6 +112,39 @@ fn main() {
                 let mut logw = out.clone();
                 betafit::posterior::normalise(&mut logw);
                 std::hint::black_box(&logw);
+            }),
+        ));
+    }
+    {
+        // Host-side cache of log-policies at the demonstration beta (40 MB
+        // here): built once, then each 25-step update is a sum of cached rows
+        // and the renormalisation.
+        let mut cache_table = vec![0.0f32; betafit::policy_cache_len(&world, thetas.len())];
+        let mut build = || {
+            betafit::PolicyCache::build(&world, &thetas, 1.0, &mut cache_table, &mut ws[..])
+                .map(|_| ())
+                .unwrap();
+        };
+        let t = Instant::now();
+        build();
+        let first = t.elapsed().as_secs_f64() * 1e3;
+        // Builds are slow (tens of ms): a median of 5 after the first.
+        let mut times = vec![first];
+        for _ in 0..5 {
+            let t = Instant::now();
+            build();
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        times.sort_by(|a, b| a.total_cmp(b));
+        results.push(("policy_cache_build_ms", times[times.len() / 2]));
+        let cache =
+            betafit::PolicyCache::build(&world, &thetas, 1.0, &mut cache_table, &mut ws[..])
+                .unwrap();
+        results.push((
+            "demo_update_cached_ms",
+            median_ms(|| {
+                post.reset();
+                post.update_cached(&world, 1.0, &demos, &cache).unwrap();
             }),
         ));
     }

@@ -3,7 +3,9 @@
 //! Built with `--features std` it runs one thread, and `demo` then counts the
 //! run-time selected (AVX2) copy of the pass.
 //! Operations (same inputs as examples/bench.rs): demo, demo1t, comparison,
-//! estop, fit_demos, fit_comparisons, eig_comparisons, eig_estops, eig_demos.
+//! estop, fit_demos, fit_comparisons, eig_comparisons, eig_estops, eig_demos,
+//! demo_cached (the demo update through a `PolicyCache` built before the
+//! measured loop).
 
 use betafit::active::{
     blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
@@ -136,7 +138,18 @@ fn main() {
     if op == "demo1t" {
         betafit::parallel::set_threads(1);
     }
+    let mut cache_table = if op == "demo_cached" {
+        vec![0.0f32; betafit::policy_cache_len(&world, thetas.len())]
+    } else {
+        Vec::new()
+    };
+    let cache = (op == "demo_cached").then(|| {
+        betafit::PolicyCache::build(&world, &thetas, 1.0, &mut cache_table, &mut ws[..]).unwrap()
+    });
     run_ops(reps, || match op.as_str() {
+        "demo_cached" => post
+            .update_cached(&world, 1.0, &demos, cache.as_ref().unwrap())
+            .unwrap(),
         "demo" | "demo1t" => post
             .update(
                 &world,
