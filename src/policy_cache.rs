@@ -51,7 +51,7 @@
 
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
-use crate::math::{Lanes, LANES};
+use crate::math::{self, Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::check_hypotheses;
 use crate::world::{Trajectory, World, ACTIONS};
@@ -126,8 +126,6 @@ impl<'a> PolicyCache<'a> {
         let table = table.get_mut(..needed).unwrap_or_default();
         let n = thetas.len();
         let cells = world.cells();
-        let mut worst = 0.0f32;
-        let mut finite = true;
         for (b, block) in thetas.chunks(LANES).enumerate() {
             let i0 = b * LANES;
             let params = LaneParams::block(block, beta);
@@ -139,8 +137,6 @@ impl<'a> PolicyCache<'a> {
                         let dst = table.get_mut(base..base + block.len()).unwrap_or_default();
                         for (d, &x) in dst.iter_mut().zip(lane) {
                             *d = x;
-                            finite &= x.is_finite();
-                            worst = worst.max(-x);
                         }
                     }
                 }
@@ -148,14 +144,12 @@ impl<'a> PolicyCache<'a> {
         }
         // Log-probabilities are <= 0 and, with the scale check above, finite;
         // refuse rather than hand out a table that could give NaN weights.
-        if !finite {
-            return Err(Error::NotFinite);
-        }
+        let worst = most_negative(table).ok_or(Error::NotFinite)?;
         Ok(PolicyCache {
             world: *world,
             thetas,
             beta,
-            worst,
+            worst: -worst,
             table,
         })
     }
@@ -271,5 +265,50 @@ impl<'a> PolicyCache<'a> {
                 *o += x;
             }
         }
+    }
+}
+
+/// The smallest entry of a table, or `None` if any entry is NaN or infinite
+/// (then `x * 0` is NaN, and so is its sum); lane-wise so that the scan of
+/// the whole cache vectorises. At most 0.
+fn most_negative(table: &[f32]) -> Option<f32> {
+    let (chunks, rest) = table.as_chunks::<LANES>();
+    let mut lo = [0.0f32; LANES];
+    let mut zero = [0.0f32; LANES];
+    for c in chunks {
+        for l in 0..LANES {
+            lo[l] = math::fmin(c[l], lo[l]);
+            zero[l] += c[l] * 0.0;
+        }
+    }
+    for &x in rest {
+        lo[0] = math::fmin(x, lo[0]);
+        zero[0] += x * 0.0;
+    }
+    if zero.iter().any(|&z| z != 0.0) {
+        return None;
+    }
+    Some(lo.iter().copied().fold(0.0, math::fmin))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn most_negative_is_the_minimum_and_refuses_nan_and_infinities() {
+        let mut xs = [0.0f32; 37];
+        for (i, x) in xs.iter_mut().enumerate() {
+            *x = -((i * 7 % 37) as f32) * 0.5;
+        }
+        assert_eq!(most_negative(&xs), Some(-18.0));
+        for bad in [f32::NAN, f32::NEG_INFINITY, f32::INFINITY] {
+            for at in [3, 36] {
+                let mut ys = xs;
+                ys[at] = bad;
+                assert_eq!(most_negative(&ys), None, "{bad} at {at}");
+            }
+        }
+        assert_eq!(most_negative(&[]), Some(0.0));
     }
 }
