@@ -124,6 +124,9 @@
 // Words of a `bf_person`.
 #define BF_PERSON_WORDS 48
 
+// Words of a `bf_policy_cache`.
+#define BF_POLICY_CACHE_WORDS 48
+
 // Words of a `bf_world`.
 #define BF_WORLD_WORDS 40
 
@@ -361,6 +364,13 @@ typedef struct bf_selection {
 typedef struct bf_person {
     uint64_t _opaque[BF_PERSON_WORDS];
 } bf_person;
+
+// A policy cache, in caller memory: what its table was built for. Do not
+// copy it (it remembers its own address, like a learner); rebuild it after
+// changing the learner's demonstration beta or re-initialising the learner.
+typedef struct bf_policy_cache {
+    uint64_t _opaque[BF_POLICY_CACHE_WORDS];
+} bf_policy_cache;
 
 // The configuration of a world.
 typedef struct bf_world_config {
@@ -684,6 +694,31 @@ bf_status bf_person_choose(struct bf_person *person,
                            const struct bf_features *options,
                            size_t n_options,
                            size_t *chosen);
+
+// Floats of the table a policy cache for `learner` needs: `N T S 4`.
+bf_status bf_policy_cache_len(const struct bf_learner *learner, size_t *out_len);
+
+// Build a policy cache for the learner's hypotheses, world and current
+// demonstration beta: fills `table` (`table_len >= bf_policy_cache_len`
+// floats, 4-aligned, disjoint from the learner, its storage and the cache)
+// and lends it to `cache` until the cache is built again or abandoned.
+// Slow (about 0.1 s for 1000 hypotheses on the paper's world): build once
+// per beta. Uses the learner's workspace (scratch); its posterior is unchanged.
+bf_status bf_policy_cache_build(struct bf_policy_cache *cache,
+                                struct bf_learner *learner,
+                                float *table,
+                                size_t table_len);
+
+// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations through a policy
+// cache built for this learner: the same posterior as
+// `bf_learner_observe_demonstrations` up to f32 rounding of the cached
+// log-policies, without planning. `BF_STATUS_CONFIG_MISMATCH` when the
+// learner's world, hypotheses or demonstration beta are not those the cache
+// was built for. One observation: all or nothing.
+bf_status bf_learner_observe_demonstrations_cached(struct bf_learner *learner,
+                                                   const struct bf_policy_cache *cache,
+                                                   const struct bf_trajectory *demonstrations,
+                                                   size_t n_demonstrations);
 
 // Initialise a world from a configuration.
 bf_status bf_world_init(struct bf_world *world, const struct bf_world_config *config);

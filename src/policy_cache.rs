@@ -154,6 +154,31 @@ impl<'a> PolicyCache<'a> {
         })
     }
 
+    /// A cache over a table that [`PolicyCache::build`] filled earlier for
+    /// exactly these `world`, `thetas` and `beta`, with `worst` the negated
+    /// most negative entry it found (the C ABI keeps those in its own handle
+    /// between calls). The caller vouches for the table's contents.
+    pub(crate) fn from_parts(
+        world: World,
+        thetas: &'a [Vec4],
+        beta: f32,
+        worst: f32,
+        table: &'a [f32],
+    ) -> Self {
+        PolicyCache {
+            world,
+            thetas,
+            beta,
+            worst,
+            table,
+        }
+    }
+
+    /// The negated most negative entry (`>= 0`), for [`Self::from_parts`].
+    pub(crate) fn worst(&self) -> f32 {
+        self.worst
+    }
+
     /// The world the cache was built for.
     pub fn world(&self) -> &World {
         &self.world

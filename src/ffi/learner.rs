@@ -61,13 +61,13 @@ pub struct bf_learner {
 pub(crate) struct LearnerHandle {
     magic: u64,
     this: usize,
-    storage: *mut u8,
-    storage_len: usize,
+    pub(crate) storage: *mut u8,
+    pub(crate) storage_len: usize,
     n: u32,
     _pad: u32,
-    betas: [f32; 4],
-    counts: [u32; 4],
-    world: WorldRaw,
+    pub(crate) betas: [f32; 4],
+    pub(crate) counts: [u32; 4],
+    pub(crate) world: WorldRaw,
 }
 
 const _: () = {
@@ -112,11 +112,11 @@ unsafe fn regions<'a>(storage: *mut u8, len: usize, n: usize, cells: usize) -> R
 
 /// A validated learner: its handle, world and storage regions.
 pub(crate) struct Bound<'a> {
-    h: &'a mut LearnerHandle,
-    world: World,
-    thetas: &'a [Vec4],
-    logw: &'a mut [f32],
-    ws: &'a mut [Lanes],
+    pub(crate) h: &'a mut LearnerHandle,
+    pub(crate) world: World,
+    pub(crate) thetas: &'a [Vec4],
+    pub(crate) logw: &'a mut [f32],
+    pub(crate) ws: &'a mut [Lanes],
 }
 
 /// Validate a learner pointer and everything the learner holds.
@@ -168,7 +168,7 @@ pub(crate) unsafe fn bind<'a>(learner: *mut bf_learner) -> FfiResult<Bound<'a>> 
 ///
 /// # Safety
 /// As [`bind`]; the learner is not modified.
-unsafe fn bind_ref<'a>(learner: *const bf_learner) -> FfiResult<Bound<'a>> {
+pub(crate) unsafe fn bind_ref<'a>(learner: *const bf_learner) -> FfiResult<Bound<'a>> {
     // SAFETY: `bind` only writes through the pointer in the mutating entry
     // points; the read-only entry points that call this never write.
     unsafe { bind(learner.cast_mut()) }

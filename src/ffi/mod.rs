@@ -29,12 +29,14 @@ pub mod crc32;
 pub(crate) mod image;
 pub mod learner;
 pub mod person;
+pub mod policy_cache;
 pub mod world;
 
 pub use calibration::*;
 pub use crc32::bf_crc32;
 pub use learner::*;
 pub use person::*;
+pub use policy_cache::*;
 pub use world::*;
 
 use crate::error::Error;
@@ -567,12 +569,14 @@ pub(crate) mod tag {
     pub const PERSON: u64 = u64::from_le_bytes(*b"bfPERSN1");
     /// "bfCALIB1".
     pub const CALIBRATION: u64 = u64::from_le_bytes(*b"bfCALIB1");
+    /// "bfPOLCA1".
+    pub const POLICY_CACHE: u64 = u64::from_le_bytes(*b"bfPOLCA1");
 
     /// The status for an object whose tag is `found` where `want` is needed.
     pub fn check(found: u64, want: u64) -> super::FfiResult<()> {
         if found == want {
             Ok(())
-        } else if [WORLD, LEARNER, PERSON, CALIBRATION].contains(&found) {
+        } else if [WORLD, LEARNER, PERSON, CALIBRATION, POLICY_CACHE].contains(&found) {
             Err(super::bf_status::WrongKind)
         } else {
             Err(super::bf_status::NotInitialised)

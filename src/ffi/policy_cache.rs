@@ -1,0 +1,214 @@
+//! A policy cache for a learner (hosts only): the log-policies of every
+//! hypothesis at the learner's demonstration beta, in a caller table, so that
+//! a demonstration update is a sum of cached numbers (the core's
+//! `policy_cache` module).
+//!
+//! A `bf_policy_cache` records what its table was built for (the world, the
+//! hypothesis count, the beta and the CRC-32 of the learner's world and
+//! hypotheses) and is checked against the learner on every use
+//! (`BF_STATUS_CONFIG_MISMATCH` otherwise). The table, `N T S 4` floats
+//! (`bf_policy_cache_len`; 40 MB for 1000 hypotheses on the paper's 10 x 10
+//! world with T = 25), is lent to the cache by `bf_policy_cache_build` the way
+//! a learner's storage is lent to it. Each cached update re-reads the
+//! hypotheses for the CRC (`16 N` bytes) besides the `N L` cached floats.
+
+use super::image;
+use super::learner::{bf_learner, bind, Bound};
+use super::world::WorldRaw;
+use super::{
+    bf_status, bf_trajectory, check_ptr, put, read, slice, slice_mut, status, tag, trajectory,
+    write, BF_MAX_DEMONSTRATIONS,
+};
+use crate::feedback::FeedbackType;
+use crate::policy_cache::{policy_cache_len, PolicyCache};
+use crate::posterior;
+use crate::world::Trajectory;
+use core::mem::size_of;
+
+/// Words of a `bf_policy_cache`.
+pub const BF_POLICY_CACHE_WORDS: usize = 48;
+
+/// A policy cache, in caller memory: what its table was built for. Do not
+/// copy it (it remembers its own address, like a learner); rebuild it after
+/// changing the learner's demonstration beta or re-initialising the learner.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+pub struct bf_policy_cache {
+    _opaque: [u64; BF_POLICY_CACHE_WORDS],
+}
+
+/// The Rust side of a `bf_policy_cache`. Plain data, re-validated on use.
+#[repr(C)]
+struct CacheHandle {
+    magic: u64,
+    this: usize,
+    table: *const f32,
+    table_len: usize,
+    n: u32,
+    beta: f32,
+    /// Negated most negative entry of the table (the core's bound on sums).
+    worst: f32,
+    config_crc: u32,
+    world: WorldRaw,
+}
+
+const _: () = {
+    use core::mem::align_of;
+    assert!(size_of::<CacheHandle>() <= size_of::<bf_policy_cache>());
+    assert!(align_of::<CacheHandle>() <= align_of::<bf_policy_cache>());
+};
+
+/// Whether the byte ranges `[a, a + a_len)` and `[b, b + b_len)` meet.
+fn overlap(a: usize, a_len: usize, b: usize, b_len: usize) -> bool {
+    a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
+}
+
+/// Whether a region meets the learner object or its storage.
+fn meets_learner(b: &Bound<'_>, learner: *const bf_learner, p: usize, len: usize) -> bool {
+    overlap(p, len, learner as usize, size_of::<bf_learner>())
+        || overlap(p, len, b.h.storage as usize, b.h.storage_len)
+}
+
+/// The learner's beta for demonstrations.
+fn demo_beta(b: &Bound<'_>) -> f32 {
+    let k = FeedbackType::Demonstration.index();
+    b.h.betas.get(k).copied().unwrap_or(1.0)
+}
+
+/// Floats of the table a policy cache for `learner` needs: `N T S 4`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_policy_cache_len(
+    learner: *const bf_learner,
+    out_len: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `learner`; the call only reads it.
+        let b = unsafe { super::learner::bind_ref(learner) }?;
+        let len = policy_cache_len(&b.world, b.thetas.len());
+        // SAFETY: the caller guarantees `out_len`.
+        unsafe { put(out_len, len) }
+    })())
+}
+
+/// Build a policy cache for the learner's hypotheses, world and current
+/// demonstration beta: fills `table` (`table_len >= bf_policy_cache_len`
+/// floats, 4-aligned, disjoint from the learner, its storage and the cache)
+/// and lends it to `cache` until the cache is built again or abandoned.
+/// Slow (about 0.1 s for 1000 hypotheses on the paper's world): build once
+/// per beta. Uses the learner's workspace (scratch); its posterior is unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_policy_cache_build(
+    cache: *mut bf_policy_cache,
+    learner: *mut bf_learner,
+    table: *mut f32,
+    table_len: usize,
+) -> bf_status {
+    status((|| {
+        check_ptr(cache)?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind(learner) }?;
+        let needed = policy_cache_len(&b.world, b.thetas.len());
+        if table_len < needed {
+            return Err(bf_status::BufferTooSmall);
+        }
+        check_ptr(table)?;
+        let (t, t_len) = (table as usize, needed.saturating_mul(4));
+        let (c, c_len) = (cache as usize, size_of::<bf_policy_cache>());
+        if meets_learner(&b, learner, t, t_len)
+            || meets_learner(&b, learner, c, c_len)
+            || overlap(t, t_len, c, c_len)
+        {
+            return Err(bf_status::Parameter);
+        }
+        // SAFETY: non-null, aligned, `needed <= table_len` floats the caller
+        // lends to the cache, disjoint from everything else the call touches.
+        let cells = unsafe { slice_mut(table, needed) }?;
+        let beta = demo_beta(&b);
+        let built = PolicyCache::build(&b.world, b.thetas, beta, cells, b.ws)?;
+        let worst = built.worst();
+        let config_crc = image::config_crc(&b.h.world, b.thetas);
+        let record = CacheHandle {
+            magic: tag::POLICY_CACHE,
+            this: cache as usize,
+            table: table.cast_const(),
+            table_len: needed,
+            n: b.thetas.len() as u32,
+            beta,
+            worst,
+            config_crc,
+            world: b.h.world,
+        };
+        // SAFETY: checked non-null and aligned; the caller guarantees writable
+        // `bf_policy_cache` memory, disjoint from the learner (checked).
+        let h = unsafe { write(cache.cast::<CacheHandle>()) }?;
+        *h = record;
+        Ok(())
+    })())
+}
+
+/// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations through a policy
+/// cache built for this learner: the same posterior as
+/// `bf_learner_observe_demonstrations` up to f32 rounding of the cached
+/// log-policies, without planning. `BF_STATUS_CONFIG_MISMATCH` when the
+/// learner's world, hypotheses or demonstration beta are not those the cache
+/// was built for. One observation: all or nothing.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
+    learner: *mut bf_learner,
+    cache: *const bf_policy_cache,
+    demonstrations: *const bf_trajectory,
+    n_demonstrations: usize,
+) -> bf_status {
+    status((|| {
+        if n_demonstrations > BF_MAX_DEMONSTRATIONS {
+            return Err(bf_status::Capacity);
+        }
+        if n_demonstrations == 0 {
+            return Err(bf_status::Parameter);
+        }
+        // SAFETY: the caller guarantees `n_demonstrations` trajectories.
+        let demos = unsafe { slice(demonstrations, n_demonstrations) }?;
+        let mut trajs = [Trajectory::at(0); BF_MAX_DEMONSTRATIONS];
+        for (t, d) in trajs.iter_mut().zip(demos) {
+            // SAFETY: the caller guarantees each trajectory's arrays.
+            *t = unsafe { trajectory(d) }?;
+        }
+        let trajs = trajs.get(..demos.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `cache` (read only).
+        let h = unsafe { read(cache.cast::<CacheHandle>()) }?;
+        tag::check(h.magic, tag::POLICY_CACHE)?;
+        if h.this != cache as usize {
+            return Err(bf_status::Moved);
+        }
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind(learner) }?;
+        let (c, c_len) = (cache as usize, size_of::<bf_policy_cache>());
+        let (t, t_len) = (h.table as usize, h.table_len.saturating_mul(4));
+        if meets_learner(&b, learner, c, c_len) || meets_learner(&b, learner, t, t_len) {
+            return Err(bf_status::Parameter);
+        }
+        let beta = demo_beta(&b);
+        if h.n as usize != b.thetas.len()
+            || h.world != b.h.world
+            || h.beta != beta
+            || h.config_crc != image::config_crc(&b.h.world, b.thetas)
+        {
+            return Err(bf_status::ConfigMismatch);
+        }
+        if h.table_len != policy_cache_len(&b.world, b.thetas.len())
+            || !(h.worst.is_finite() && h.worst >= 0.0)
+        {
+            return Err(bf_status::StorageCorrupt);
+        }
+        // SAFETY: the table was checked at build (valid, aligned, lent to the
+        // cache, `table_len` floats) and is disjoint from the learner (checked).
+        let table = unsafe { slice(h.table, h.table_len) }?;
+        let pc = PolicyCache::from_parts(b.world, b.thetas, beta, h.worst, table);
+        pc.add_log_likelihoods(&b.world, b.thetas, beta, trajs, b.logw)?;
+        posterior::normalise(b.logw);
+        if let Some(n) = b.h.counts.get_mut(FeedbackType::Demonstration.index()) {
+            *n = n.saturating_add(1);
+        }
+        Ok(())
+    })())
+}
