@@ -97,8 +97,9 @@ impl<'a> PolicyCache<'a> {
     ///
     /// Inputs are checked as [`Posterior::update`](crate::Posterior::update)
     /// checks a demonstration (beta, hypotheses, scale) before anything is
-    /// written. Time: about one streaming demonstration update's planning,
-    /// plus `T S` log-policies per block.
+    /// written. Time: about 0.1 s for the paper's configuration (some twenty
+    /// streaming demonstration updates): the `T S` log-policies of every block
+    /// dominate, and the 40 MB written. Single-threaded.
     pub fn build(
         world: &World,
         thetas: &'a [Vec4],
