@@ -22,7 +22,7 @@
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, FeedbackType, Observation, MAX_OPTIONS};
 pub use crate::feedback::{Answer, Query};
-use crate::math::{self, per_lane, Lanes, LANES};
+use crate::math::{self, load, per_lane, Lanes, LANES, QUADS};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::{check_hypotheses, log_sum_exp_lanes, Posterior, MAX_HYPOTHESES};
 use crate::rng::{sample_weights, uniform64, SplitMix64};
@@ -397,15 +397,61 @@ fn landing_codes(world: &World, traj: &Trajectory, out: &mut [u8; MAX_HORIZON]) 
     l
 }
 
-/// Largest `|beta * theta_c|` and logit spread for which an e-stop's
-/// exponentials are built as running products (no underflow, no overflow).
+/// Four lanes of a block: what the e-stop kernel reads per hypothesis.
+#[derive(Clone, Copy)]
+struct Quad {
+    theta: [Vec4; COLOURS],
+    beta: Vec4,
+    w: Vec4,
+}
+
+/// Quads of hypotheses in flight in the e-stop kernel: independent chains
+/// that hide the latency of the running products.
+const GROUP: usize = 4;
+const _: () = assert!(GROUP == 4, "the e-stop kernel's sums are written for four quads");
+
+/// Quads per flush chunk.
+const CHUNK_QUADS: usize = FLUSH_BLOCKS * QUADS;
+
+/// The quads of `blocks` (at most [`FLUSH_BLOCKS`]) into `out`; returns their number.
+fn quads_of(blocks: &[HypBlock], out: &mut [Quad; CHUNK_QUADS]) -> usize {
+    let mut n = 0;
+    for b in blocks.iter().take(FLUSH_BLOCKS) {
+        let th = b.theta.map(|t| load(&t));
+        let (beta, w) = (load(&b.beta), load(&b.w));
+        for q in 0..QUADS {
+            if let Some(o) = out.get_mut(n) {
+                *o = Quad {
+                    theta: th.map(|t| t[q]),
+                    beta: beta[q],
+                    w: w[q],
+                };
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+/// Bound on `beta * sum_c n_c |v_c|` (every prefix logit's magnitude) under
+/// which an e-stop group uses running products shifted by `max(0, x_L)`
+/// without a pass for the maximum: the shifted logits then lie in
+/// `[-2 * bound, bound]`, so no product over- or underflows.
+const SHIFT_FREE_BOUND: f32 = 40.0;
+
+/// Largest `|beta * v_c|` and logit spread for which the products, shifted by
+/// the exact maximum, stay in range.
 const PRODUCT_STEP: f32 = 40.0;
 const PRODUCT_SPREAD: f32 = 80.0;
 
-/// EIG of an e-stop on a validated trajectory. The outcomes are prefixes, so
-/// `exp(x_{j+1} - m) = exp(x_j - m) * exp(beta * v_{c_j})` with `v_c` the
-/// landing reward of code `c`: five exponentials per hypothesis instead of
-/// `L + 1`, where the products are safe; otherwise the general softmax path.
+/// EIG of an e-stop on a validated trajectory. The outcomes are prefixes:
+/// with `z_c = exp(beta v_c)` (`v_c` the landing reward of code `c`) the
+/// unnormalised probabilities are running products
+/// `e_{j+1} = e_j * z_{c_j}` from `e_0 = exp(-shift)`, five exponentials per
+/// hypothesis instead of `L + 1`; `H_i = ln S_i - sum_j e_j y_j / S_i` with
+/// `y_j` the shifted logits. The shift is `max(0, x_L)` when a bound on the
+/// logits allows it, otherwise the exact maximum (one more pass), otherwise
+/// (huge `beta`) one exponential per outcome.
 fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory) -> f32 {
     let mut codes = [0u8; MAX_HORIZON];
     let l = landing_codes(world, traj, &mut codes);
@@ -414,87 +460,203 @@ fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory
         return 0.0;
     }
     let codes = &codes[..l];
-    let goal_reward = world.goal_reward();
+    let mut counts = [0.0f32; COLOURS + 1];
+    for &c in codes {
+        if let Some(k) = counts.get_mut(c as usize) {
+            *k += 1.0;
+        }
+    }
+    let ctx = EstopCtx {
+        beta,
+        goal_reward: world.goal_reward(),
+        codes,
+        counts,
+    };
     let mut mix = [0.0f64; MAX_OPTIONS];
     let mut tot_h = 0.0f64;
-    let mut x = [ZERO; MAX_OPTIONS];
-    let mut e = [ZERO; MAX_OPTIONS];
+    let mut quads = [PAD_QUAD; CHUNK_QUADS];
     for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
-        let mut acc = [ZERO; MAX_OPTIONS];
-        let mut acc_h = ZERO;
-        for b in chunk {
-            let eb = per_lane!(i => beta * b.beta[i]);
-            // Scaled landing rewards of the five codes, and the logits.
-            let mut step = [ZERO; COLOURS + 1];
-            for (c, sc) in step.iter_mut().enumerate() {
-                let v = b.theta.get(c).copied().unwrap_or([goal_reward; LANES]);
-                *sc = per_lane!(i => eb[i] * v[i]);
-            }
-            let xs = &mut x[..n];
-            let mut r = ZERO;
-            let mut m = ZERO;
-            let mut lo = ZERO;
-            for (xj, &c) in xs.iter_mut().skip(1).zip(codes) {
-                let v = step.get(c as usize).copied().unwrap_or(ZERO);
-                for i in 0..LANES {
-                    r[i] += v[i];
-                    m[i] = m[i].max(r[i]);
-                    lo[i] = lo[i].min(r[i]);
-                }
-                *xj = r;
-            }
-            let safe = (0..LANES).all(|i| {
-                m[i] - lo[i] <= PRODUCT_SPREAD && step.iter().all(|sc| sc[i].abs() <= PRODUCT_STEP)
-            });
-            let es = &mut e[..n];
-            if safe {
-                let mut f = [ZERO; COLOURS + 2];
-                for (fc, sc) in f.iter_mut().zip(&step) {
-                    *fc = *sc;
-                }
-                f[COLOURS + 1] = per_lane!(i => -m[i]);
-                exp_flat(f.as_flattened_mut());
-                let mut cur = f[COLOURS + 1];
-                let mut it = es.iter_mut();
-                if let Some(e0) = it.next() {
-                    *e0 = cur;
-                }
-                for (ej, &c) in it.zip(codes) {
-                    let g = f.get(c as usize).copied().unwrap_or(ZERO);
-                    cur = per_lane!(i => cur[i] * g[i]);
-                    *ej = cur;
-                }
-            } else {
-                for (ej, xj) in es.iter_mut().zip(xs.iter()) {
-                    *ej = per_lane!(i => xj[i] - m[i]);
-                }
-                exp_flat(es.as_flattened_mut());
-            }
-            let mut s = ZERO;
-            let mut sz = ZERO;
-            for (ej, xj) in es.iter().zip(xs.iter()) {
-                for i in 0..LANES {
-                    s[i] += ej[i];
-                    sz[i] += ej[i] * (xj[i] - m[i]);
-                }
-            }
-            let lns = s.map(math::fast_ln);
-            let scale = per_lane!(i => b.w[i] / s[i]);
-            for i in 0..LANES {
-                acc_h[i] += b.w[i] * (lns[i] - sz[i] / s[i]);
-            }
-            for (a, ej) in acc.iter_mut().zip(es.iter()) {
-                for i in 0..LANES {
-                    a[i] += scale[i] * ej[i];
-                }
-            }
+        let nq = quads_of(chunk, &mut quads);
+        let mut acc = [Vec4::ZERO; MAX_OPTIONS];
+        let mut acc_h = Vec4::ZERO;
+        for g in quads.get(..nq).unwrap_or(&[]).chunks(GROUP) {
+            // A partial group is padded with weightless copies of its first quad.
+            let first = g.first().copied().unwrap_or(PAD_QUAD);
+            let pad = Quad {
+                w: Vec4::ZERO,
+                ..first
+            };
+            let grp: [Quad; GROUP] = core::array::from_fn(|k| g.get(k).copied().unwrap_or(pad));
+            estop_group(&ctx, &grp, &mut acc[..n], &mut acc_h);
         }
         for (t, a) in mix.iter_mut().zip(acc.iter()).take(n) {
-            *t += f64::from(hsum(a));
+            *t += f64::from(a.element_sum());
         }
-        tot_h += f64::from(hsum(&acc_h));
+        tot_h += f64::from(acc_h.element_sum());
     }
     finish(&mix[..n], tot_h, belief.total)
+}
+
+const PAD_QUAD: Quad = Quad {
+    theta: [Vec4::ZERO; COLOURS],
+    beta: Vec4::ZERO,
+    w: Vec4::ZERO,
+};
+
+/// What every group of an e-stop shares.
+struct EstopCtx<'c> {
+    beta: f32,
+    goal_reward: f32,
+    codes: &'c [u8],
+    counts: [f32; COLOURS + 1],
+}
+
+/// Add one group's `w_i p_i(t)` to `acc[t]` (`L + 1` entries) and
+/// `w_i H(p_i)` to `acc_h`.
+#[inline(always)]
+fn estop_group(ctx: &EstopCtx<'_>, q: &[Quad; GROUP], acc: &mut [Vec4], acc_h: &mut Vec4) {
+    let codes = ctx.codes;
+    // Scaled landing rewards per code (0..4 colours, 4 the goal), padded to 8
+    // so that `code & 7` indexes without a check.
+    let mut st = [[Vec4::ZERO; GROUP]; 8];
+    for k in 0..GROUP {
+        let eb = q[k].beta * ctx.beta;
+        for c in 0..COLOURS {
+            st[c][k] = eb * q[k].theta[c];
+        }
+        st[COLOURS][k] = eb * ctx.goal_reward;
+    }
+    let mut bound = [Vec4::ZERO; GROUP];
+    let mut last = [Vec4::ZERO; GROUP];
+    for (c, &n) in ctx.counts.iter().enumerate() {
+        for k in 0..GROUP {
+            bound[k] += n * st[c & 7][k].abs();
+            last[k] += n * st[c & 7][k];
+        }
+    }
+    let shift_free = bound
+        .iter()
+        .all(|b| b.cmple(Vec4::splat(SHIFT_FREE_BOUND)).all());
+    let shift: [Vec4; GROUP] = if shift_free {
+        last.map(|x| x.max(Vec4::ZERO))
+    } else {
+        // The exact maximum (and minimum) of the prefix logits.
+        let mut r = [Vec4::ZERO; GROUP];
+        let mut m = [Vec4::ZERO; GROUP];
+        let mut lo = [Vec4::ZERO; GROUP];
+        for &c in codes {
+            let s = &st[(c & 7) as usize];
+            for k in 0..GROUP {
+                r[k] += s[k];
+                m[k] = m[k].max(r[k]);
+                lo[k] = lo[k].min(r[k]);
+            }
+        }
+        let steps_ok = st.iter().all(|s| {
+            s.iter()
+                .all(|v| v.abs().cmple(Vec4::splat(PRODUCT_STEP)).all())
+        });
+        let spread_ok = (0..GROUP).all(|k| {
+            (m[k] - lo[k])
+                .cmple(Vec4::splat(PRODUCT_SPREAD))
+                .all()
+        });
+        if !(steps_ok && spread_ok) {
+            estop_group_general(q, &st, codes, m, acc, acc_h);
+            return;
+        }
+        m
+    };
+    let mut z = [[Vec4::ONE; GROUP]; 8];
+    for (c, &n) in ctx.counts.iter().enumerate() {
+        if n > 0.0 {
+            z[c & 7] = st[c & 7].map(math::exp4);
+        }
+    }
+    let term0 = shift.map(|c| math::exp4(-c));
+    // Pass 1: S = sum_j e_j and SY = sum_j e_j y_j, two quads at a time (four
+    // would need more than the 16 SSE registers).
+    let mut s = term0;
+    let mut sy: [Vec4; GROUP] = core::array::from_fn(|k| term0[k] * -shift[k]);
+    for h in 0..GROUP / 2 {
+        let (k0, k1) = (2 * h, 2 * h + 1);
+        let (mut t0, mut t1) = (term0[k0], term0[k1]);
+        let (mut y0, mut y1) = (-shift[k0], -shift[k1]);
+        let (mut s0, mut s1) = (s[k0], s[k1]);
+        let (mut a0, mut a1) = (sy[k0], sy[k1]);
+        for &c in codes {
+            let (zc, sc) = (&z[(c & 7) as usize], &st[(c & 7) as usize]);
+            t0 *= zc[k0];
+            t1 *= zc[k1];
+            y0 += sc[k0];
+            y1 += sc[k1];
+            s0 += t0;
+            s1 += t1;
+            a0 += t0 * y0;
+            a1 += t1 * y1;
+        }
+        (s[k0], s[k1], sy[k0], sy[k1]) = (s0, s1, a0, a1);
+    }
+    // Pass 2: the mixture, recomputing the products from w_i e_0 / S_i.
+    let mut term = [Vec4::ZERO; GROUP];
+    for k in 0..GROUP {
+        let inv = Vec4::ONE / s[k];
+        *acc_h += q[k].w * (math::ln4(s[k]) - sy[k] * inv);
+        term[k] = q[k].w * inv * term0[k];
+    }
+    let mut it = acc.iter_mut();
+    if let Some(a0) = it.next() {
+        *a0 += (term[0] + term[1]) + (term[2] + term[3]);
+    }
+    for (a, &c) in it.zip(codes) {
+        let zc = &z[(c & 7) as usize];
+        for k in 0..GROUP {
+            term[k] *= zc[k];
+        }
+        *a += (term[0] + term[1]) + (term[2] + term[3]);
+    }
+}
+
+/// [`estop_group`] with one exponential per outcome, shifted by the exact
+/// maximum `m` of the prefix logits (any `beta`).
+#[cold]
+fn estop_group_general(
+    q: &[Quad; GROUP],
+    st: &[[Vec4; GROUP]; 8],
+    codes: &[u8],
+    m: [Vec4; GROUP],
+    acc: &mut [Vec4],
+    acc_h: &mut Vec4,
+) {
+    let mut e = [[Vec4::ZERO; GROUP]; MAX_OPTIONS];
+    let mut y = m.map(|c| -c);
+    let mut s = [Vec4::ZERO; GROUP];
+    let mut sy = [Vec4::ZERO; GROUP];
+    let mut steps = core::iter::once(None).chain(codes.iter().map(Some));
+    for ej in e.iter_mut().take(acc.len()) {
+        if let Some(Some(&c)) = steps.next() {
+            let sc = &st[(c & 7) as usize];
+            for k in 0..GROUP {
+                y[k] += sc[k];
+            }
+        }
+        *ej = y.map(math::exp4);
+        for k in 0..GROUP {
+            s[k] += ej[k];
+            sy[k] += ej[k] * y[k];
+        }
+    }
+    let mut scale = [Vec4::ZERO; GROUP];
+    for k in 0..GROUP {
+        let inv = Vec4::ONE / s[k];
+        scale[k] = q[k].w * inv;
+        *acc_h += q[k].w * (math::ln4(s[k]) - sy[k] * inv);
+    }
+    for (a, ej) in acc.iter_mut().zip(e.iter()) {
+        for k in 0..GROUP {
+            *a += scale[k] * ej[k];
+        }
+    }
 }
 
 /// EIG of a general choice among validated options.
