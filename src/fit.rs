@@ -215,6 +215,65 @@ fn check_workspace(world: &World, kind: FeedbackType, ws: &[Lanes]) -> Result<()
     Ok(())
 }
 
+/// Comparisons whose return difference a [`Returns`] keeps; later ones are
+/// recomputed per block (fixed capacity: no heap, 1 KiB on the stack).
+const CACHED_COMPARISONS: usize = 256;
+
+/// What does not depend on beta, computed once per fit: the return
+/// difference `r_win - r_lose` of the first [`CACHED_COMPARISONS`]
+/// calibration observations that are comparisons (by index), so that a
+/// scan or golden-section step costs one log-sigmoid per comparison and
+/// beta instead of two feature sums of trajectories.
+struct Returns {
+    diffs: [f32; CACHED_COMPARISONS],
+    /// Observations `0..len` are covered (`diffs[i]` is used for comparisons).
+    len: usize,
+}
+
+impl Returns {
+    /// Nothing cached: every block recomputes (for one-off evaluations).
+    const NONE: Returns = Returns {
+        diffs: [0.0; CACHED_COMPARISONS],
+        len: 0,
+    };
+
+    fn new(world: &World, calibration: &[CalibrationObservation]) -> Returns {
+        let mut r = Returns::NONE;
+        for (d, c) in r.diffs.iter_mut().zip(calibration) {
+            if let CalibrationAnswer::Comparison { a, b, preferred } = &c.answer {
+                *d = comparison_difference(world, c.reward, a, b, *preferred);
+            }
+            r.len += 1;
+        }
+        r
+    }
+
+    fn get(&self, i: usize) -> Option<f32> {
+        if i < self.len {
+            self.diffs.get(i).copied()
+        } else {
+            None
+        }
+    }
+}
+
+/// `r_win - r_lose` of a comparison under the calibration reward.
+fn comparison_difference(
+    world: &World,
+    reward: Vec4,
+    a: &Trajectory,
+    b: &Trajectory,
+    preferred: Preference,
+) -> f32 {
+    let goal_reward = world.goal_reward();
+    let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
+    let (win, lose) = match preferred {
+        Preference::A => (fa, fb),
+        Preference::B => (fb, fa),
+    };
+    win.ret(reward, goal_reward) - lose.ret(reward, goal_reward)
+}
+
 /// `f(beta)` of a validated set for one block of lanes of beta values, in f64.
 fn eval_block(
     world: &World,
@@ -222,7 +281,20 @@ fn eval_block(
     betas: &Lanes,
     ws: &mut [Lanes],
 ) -> [f64; LANES] {
+    eval_block_with(world, calibration, &Returns::NONE, betas, ws)
+}
+
+/// [`eval_block`] with the comparisons' return differences of `cached`.
+fn eval_block_with(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    cached: &Returns,
+    betas: &Lanes,
+    ws: &mut [Lanes],
+) -> [f64; LANES] {
     let mut total = [0.0f64; LANES];
+    // Comparisons: log-sigmoids summed in f32 per observation, into f64.
+    let beta4 = math::load(betas);
     let goal_reward = world.goal_reward();
     for (i, c) in calibration.iter().enumerate() {
         match &c.answer {
@@ -266,15 +338,14 @@ fn eval_block(
                 }
             }
             CalibrationAnswer::Comparison { a, b, preferred } => {
-                let (fa, fb) = (world.features(a, 1.0), world.features(b, 1.0));
-                let (win, lose) = match preferred {
-                    Preference::A => (fa, fb),
-                    Preference::B => (fb, fa),
-                };
-                let d = win.ret(c.reward, goal_reward) - lose.ret(c.reward, goal_reward);
-                let x: Lanes = core::array::from_fn(|l| betas[l] * d);
-                for (t, v) in total.iter_mut().zip(feedback::log_sigmoid_lanes(&x)) {
-                    *t += f64::from(v);
+                let d = cached
+                    .get(i)
+                    .unwrap_or_else(|| comparison_difference(world, c.reward, a, b, *preferred));
+                for (q, bq) in beta4.iter().enumerate() {
+                    let v = math::log_sigmoid4(*bq * d).to_array();
+                    for (t, v) in total.iter_mut().skip(4 * q).zip(v) {
+                        *t += f64::from(v);
+                    }
                 }
             }
             CalibrationAnswer::EStop { traj, stop } => {
@@ -424,6 +495,7 @@ impl Golden {
 struct Evaluator<'w, 'c, 's> {
     world: &'w World,
     calibration: &'c [CalibrationObservation],
+    cached: Returns,
     ws: &'s mut [Lanes],
     keys: [f64; LANES],
     vals: [f64; LANES],
@@ -440,7 +512,7 @@ impl Evaluator<'_, '_, '_> {
             *beta = math::exp64(x) as f32;
             *key = x;
         }
-        self.vals = eval_block(self.world, self.calibration, &betas, self.ws);
+        self.vals = eval_block_with(self.world, self.calibration, &self.cached, &betas, self.ws);
         self.filled = n;
         self.passes += 1;
     }
@@ -510,6 +582,7 @@ pub fn fit_mle(
     let mut ev = Evaluator {
         world,
         calibration,
+        cached: Returns::new(world, calibration),
         ws,
         keys: [0.0; LANES],
         vals: [0.0; LANES],
@@ -813,13 +886,14 @@ pub fn fit_bayes<'a>(
         });
     }
     let norm = grid.prior_norm();
+    let cached = Returns::new(world, calibration);
     for (chunk, out) in logp
         .chunks_mut(LANES)
         .enumerate()
         .map(|(c, o)| (c * LANES, o))
     {
         let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
-        let f = eval_block(world, calibration, &betas, ws);
+        let f = eval_block_with(world, calibration, &cached, &betas, ws);
         for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
             *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
         }
