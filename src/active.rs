@@ -258,67 +258,53 @@ fn exp_flat(xs: &mut [f32]) {
     }
 }
 
-/// Hypotheses per chunk of the comparison kernel (a multiple of [`LANES`]).
-const CHUNK: usize = FLUSH_BLOCKS * LANES;
-
 /// Exact EIG of a comparison whose return difference is
-/// `theta . d_phi + d_goal` (already multiplied by the goal reward). Works on
-/// chunks of [`CHUNK`] hypotheses with flat, vectorisable stages.
+/// `theta . d_phi + d_goal` (already multiplied by the goal reward): per quad
+/// of hypotheses four multiply-adds for the logits, then
+/// [`math::sigmoid_entropy4`] (one exponential, two divisions, one
+/// polynomial) for `P(A)` and the binary entropy.
 fn comparison_kernel(belief: &Belief<'_>, beta: f32, d_phi: Vec4, d_goal: f32) -> f32 {
     let mut tot_p = 0.0f64;
     let mut tot_h = 0.0f64;
+    let (dx, dy, dz, dw) = (d_phi.x, d_phi.y, d_phi.z, d_phi.w);
+    let dg = Vec4::splat(d_goal);
+    // Stage by stage over a chunk (independent iterations: see
+    // `math::log_sigmoid_quads`).
+    let mut x = [Vec4::ZERO; CHUNK_QUADS];
+    let mut e = [Vec4::ZERO; CHUNK_QUADS];
+    let mut w = [Vec4::ZERO; CHUNK_QUADS];
     for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
-        let n = chunk.len() * LANES;
-        let mut x = [0.0f32; CHUNK];
-        let mut w = [0.0f32; CHUNK];
-        for (b, (xb, wb)) in chunk
-            .iter()
-            .zip(x.chunks_exact_mut(LANES).zip(w.chunks_exact_mut(LANES)))
-        {
-            for l in 0..LANES {
-                xb[l] = beta
-                    * b.beta[l]
-                    * (b.theta[0][l] * d_phi.x
-                        + b.theta[1][l] * d_phi.y
-                        + b.theta[2][l] * d_phi.z
-                        + b.theta[3][l] * d_phi.w
-                        + d_goal);
-                wb[l] = b.w[l];
+        let mut n = 0;
+        for b in chunk {
+            let th = b.theta.map(|t| load(&t));
+            let (bb, wb) = (load(&b.beta), load(&b.w));
+            for q in 0..QUADS {
+                let r = th[0][q] * dx + th[1][q] * dy + th[2][q] * dz + th[3][q] * dw + dg;
+                if let (Some(xs), Some(ws)) = (x.get_mut(n), w.get_mut(n)) {
+                    *xs = r * (bb[q] * beta);
+                    *ws = wb[q];
+                    n += 1;
+                }
             }
         }
-        let (x, w) = (&x[..n], &w[..n]);
-        let mut e = [0.0f32; CHUNK];
-        let e = &mut e[..n];
-        for (ei, xi) in e.iter_mut().zip(x) {
-            *ei = -xi.abs();
+        for (ei, xi) in e.iter_mut().zip(x.iter()).take(n) {
+            *ei = math::exp_neg_abs4(*xi);
         }
-        exp_flat(e);
-        // sigma(x) = 1 / (1 + e) for x >= 0 and e / (1 + e) otherwise, with
-        // e = exp(-|x|); the binary entropy is ln(1 + e) + |x| e / (1 + e).
-        let mut wp = [0.0f32; CHUNK];
-        let mut wh = [0.0f32; CHUNK];
-        for ((((p, h), &xi), &ei), &wi) in wp.iter_mut().zip(wh.iter_mut()).zip(x).zip(&*e).zip(w) {
-            let d = 1.0 / (1.0 + ei);
-            let pa = if xi >= 0.0 { d } else { ei * d };
-            *p = wi * pa;
-            *h = wi * (math::fast_ln(1.0 + ei) + xi.abs() * ei * d);
+        let mut acc_p = Vec4::ZERO;
+        let mut acc_h = Vec4::ZERO;
+        for ((xi, ei), wi) in x.iter().zip(e.iter()).zip(w.iter()).take(n) {
+            let (p, h) = math::sigmoid_entropy_tail4(*xi, *ei);
+            acc_p += *wi * p;
+            acc_h += *wi * h;
         }
-        let mut acc_p = ZERO;
-        let mut acc_h = ZERO;
-        for (p, h) in wp[..n].chunks_exact(LANES).zip(wh[..n].chunks_exact(LANES)) {
-            for l in 0..LANES {
-                acc_p[l] += p[l];
-                acc_h[l] += h[l];
-            }
-        }
-        tot_p += f64::from(hsum(&acc_p));
-        tot_h += f64::from(hsum(&acc_h));
+        tot_p += f64::from(acc_p.element_sum());
+        tot_h += f64::from(acc_h.element_sum());
     }
     let total = belief.total;
     // max/min, not clamp: clamp asserts `0 <= total` (a panic path the C ABI reaches).
     #[allow(clippy::manual_clamp)]
     let pa = tot_p.max(0.0).min(total);
-    finish(&[pa, total - pa], tot_h, total)
+    finish(&[pa, total - pa], tot_h, belief.total)
 }
 
 /// Exact EIG of a softmax choice among `n` outcomes whose per-lane logits
@@ -720,12 +706,50 @@ pub fn eig_comparisons(
         needed: pairs.len(),
         got,
     })?;
+    #[cfg(feature = "std")]
+    {
+        let threads = crate::parallel::threads().min(pairs.len() / MIN_PAIRS_PER_THREAD);
+        if threads > 1 {
+            // Whole pairs per thread: every value is computed by the same code
+            // as on one thread, so the results are identical bit for bit.
+            let per = pairs.len().div_ceil(threads);
+            std::thread::scope(|scope| {
+                let mut parts = out.chunks_mut(per).zip(pairs.chunks(per));
+                let first = parts.next();
+                for (o, p) in parts {
+                    scope.spawn(move || comparisons_serial(world, belief, beta, pool, p, o));
+                }
+                // The calling thread takes the first share.
+                if let Some((o, p)) = first {
+                    comparisons_serial(world, belief, beta, pool, p, o);
+                }
+            });
+            return Ok(());
+        }
+    }
+    comparisons_serial(world, belief, beta, pool, pairs, out);
+    Ok(())
+}
+
+/// Pairs per thread below which [`eig_comparisons`] stays on one thread (a
+/// pair over 1000 hypotheses takes a few microseconds; a spawn about 20).
+#[cfg(feature = "std")]
+const MIN_PAIRS_PER_THREAD: usize = 16;
+
+/// [`eig_comparisons`] of validated pairs on the calling thread.
+fn comparisons_serial(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    pool: &[Trajectory],
+    pairs: &[[u16; 2]],
+    out: &mut [f32],
+) {
     for (o, p) in out.iter_mut().zip(pairs) {
         if let (Some(a), Some(b)) = (pool.get(p[0] as usize), pool.get(p[1] as usize)) {
             *o = comparison_eig(world, belief, beta, a, b);
         }
     }
-    Ok(())
 }
 
 fn check_pairs(world: &World, pool: &[Trajectory], pairs: &[[u16; 2]]) -> Result<(), Error> {

@@ -420,7 +420,9 @@ fn demo_lanes(
     acc
 }
 
-/// Comparison: `log sigma(beta (r_win - r_lose))` per hypothesis.
+/// Comparison: `log sigma(beta (r_win - r_lose))` per hypothesis, four
+/// hypotheses at a time: their thetas transposed into colour rows (one
+/// multiply-add per colour for four dot products), then [`math::log_sigmoid4`].
 pub(crate) fn comparison(
     thetas: &[Vec4],
     beta: f32,
@@ -429,37 +431,43 @@ pub(crate) fn comparison(
     goal_reward: f32,
     out: &mut [f32],
 ) {
-    let d_phi = win.phi - lose.phi;
-    let d_goal = goal_reward * (win.goal - lose.goal);
-    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
-        let mut x = [0.0f32; LANES];
-        for (xl, th) in x.iter_mut().zip(block) {
-            *xl = beta * (th.dot(d_phi) + d_goal);
+    let d = (win.phi - lose.phi) * beta;
+    let d_goal = Vec4::splat(beta * (goal_reward * (win.goal - lose.goal)));
+    let x_of = |t: &[Vec4; 4]| {
+        let rows = glam::Mat4::from_cols(t[0], t[1], t[2], t[3]).transpose();
+        rows.x_axis * d.x + rows.y_axis * d.y + rows.z_axis * d.z + rows.w_axis * d.w + d_goal
+    };
+    let (quads, rest) = thetas.as_chunks::<4>();
+    let (out_quads, out_rest) = out.as_chunks_mut::<4>();
+    let mut x = [Vec4::ZERO; math::STAGE_QUADS];
+    for (t, o) in quads
+        .chunks(math::STAGE_QUADS)
+        .zip(out_quads.chunks_mut(math::STAGE_QUADS))
+    {
+        for (xq, tq) in x.iter_mut().zip(t) {
+            *xq = x_of(tq);
         }
-        let ls = log_sigmoid_lanes(&x);
-        for (o, v) in out_block.iter_mut().zip(ls) {
+        let xs = x.get_mut(..t.len()).unwrap_or(&mut []);
+        math::log_sigmoid_quads(xs);
+        for (oq, v) in o.iter_mut().zip(xs.iter()) {
+            *oq = (Vec4::from_array(*oq) + *v).to_array();
+        }
+    }
+    if !rest.is_empty() {
+        let t: [Vec4; 4] = core::array::from_fn(|i| rest.get(i).copied().unwrap_or(Vec4::ZERO));
+        let ls = math::log_sigmoid4(x_of(&t)).to_array();
+        for (o, v) in out_rest.iter_mut().zip(ls) {
             *o += v;
         }
     }
 }
 
-/// `log sigma(x) = -softplus(-x) = min(x, 0) - ln(1 + e^{-|x|})`, per lane.
+/// `log sigma(x) = -softplus(-x) = min(x, 0) - ln(1 + e^{-|x|})`, per lane
+/// ([`math::log_sigmoid4`] on each quad).
 #[inline]
 pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
-    let mut e = [0.0f32; LANES];
-    for l in 0..LANES {
-        e[l] = -x[l].abs();
-    }
-    let e = math::exp_lanes(&e);
-    let mut one_plus = [0.0f32; LANES];
-    for l in 0..LANES {
-        one_plus[l] = 1.0 + e[l];
-    }
-    let lg = math::ln_lanes(&one_plus);
     let mut out = [0.0f32; LANES];
-    for l in 0..LANES {
-        out[l] = math::fmin(x[l], 0.0) - lg[l];
-    }
+    store(&mut out, &math::map1(&load(x), math::log_sigmoid4));
     out
 }
 

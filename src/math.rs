@@ -468,7 +468,12 @@ const ATANH_SERIES: [f32; 7] = [
 /// 4 ulp against f64 over `[0, 1]`); one division, no bit manipulation.
 #[inline(always)]
 pub fn ln_1p_unit4(e: Vec4) -> Vec4 {
-    let t = e / (Vec4::splat(2.0) + e);
+    atanh_series(e / (Vec4::splat(2.0) + e))
+}
+
+/// `2 atanh(t)` for `t` in `[0, 1/3]`: the series of [`ATANH_SERIES`].
+#[inline(always)]
+fn atanh_series(t: Vec4) -> Vec4 {
     let u = t * t;
     let mut p = Vec4::splat(ATANH_SERIES[6]);
     for &c in ATANH_SERIES[..6].iter().rev() {
@@ -477,27 +482,71 @@ pub fn ln_1p_unit4(e: Vec4) -> Vec4 {
     p * t
 }
 
+/// Largest `|x|` whose `e^-|x|` the log-sigmoid and entropy helpers use;
+/// beyond it `e^-60 < 1e-26` stands in (an absolute error below 1e-26 in
+/// `ln sigma`, `sigma` and `H / |x|`), so that no step meets a denormal,
+/// which costs a microcode assist per operation on x86.
+const TAIL_CLAMP: f32 = 60.0;
+
+/// `e^-|x|` with `|x|` clamped to [`TAIL_CLAMP`].
+#[inline(always)]
+pub fn exp_neg_abs4(x: Vec4) -> Vec4 {
+    exp4(-x.abs().min(Vec4::splat(TAIL_CLAMP)))
+}
+
 /// `ln sigma(x) = min(x, 0) - ln(1 + e^-|x|)`, four lanes ([`exp4`] and
 /// [`ln_1p_unit4`]): within 4 ulp or `2e-7` absolute of f64 for any finite `x`.
 #[inline(always)]
 pub fn log_sigmoid4(x: Vec4) -> Vec4 {
-    let e = exp4(-x.abs());
+    log_sigmoid_tail4(x, exp_neg_abs4(x))
+}
+
+/// [`log_sigmoid4`] given `e = exp_neg_abs4(x)`.
+#[inline(always)]
+pub fn log_sigmoid_tail4(x: Vec4, e: Vec4) -> Vec4 {
     x.min(Vec4::ZERO) - ln_1p_unit4(e)
+}
+
+/// Quads per stage of [`log_sigmoid_quads`] and the staged kernels.
+pub const STAGE_QUADS: usize = 16;
+
+/// `x -> ln sigma(x)` in place, stage by stage over [`STAGE_QUADS`] quads:
+/// one quad's exponential, division and polynomial form a dependency chain
+/// of ~100 cycles, so a loop of independent iterations per stage keeps many
+/// quads in flight where a fused loop is bound by that latency.
+pub fn log_sigmoid_quads(x: &mut [Vec4]) {
+    let mut e = [Vec4::ZERO; STAGE_QUADS];
+    for chunk in x.chunks_mut(STAGE_QUADS) {
+        for (ei, xi) in e.iter_mut().zip(chunk.iter()) {
+            *ei = exp_neg_abs4(*xi);
+        }
+        for (xi, ei) in chunk.iter_mut().zip(e.iter()) {
+            *xi = log_sigmoid_tail4(*xi, *ei);
+        }
+    }
 }
 
 /// `(sigma(x), H(sigma(x)))` four lanes, with `H` the binary entropy in nats:
 /// with `a = |x|`, `e = exp(-a)` and `d = 1 / (1 + e)`,
 /// `sigma(x) = d` for `x >= 0` and `e d` otherwise (relative accuracy in the
-/// small tail), and `H = ln(1 + e) + a e d`. One [`exp4`], two divisions and a
+/// small tail), and `H = ln(1 + e) + a e d`. One [`exp4`], one division and a
 /// degree-7 polynomial per lane; absolute error below `2e-7` on both (tested).
 #[inline(always)]
 pub fn sigmoid_entropy4(x: Vec4) -> (Vec4, Vec4) {
+    sigmoid_entropy_tail4(x, exp_neg_abs4(x))
+}
+
+/// [`sigmoid_entropy4`] given `e = exp_neg_abs4(x)`.
+#[inline(always)]
+pub fn sigmoid_entropy_tail4(x: Vec4, e: Vec4) -> (Vec4, Vec4) {
     let a = x.abs();
-    let e = exp4(-a);
-    let d = Vec4::ONE / (Vec4::ONE + e);
+    // One division for both 1 / (1 + e) and 1 / (2 + e).
+    let (s1, s2) = (Vec4::ONE + e, Vec4::splat(2.0) + e);
+    let r = Vec4::ONE / (s1 * s2);
+    let d = s2 * r;
     let ed = e * d;
     let p = Vec4::select(x.cmpge(Vec4::ZERO), d, ed);
-    let h = ln_1p_unit4(e) + a * ed;
+    let h = atanh_series(e * s1 * r) + a * ed;
     (p, h)
 }
 
@@ -931,9 +980,9 @@ mod tests {
                 // f64's own 1 - q loses ~1e-16 absolute: compare absolutely.
                 assert!((f64::from(*p) - q).abs() < 2e-7, "p at {x}: {p} vs {q}");
                 assert!((f64::from(h) - hq).abs() < 2e-7, "H at {x}: {h} vs {hq}");
-                if x < -1.0 {
+                if x < -1.0 && x > -60.0 {
                     // The small tail keeps its relative accuracy.
-                    assert!(ulp_error(*p, q) < 8.0 || q < 1e-37, "p tail at {x}");
+                    assert!(ulp_error(*p, q) < 8.0, "p tail at {x}");
                 }
             }
         }
