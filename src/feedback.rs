@@ -475,12 +475,18 @@ pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
 /// per-colour exponentials (no overflow or denormals in f32).
 const ESTOP_PRODUCT_LIMIT: f32 = 80.0;
 
+/// Hypotheses per group of the e-stop likelihood: four quads whose running
+/// products are independent chains.
+const ESTOP_GROUP: usize = 16;
+
 /// E-stop: `beta r(xi_{0:stop}) - log sum_t exp(beta r(xi_{0:t}))`.
 ///
 /// Prefix returns grow by one landing per step, so with `z_c = exp(beta theta_c)`
 /// every term is the previous one times the `z` of the colour landed on: four
-/// exponentials per hypothesis instead of `L + 1`. Used while `beta` times the
-/// largest possible prefix return stays below [`ESTOP_PRODUCT_LIMIT`];
+/// exponentials per hypothesis instead of `L + 1`, sixteen hypotheses (four
+/// quads, colours transposed into rows) at a time. Used while
+/// `beta * sum_c n_c |theta_c|` (`n_c` the landings on `c`, a bound on every
+/// prefix return) stays below [`ESTOP_PRODUCT_LIMIT`] for the whole group;
 /// otherwise the max-subtracted general choice. Inputs validated by the caller.
 pub(crate) fn estop(
     world: &World,
@@ -498,8 +504,9 @@ pub(crate) fn estop(
         return;
     };
     let goal_reward = world.goal_reward();
-    // Landing code per step: colour 0..4, or 4 for the goal.
+    // Landing code per step: colour 0..4, or 4 for the goal; and the counts.
     let mut codes = [0u8; MAX_HORIZON];
+    let mut counts = [0.0f32; 5];
     for (t, c) in codes.iter_mut().enumerate().take(traj.len()) {
         let (_, to, _) = traj.step(t);
         *c = if to == world.goal() {
@@ -507,56 +514,124 @@ pub(crate) fn estop(
         } else {
             world.colour(to) as u8 & 3
         };
+        if let Some(k) = counts.get_mut(*c as usize) {
+            *k += 1.0;
+        }
     }
     let codes = &codes[..traj.len()];
-    let steps = traj.len() as f32;
+    let n_colours = Vec4::new(counts[0], counts[1], counts[2], counts[3]);
+    let goal_bound = counts[4] * (beta * goal_reward).abs();
     let z_goal = Vec4::splat(math::exp(beta * goal_reward));
-    for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
-        let mut th = [Vec4::ZERO; LANES];
-        let last = block.len().saturating_sub(1);
-        for (l, t) in th.iter_mut().enumerate() {
-            *t = block.get(l.min(last)).copied().unwrap_or(Vec4::ZERO);
+    let pick_goal = Vec4::splat(beta * goal_reward * pick.goal);
+    let pick_phi = pick.phi * beta;
+    let ctx = EstopLanes {
+        beta,
+        goal_reward,
+        codes,
+        counts,
+        n_colours,
+        goal_bound,
+        z_goal,
+        pick_phi,
+        pick_goal,
+        prefix: prefix.get(..n).unwrap_or(&[]),
+        pick,
+    };
+    // Whole quads in groups of four, then the last (padded) quad.
+    let (quads, rest) = thetas.as_chunks::<4>();
+    let (out_quads, out_rest) = out.as_chunks_mut::<4>();
+    for (g, o) in quads
+        .chunks(ESTOP_GROUP / 4)
+        .zip(out_quads.chunks_mut(ESTOP_GROUP / 4))
+    {
+        let first = g.first().copied().unwrap_or([Vec4::ZERO; 4]);
+        let group: [[Vec4; 4]; 4] = core::array::from_fn(|q| g.get(q).copied().unwrap_or(first));
+        let lp = estop_group(&ctx, &group);
+        for (oq, v) in o.iter_mut().zip(lp) {
+            *oq = (Vec4::from_array(*oq) + v).to_array();
         }
-        let largest = th
-            .iter()
-            .map(|t| t.abs().max_element())
-            .fold(goal_reward.abs(), math::fmax);
-        let lp = if beta * steps * largest <= ESTOP_PRODUCT_LIMIT {
-            let mut z = [[0.0f32; LANES]; 4];
-            for (l, t) in th.iter().enumerate() {
-                for (c, row) in z.iter_mut().enumerate() {
-                    row[l] = beta * t[c];
-                }
-            }
-            for x in z.as_flattened_mut() {
-                *x = math::fast_exp(*x);
-            }
-            let z = z.map(|r| load(&r));
-            let mut term = [Vec4::ONE; QUADS];
-            let mut sum = [Vec4::ONE; QUADS];
-            for &c in codes {
-                let zc = match c {
-                    0..=3 => z[c as usize],
-                    _ => [z_goal; QUADS],
-                };
-                term = map2(&term, &zc, |a, b| a * b);
-                sum = map2(&sum, &term, |a, b| a + b);
-            }
-            let mut sum_l = [0.0f32; LANES];
-            store(&mut sum_l, &sum);
-            let lse = math::ln_lanes(&sum_l);
-            let mut lp = [0.0f32; LANES];
-            for (l, t) in th.iter().enumerate() {
-                lp[l] = beta * pick.ret(*t, goal_reward) - lse[l];
-            }
-            lp
-        } else {
-            choice_lanes(&th, beta, &prefix[..n], &pick, goal_reward)
-        };
-        for (o, v) in out_block.iter_mut().zip(lp) {
+    }
+    if let Some(&t0) = rest.first() {
+        let quad: [Vec4; 4] = core::array::from_fn(|i| rest.get(i).copied().unwrap_or(t0));
+        let lp = estop_group(&ctx, &[quad; 4]);
+        for (o, v) in out_rest.iter_mut().zip(lp[0].to_array()) {
             *o += v;
         }
     }
+}
+
+/// What every group of an e-stop likelihood shares.
+struct EstopLanes<'c> {
+    beta: f32,
+    goal_reward: f32,
+    codes: &'c [u8],
+    counts: [f32; 5],
+    n_colours: Vec4,
+    goal_bound: f32,
+    z_goal: Vec4,
+    pick_phi: Vec4,
+    pick_goal: Vec4,
+    prefix: &'c [Features],
+    pick: Features,
+}
+
+/// Log-likelihoods of an e-stop for four quads of hypotheses.
+#[inline(always)]
+fn estop_group(ctx: &EstopLanes<'_>, group: &[[Vec4; 4]; 4]) -> [Vec4; 4] {
+    let beta = ctx.beta;
+    let rows: [glam::Mat4; 4] = core::array::from_fn(|q| {
+        let t = &group[q];
+        glam::Mat4::from_cols(t[0], t[1], t[2], t[3]).transpose()
+    });
+    let n = ctx.n_colours;
+    let safe = rows.iter().all(|r| {
+        let bound = (r.x_axis.abs() * n.x
+            + r.y_axis.abs() * n.y
+            + r.z_axis.abs() * n.z
+            + r.w_axis.abs() * n.w)
+            * beta
+            + ctx.goal_bound;
+        bound.cmple(Vec4::splat(ESTOP_PRODUCT_LIMIT)).all()
+    });
+    if !safe {
+        return core::array::from_fn(|q| {
+            let t = &group[q];
+            let tb: [Vec4; LANES] = core::array::from_fn(|l| t[l % 4]);
+            let lp = choice_lanes(&tb, beta, ctx.prefix, &ctx.pick, ctx.goal_reward);
+            Vec4::new(lp[0], lp[1], lp[2], lp[3])
+        });
+    }
+    // z[code][quad], code 4 the goal; colours that never occur stay 1.
+    let mut z = [[Vec4::ONE; 4]; 8];
+    for (c, zc) in z.iter_mut().enumerate().take(4) {
+        if ctx.counts.get(c).is_some_and(|&k| k > 0.0) {
+            for (q, r) in rows.iter().enumerate() {
+                zc[q] = math::exp4(r.col(c) * beta);
+            }
+        }
+    }
+    z[4] = [ctx.z_goal; 4];
+    // Scalars, not arrays: LLVM keeps these eight chains in registers.
+    let (mut t0, mut t1, mut t2, mut t3) = (Vec4::ONE, Vec4::ONE, Vec4::ONE, Vec4::ONE);
+    let (mut s0, mut s1, mut s2, mut s3) = (Vec4::ONE, Vec4::ONE, Vec4::ONE, Vec4::ONE);
+    for &c in ctx.codes {
+        let zc = &z[(c & 7) as usize];
+        t0 *= zc[0];
+        t1 *= zc[1];
+        t2 *= zc[2];
+        t3 *= zc[3];
+        s0 += t0;
+        s1 += t1;
+        s2 += t2;
+        s3 += t3;
+    }
+    let sum = [s0, s1, s2, s3];
+    let p = ctx.pick_phi;
+    core::array::from_fn(|q| {
+        let r = &rows[q];
+        let ret = r.x_axis * p.x + r.y_axis * p.y + r.z_axis * p.z + r.w_axis * p.w + ctx.pick_goal;
+        ret - math::ln4(sum[q])
+    })
 }
 
 /// General choice: `beta r_j - log sum_k exp(beta r_k)` per hypothesis.
