@@ -559,11 +559,20 @@ fn estop_group(ctx: &EstopCtx<'_>, q: &[Quad; GROUP], acc: &mut [Vec4], acc_h: &
             z[c & 7] = st[c & 7].map(math::exp4);
         }
     }
-    let term0 = shift.map(|c| math::exp4(-c));
-    // Pass 1: S = sum_j e_j and SY = sum_j e_j y_j, two quads at a time (four
-    // would need more than the 16 SSE registers).
+    // Without the exact maximum the products start at 1 (unshifted, within
+    // e^+-SHIFT_FREE_BOUND) and only the logits y are shifted; the shifted
+    // sum is then S' / e_L when the shift is x_L, so no exponential of the
+    // shift is needed. With it, they start at exp(-max).
+    let term0 = if shift_free {
+        [Vec4::ONE; GROUP]
+    } else {
+        shift.map(|c| math::exp4(-c))
+    };
+    // Pass 1: S' = sum_j e_j, SY = sum_j e_j y_j and e_L, two quads at a time
+    // (four would need more than the 16 SSE registers).
     let mut s = term0;
     let mut sy: [Vec4; GROUP] = core::array::from_fn(|k| term0[k] * -shift[k]);
+    let mut end = term0;
     for h in 0..GROUP / 2 {
         let (k0, k1) = (2 * h, 2 * h + 1);
         let (mut t0, mut t1) = (term0[k0], term0[k1]);
@@ -582,12 +591,19 @@ fn estop_group(ctx: &EstopCtx<'_>, q: &[Quad; GROUP], acc: &mut [Vec4], acc_h: &
             a1 += t1 * y1;
         }
         (s[k0], s[k1], sy[k0], sy[k1]) = (s0, s1, a0, a1);
+        (end[k0], end[k1]) = (t0, t1);
     }
-    // Pass 2: the mixture, recomputing the products from w_i e_0 / S_i.
+    // Pass 2: the mixture, recomputing the products from w_i e_0 / S'_i.
     let mut term = [Vec4::ZERO; GROUP];
     for k in 0..GROUP {
         let inv = Vec4::ONE / s[k];
-        *acc_h += q[k].w * (math::ln4(s[k]) - sy[k] * inv);
+        // The normaliser of the shifted logits (>= 1: it includes e_L or e_0).
+        let shifted = if shift_free {
+            Vec4::select(last[k].cmpgt(Vec4::ZERO), s[k] / end[k], s[k])
+        } else {
+            s[k]
+        };
+        *acc_h += q[k].w * (math::ln4(shifted) - sy[k] * inv);
         term[k] = q[k].w * inv * term0[k];
     }
     let mut it = acc.iter_mut();
