@@ -394,7 +394,10 @@ struct Quad {
 /// Quads of hypotheses in flight in the e-stop kernel: independent chains
 /// that hide the latency of the running products.
 const GROUP: usize = 4;
-const _: () = assert!(GROUP == 4, "the e-stop kernel's sums are written for four quads");
+const _: () = assert!(
+    GROUP == 4,
+    "the e-stop kernel's sums are written for four quads"
+);
 
 /// Quads per flush chunk.
 const CHUNK_QUADS: usize = FLUSH_BLOCKS * QUADS;
@@ -507,8 +510,8 @@ fn estop_group(ctx: &EstopCtx<'_>, q: &[Quad; GROUP], acc: &mut [Vec4], acc_h: &
     let mut st = [[Vec4::ZERO; GROUP]; 8];
     for k in 0..GROUP {
         let eb = q[k].beta * ctx.beta;
-        for c in 0..COLOURS {
-            st[c][k] = eb * q[k].theta[c];
+        for (row, th) in st.iter_mut().zip(q[k].theta) {
+            row[k] = eb * th;
         }
         st[COLOURS][k] = eb * ctx.goal_reward;
     }
@@ -542,11 +545,7 @@ fn estop_group(ctx: &EstopCtx<'_>, q: &[Quad; GROUP], acc: &mut [Vec4], acc_h: &
             s.iter()
                 .all(|v| v.abs().cmple(Vec4::splat(PRODUCT_STEP)).all())
         });
-        let spread_ok = (0..GROUP).all(|k| {
-            (m[k] - lo[k])
-                .cmple(Vec4::splat(PRODUCT_SPREAD))
-                .all()
-        });
+        let spread_ok = (0..GROUP).all(|k| (m[k] - lo[k]).cmple(Vec4::splat(PRODUCT_SPREAD)).all());
         if !(steps_ok && spread_ok) {
             estop_group_general(q, &st, codes, m, acc, acc_h);
             return;

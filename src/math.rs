@@ -921,7 +921,12 @@ mod tests {
     fn unit_points() -> impl Iterator<Item = Vec4> {
         (0..50_000).map(|i| {
             let f = i as f32 / 50_000.0;
-            Vec4::new(libm::exp10f(-30.0 * f), f, 1.0 - f * 1e-3, (f * 7.0).fract())
+            Vec4::new(
+                libm::exp10f(-30.0 * f),
+                f,
+                1.0 - f * 1e-3,
+                (f * 7.0).fract(),
+            )
         })
     }
 

@@ -57,7 +57,9 @@ fn trajectories(world: &World) -> Vec<Trajectory> {
     let (r, d) = right_down(world);
     let (l, u) = (
         (0..4u8).find(|&a| world.moves(5)[a as usize] == 4).unwrap(),
-        (0..4u8).find(|&a| world.moves(50)[a as usize] == 40).unwrap(),
+        (0..4u8)
+            .find(|&a| world.moves(50)[a as usize] == 40)
+            .unwrap(),
     );
     let zigzag: Vec<u8> = (0..25).map(|i| if i % 2 == 0 { r } else { l }).collect();
     let updown: Vec<u8> = (0..25).map(|i| if i % 2 == 0 { d } else { u }).collect();
@@ -92,7 +94,9 @@ fn thetas(seed: u64) -> Vec<Vec4> {
         })
         .collect();
     while out.len() < 53 {
-        let v = Vec4::from_array(core::array::from_fn(|_| (2.0 * uniform64(&mut rng) - 1.0) as f32));
+        let v = Vec4::from_array(core::array::from_fn(|_| {
+            (2.0 * uniform64(&mut rng) - 1.0) as f32
+        }));
         if v.length() > 0.1 {
             out.push(v / v.length());
         }
@@ -222,7 +226,9 @@ fn brute_force_eig(w: &[f64], p: &[Vec<f64>]) -> f64 {
 fn belief_weights(n: usize, seed: u64) -> (Vec<f32>, Vec<f64>) {
     let mut rng = SplitMix64::new(seed);
     let logw: Vec<f32> = (0..n).map(|_| (4.0 * uniform64(&mut rng)) as f32).collect();
-    let m = logw.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b)));
+    let m = logw
+        .iter()
+        .fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b)));
     let w: Vec<f64> = logw.iter().map(|&l| (f64::from(l) - m).exp()).collect();
     let z: f64 = w.iter().sum();
     (logw, w.into_iter().map(|x| x / z).collect())
@@ -240,7 +246,10 @@ fn comparison_and_estop_eig_equal_brute_force_at_extreme_beta_with_a_goal_reward
     for &beta in &BETAS {
         let b = f64::from(beta);
         for (a, bb) in [(0, 1), (1, 2), (2, 3), (3, 0)] {
-            let (fa, fb) = (world.features(&trajs[a], 1.0), world.features(&trajs[bb], 1.0));
+            let (fa, fb) = (
+                world.features(&trajs[a], 1.0),
+                world.features(&trajs[bb], 1.0),
+            );
             let p: Vec<Vec<f64>> = th
                 .iter()
                 .map(|t| {
@@ -249,8 +258,12 @@ fn comparison_and_estop_eig_equal_brute_force_at_extreme_beta_with_a_goal_reward
                 })
                 .collect();
             let want = brute_force_eig(&w, &p);
-            let got = f64::from(eig_comparison(&world, &belief, beta, &trajs[a], &trajs[bb]).unwrap());
-            assert!((got - want).abs() < 3e-6, "comparison beta {beta}: {got} vs {want}");
+            let got =
+                f64::from(eig_comparison(&world, &belief, beta, &trajs[a], &trajs[bb]).unwrap());
+            assert!(
+                (got - want).abs() < 3e-6,
+                "comparison beta {beta}: {got} vs {want}"
+            );
         }
         for t in &trajs {
             let prefix = prefix_features(&world, t);
@@ -280,12 +293,20 @@ fn batched_comparison_eig_is_the_same_for_any_thread_count() {
     let (logw, _) = belief_weights(th.len(), 6);
     let mut storage = vec![HypBlock::EMPTY; blocks_needed(th.len())];
     let belief = Belief::rewards(&th, &logw, &mut storage).unwrap();
-    let pairs: Vec<[u16; 2]> = (0..70).map(|k| [(k % 4) as u16, ((k / 4) % 4) as u16]).collect();
+    let pairs: Vec<[u16; 2]> = (0..70)
+        .map(|k| [(k % 4) as u16, ((k / 4) % 4) as u16])
+        .collect();
     let single: Vec<f32> = pairs
         .iter()
         .map(|p| {
-            eig_comparison(&world, &belief, 0.8, &trajs[p[0] as usize], &trajs[p[1] as usize])
-                .unwrap()
+            eig_comparison(
+                &world,
+                &belief,
+                0.8,
+                &trajs[p[0] as usize],
+                &trajs[p[1] as usize],
+            )
+            .unwrap()
         })
         .collect();
     for threads in [1, 2, 3] {
