@@ -666,7 +666,9 @@ where
     let goal = world.goal();
     let gamma = spec.gamma;
     let goal_reward = world.goal_reward();
-    let moves = world.move_table();
+    // The move table (2 KiB, a division per cell to build) only for the
+    // unfactored update, which most passes never reach.
+    let mut moves: Option<[[u16; ACTIONS]; MAX_CELLS]> = None;
     let colours = world.colours();
     let eps = world.eps();
     let c2 = eps / 3.0;
@@ -804,7 +806,8 @@ where
             for (_, x0, x1, base) in segments(cur, w, h) {
                 let (lo, hi) = (base + x0, base + x1);
                 let vals = value.get_mut(lo..hi).unwrap_or_default();
-                let cells = vals.iter_mut().zip(moves.get(lo..hi).unwrap_or_default());
+                let table = moves.get_or_insert_with(|| world.move_table());
+                let cells = vals.iter_mut().zip(table.get(lo..hi).unwrap_or_default());
                 for (i, (v, m)) in cells.enumerate() {
                     let cell = lo + i;
                     let q = if cell == goal {
