@@ -624,19 +624,61 @@ fn check_options(options: &[Features]) -> Result<(), Error> {
 // Demonstrations: the Rao–Blackwellised Monte Carlo estimator
 // ---------------------------------------------------------------------------
 
+/// Online log-sum-exp state of one sample's `KL(p(.|xi) || w)` over a run
+/// of hypothesis blocks: with `x_i = log w_i + ll_i - ref`,
+/// `s = sum_i exp(x_i - mx)` and `u = sum_i exp(x_i - mx) (ll_i - ref)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Online {
+    s: f64,
+    u: f64,
+    /// Running maximum of `x_i`.
+    mx: f32,
+}
+
+impl Online {
+    const EMPTY: Online = Online {
+        s: 0.0,
+        u: 0.0,
+        mx: f32::NEG_INFINITY,
+    };
+
+    /// Take in the state of a later run of blocks (exact up to rounding:
+    /// both sums are rescaled to the larger maximum).
+    fn merge(&mut self, o: &Online) {
+        if o.mx == f32::NEG_INFINITY {
+            return;
+        }
+        if self.mx == f32::NEG_INFINITY {
+            *self = *o;
+            return;
+        }
+        if o.mx > self.mx {
+            let scale = math::exp64(f64::from(self.mx) - f64::from(o.mx));
+            self.s = self.s * scale + o.s;
+            self.u = self.u * scale + o.u;
+            self.mx = o.mx;
+        } else {
+            let scale = math::exp64(f64::from(o.mx) - f64::from(self.mx));
+            self.s += o.s * scale;
+            self.u += o.u * scale;
+        }
+    }
+}
+
 /// One Monte Carlo sample of the demonstration estimator (or one generated
 /// candidate): its hypothesis, start, length, and the running online-softmax
 /// state of its `KL(p(.|xi) || w)`. Caller storage; contents are scratch.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DemoSample {
-    /// Log-likelihood of the trajectory for the lanes of the current block.
+    /// Log-likelihood of the trajectory for the lanes of the current block
+    /// (during the pass: `sum_t Q_t(s_t, a_t) - V_{t+1}(s_{t+1})`).
     ll: Lanes,
-    /// `sum_i exp(log w_i + ll_i - ref - mx)` so far (also the sort key).
-    s: f64,
-    /// `sum_i exp(log w_i + ll_i - ref - mx) * (ll_i - ref)` so far.
-    u: f64,
-    /// Running maximum of `log w_i + ll_i - ref`.
-    mx: f32,
+    /// State over the blocks of the current chunk.
+    chunk: Online,
+    /// State over every chunk so far, merged in chunk order.
+    total: Online,
+    /// The uniform that draws the hypothesis (the sort key).
+    key: f64,
     /// Log-likelihood under the generating hypothesis (a shift that keeps
     /// the sums near 1 and makes `beta = 0` give exactly 0).
     reference: f32,
@@ -650,9 +692,9 @@ impl DemoSample {
     /// An empty sample (storage initialiser).
     pub const EMPTY: DemoSample = DemoSample {
         ll: ZERO,
-        s: 0.0,
-        u: 0.0,
-        mx: f32::NEG_INFINITY,
+        chunk: Online::EMPTY,
+        total: Online::EMPTY,
+        key: 0.0,
         reference: 0.0,
         hyp: 0,
         slot: 0,
@@ -674,12 +716,12 @@ pub struct DemoEig {
 /// Caller storage of the demonstration estimator and the trajectory generator.
 #[derive(Debug)]
 pub struct DemoScratch<'a> {
-    /// [`demo_lanes_len`] lanes: planning workspace, a lane value table and a
-    /// policy cache.
+    /// [`demo_lanes_len`] lanes: planning workspace, a lane value table, a
+    /// `Q` cache, rewards and backed-up values.
     pub lanes: &'a mut [Lanes],
     /// One per sample: `starts * M` for the estimator, `K` for the generator.
     pub samples: &'a mut [DemoSample],
-    /// `T` per sample: each sampled step as `s_t | a_t << 8`.
+    /// `T` per sample: the sampled steps, time-major, each as `s_t * 4 + a_t`.
     pub steps: &'a mut [u16],
     /// One per start state: the estimates (also read by [`select`]).
     pub results: &'a mut [DemoEig],
@@ -687,9 +729,11 @@ pub struct DemoScratch<'a> {
 
 /// Lanes a [`DemoScratch`] needs for a world: `3 S` (planning) `+ T S` (the
 /// values `V_{t+1}` of one block, for forward sampling) `+ 4 S` (`Q_t` of
-/// one time step, per cell and action).
+/// one time step, per cell and action) `+ 4 S` (one block's rewards,
+/// the backed-up values `Y = r + V_{t+1}` of one time step, and `V` at two
+/// consecutive times).
 pub fn demo_lanes_len(world: &World) -> usize {
-    plan::workspace_len(world) + world.horizon() * world.cells() + ACTIONS * world.cells()
+    plan::workspace_len(world) + (world.horizon() + ACTIONS + 4) * world.cells()
 }
 
 /// Bytes of caller storage for demonstration EIG of `starts` start states
@@ -722,10 +766,10 @@ impl DemoScratch<'_> {
 }
 
 /// Assign hypotheses to samples by inverse-CDF sampling of sorted uniforms
-/// (`samples[..].s` holds the uniforms); on return the samples are sorted by
+/// (`samples[..].key` holds the uniforms); on return the samples are sorted by
 /// hypothesis, i.e. grouped by block.
 fn assign_hypotheses(belief: &Belief<'_>, samples: &mut [DemoSample]) {
-    samples.sort_unstable_by(|a, b| a.s.total_cmp(&b.s));
+    samples.sort_unstable_by(|a, b| a.key.total_cmp(&b.key));
     let mut it = samples.iter_mut().peekable();
     let mut cum = 0.0f64;
     let mut last_positive = 0u32;
@@ -739,7 +783,7 @@ fn assign_hypotheses(belief: &Belief<'_>, samples: &mut [DemoSample]) {
             last_positive = i;
             cum += w / belief.total;
             while let Some(s) = it.peek_mut() {
-                if s.s < cum {
+                if s.key < cum {
                     s.hyp = i;
                     it.next();
                 } else {
@@ -938,11 +982,14 @@ pub fn eig_demonstrations(
             *smp = DemoSample::EMPTY;
             smp.slot = j as u16;
             smp.cell = start;
-            smp.s = uniform64(rng);
+            smp.key = uniform64(rng);
         }
     }
     assign_hypotheses(belief, samples);
+    // Time-major steps: `steps[t * k + j]` is step t of sample j as
+    // `s_t * 4 + a_t`, or NO_STEP past its end.
     let steps = &mut scratch.steps[..steps_needed];
+    steps.fill(NO_STEP);
     sampling_pass(
         world,
         belief,
@@ -950,22 +997,23 @@ pub fn eig_demonstrations(
         scratch.lanes,
         samples,
         rng,
-        |k, _, t, s, a, _| {
-            if let Some(x) = steps.get_mut(k * horizon + t) {
-                *x = (s as u16 & 0xff) | ((a as u16) << 8);
+        |j, _, t, s, a, _| {
+            if let Some(x) = steps.get_mut(t * k + j) {
+                *x = step_code(s, a);
             }
         },
     )?;
-    // Cells visited at each time by some sample: only their policy is read.
+    // Cells visited at each time by some sample: only their Q is read.
     let mut visited = [[0u64; MAX_CELLS / 64]; MAX_HORIZON];
-    for (k, smp) in samples.iter().enumerate() {
-        for t in 0..smp.len as usize {
-            if let (Some(&x), Some(v)) = (steps.get(k * horizon + t), visited.get_mut(t)) {
-                let cell = (x & 0xff) as usize;
-                v[cell / 64] |= 1 << (cell % 64);
+    for (v, row) in visited.iter_mut().zip(steps.chunks_exact(k)) {
+        for &x in row.iter().filter(|&&x| x != NO_STEP) {
+            let cell = usize::from(x >> 2) % MAX_CELLS;
+            if let Some(word) = v.get_mut(cell / 64) {
+                *word |= 1 << (cell % 64);
             }
         }
     }
+    let steps = &scratch.steps[..steps_needed];
     likelihood_pass(world, belief, beta, scratch.lanes, samples, steps, &visited)?;
     // Per start: mean and standard error of the KL terms.
     samples.sort_unstable_by_key(|s| s.slot);
@@ -997,23 +1045,79 @@ pub fn eig_demonstrations(
 
 /// `KL(p(.|xi) || w) = E_p[ll - ref] - log sum_i w_i exp(ll_i - ref)`.
 fn sample_kl(s: &DemoSample) -> f64 {
-    if s.len == 0 || s.s <= 0.0 {
+    let o = &s.total;
+    if s.len == 0 || o.s <= 0.0 {
         return 0.0;
     }
-    (s.u / s.s - f64::from(s.mx) - math::ln64(s.s)).max(0.0)
+    (o.u / o.s - f64::from(o.mx) - math::ln64(o.s)).max(0.0)
 }
 
 /// A block's contribution is skipped for a sample when it lies this many nats
-/// below the sample's running maximum (its weight would be below `e^-40`).
+/// below the running maximum of its chunk (its weight would be below `e^-40`
+/// of the largest one, under the f64 rounding of the sums).
 const KL_SKIP: f32 = 40.0;
 
-/// One backward pass per block with positive weight. A sample's
-/// log-likelihood needs no exponential: with
-/// `log pi_t(a|s) = beta (Q_t(s,a) - V_t(s))` the sum over its `L` steps
-/// telescopes to `sum_t beta (Q_t(s_t, a_t) - V_{t+1}(s_{t+1})) - beta V_0(s_0)`
-/// (no `V` term for the last step), and the visitor at `t` sees both `Q_t`
-/// (cached per visited cell) and `V_{t+1}`; `V_0` is in the workspace after
-/// the pass. Then each sample's online-softmax state takes in the block.
+/// The step table's entry past a sample's end: as a `Q` index and as a cell
+/// (`NO_STEP >> 2`) it is out of range, so both read as 0.
+const NO_STEP: u16 = u16::MAX;
+
+/// A step in the step table: `s * 4 + a` (cells are below [`MAX_CELLS`]).
+fn step_code(s: usize, a: usize) -> u16 {
+    ((s % MAX_CELLS) * ACTIONS + (a & 3)) as u16
+}
+
+/// Hypothesis blocks per chunk of the likelihood pass. Each chunk keeps its
+/// own online-softmax state per sample, merged into the total in chunk
+/// order; the chunks are fixed by the belief alone, so the result is the
+/// same bit for bit whether they run on one thread or several.
+const CHUNK_BLOCKS: usize = 16;
+
+/// Cells that some sample occupies at each time.
+type Visited = [[u64; MAX_CELLS / 64]; MAX_HORIZON];
+
+/// Slices of the likelihood pass's lanes.
+struct LikLanes<'l> {
+    /// Planning workspace.
+    ws: &'l mut [Lanes],
+    /// `Q_t` per cell and action (4 S).
+    cache: &'l mut [Lanes],
+    /// One block's landing rewards (S).
+    rew: &'l mut [Lanes],
+    /// `Y = r + V_{t+1}` (S).
+    y: &'l mut [Lanes],
+    /// `V` at two consecutive times (S each).
+    v: &'l mut [Lanes],
+    w: &'l mut [Lanes],
+}
+
+/// The likelihood pass's part of the lanes.
+fn likelihood_lanes<'l>(world: &World, lanes: &'l mut [Lanes]) -> Result<LikLanes<'l>, Error> {
+    let s = world.cells();
+    let w = plan::workspace_len(world);
+    let needed = demo_lanes_len(world);
+    let got = lanes.len();
+    let lanes = lanes
+        .get_mut(..needed)
+        .ok_or(Error::BufferTooSmall { needed, got })?;
+    let (ws, rest) = lanes.split_at_mut(w);
+    let (_, rest) = rest.split_at_mut(world.horizon() * s);
+    let (cache, rest) = rest.split_at_mut(ACTIONS * s);
+    let (rew, rest) = rest.split_at_mut(s);
+    let (y, rest) = rest.split_at_mut(s);
+    let (v, w) = rest.split_at_mut(s);
+    Ok(LikLanes {
+        ws,
+        cache,
+        rew,
+        y,
+        v,
+        w,
+    })
+}
+
+/// One backward pass per block with positive weight; each sample's
+/// online-softmax state takes in the blocks chunk by chunk, on threads
+/// under the `std` feature (same result bit for bit).
 fn likelihood_pass(
     world: &World,
     belief: &Belief<'_>,
@@ -1021,25 +1125,103 @@ fn likelihood_pass(
     lanes: &mut [Lanes],
     samples: &mut [DemoSample],
     steps: &[u16],
-    visited: &[[u64; MAX_CELLS / 64]; MAX_HORIZON],
+    visited: &Visited,
 ) -> Result<(), Error> {
-    let s_cells = world.cells();
+    for smp in samples.iter_mut() {
+        smp.total = Online::EMPTY;
+    }
+    #[cfg(feature = "std")]
+    if let Some(r) =
+        crate::parallel::demo_likelihood(world, belief.blocks, beta, samples, steps, visited)
+    {
+        return r;
+    }
+    let mut lanes = likelihood_lanes(world, lanes)?;
+    for chunk in belief.blocks.chunks(CHUNK_BLOCKS) {
+        likelihood_chunk(world, chunk, beta, &mut lanes, samples, steps, visited)?;
+        for smp in samples.iter_mut() {
+            let c = smp.chunk;
+            smp.total.merge(&c);
+        }
+    }
+    Ok(())
+}
+
+/// Lanes of one thread of the likelihood pass (see [`likelihood_lanes`]).
+#[cfg(feature = "std")]
+pub(crate) fn demo_thread_lanes(world: &World) -> usize {
+    demo_lanes_len(world)
+}
+
+/// Number of chunks of the likelihood pass for `blocks` blocks.
+#[cfg(feature = "std")]
+pub(crate) fn demo_chunks(blocks: usize) -> usize {
+    blocks.div_ceil(CHUNK_BLOCKS)
+}
+
+/// Run chunk `c` of the blocks into `samples[..].chunk` and return those
+/// states (a thread's share of [`likelihood_pass`]).
+#[cfg(feature = "std")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn demo_chunk_states(
+    world: &World,
+    blocks: &[HypBlock],
+    c: usize,
+    beta: f32,
+    lanes: &mut [Lanes],
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &Visited,
+    out: &mut std::vec::Vec<Online>,
+) -> Result<(), Error> {
+    let mut lanes = likelihood_lanes(world, lanes)?;
+    let chunk = blocks.chunks(CHUNK_BLOCKS).nth(c).unwrap_or_default();
+    likelihood_chunk(world, chunk, beta, &mut lanes, samples, steps, visited)?;
+    out.clear();
+    out.extend(samples.iter().map(|s| s.chunk));
+    Ok(())
+}
+
+/// Merge per-chunk states (in chunk order) into the samples' totals.
+#[cfg(feature = "std")]
+pub(crate) fn demo_merge(samples: &mut [DemoSample], states: &[Online]) {
+    for (smp, c) in samples.iter_mut().zip(states) {
+        smp.total.merge(c);
+    }
+}
+
+/// The blocks of one chunk into `samples[..].chunk`. A sample's
+/// log-likelihood needs no exponential: `log pi_t(a|s) = beta (Q_t(s,a) -
+/// V_t(s))` (and `-ln 4` where `beta = 0`). The visitor at `t` sees
+/// `V_{t+1}`; with the copy of `V_{t+2}` kept from the visit before, it forms
+/// time `t + 1`'s terms (see [`step_terms`]); time 0's come after the pass,
+/// from `V_0` in the workspace. Then each sample's online softmax takes in
+/// the block.
+#[allow(clippy::too_many_arguments)]
+fn likelihood_chunk(
+    world: &World,
+    blocks: &[HypBlock],
+    beta: f32,
+    lanes: &mut LikLanes<'_>,
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &Visited,
+) -> Result<(), Error> {
+    let LikLanes {
+        ws,
+        cache,
+        rew,
+        y,
+        v: va,
+        w: vb,
+    } = lanes;
     let horizon = world.horizon();
-    let (ws, rest) = lanes.split_at_mut(plan::workspace_len(world));
-    let cache = rest
-        .get_mut(horizon * s_cells..horizon * s_cells + ACTIONS * s_cells)
-        .ok_or(Error::BufferTooSmall {
-            needed: ACTIONS * s_cells,
-            got: 0,
-        })?;
-    let cell_of = |x: u16| (x & 0xff) as usize;
-    let moves = world.move_table();
-    let eps = world.eps();
-    let c2 = eps / 3.0;
-    let c1 = 1.0 - eps - c2;
     let goal = world.goal();
-    let goal_reward = [world.goal_reward(); LANES];
-    for block in belief.blocks {
+    let terms = StepTerms::new(world, samples.len(), steps, visited);
+    for smp in samples.iter_mut() {
+        smp.chunk = Online::EMPTY;
+    }
+    for block in blocks {
         if block.w.iter().all(|&w| w <= 0.0) {
             continue;
         }
@@ -1051,95 +1233,136 @@ fn likelihood_pass(
             per_lane!(l => if lane_beta[l] > 0.0 { 0.0 } else { -2.0 * core::f32::consts::LN_2 });
         let valid: Lanes =
             per_lane!(l => if block.logw[l] > f32::NEG_INFINITY { 1.0 } else { 0.0 });
-        let reward = |n: usize| -> Lanes {
-            if n == goal {
-                goal_reward
+        for (n, r) in rew.iter_mut().enumerate() {
+            *r = if n == goal {
+                [world.goal_reward(); LANES]
             } else {
                 block.theta[world.colour(n) & 3]
-            }
-        };
+            };
+        }
         for smp in samples.iter_mut() {
             smp.ll = ZERO;
         }
+        // `later` holds V_{t+2}, `now` receives V_{t+1} (swapped each visit).
+        let (mut now, mut later) = (&mut **va, &mut **vb);
         plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
-            let Some(mask) = visited.get(t) else {
-                return;
-            };
-            // Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b), Y(n) = r(n) + V_{t+1}(n)
-            // (the unbiased planner of §4, as in `plan`).
-            for (word, &bits) in mask.iter().enumerate() {
-                let mut bits = bits;
-                while bits != 0 {
-                    let cell = word * 64 + bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    let m = moves.get(cell).copied().unwrap_or([0; ACTIONS]);
-                    let y = m.map(|n| {
-                        let n = n as usize;
-                        let (r, v) = (reward(n), view.next_value(n));
-                        per_lane!(l => r[l] + v[l])
-                    });
-                    let sum = per_lane!(l => y[0][l] + y[1][l] + y[2][l] + y[3][l]);
-                    if let Some(c) = cache.get_mut(cell * ACTIONS..cell * ACTIONS + ACTIONS) {
-                        for (ca, ya) in c.iter_mut().zip(&y) {
-                            *ca = per_lane!(l => c1 * ya[l] + c2 * sum[l]);
-                        }
-                    }
-                }
+            for (n, v) in now.iter_mut().enumerate() {
+                *v = view.next_value(n);
             }
-            for (smp, row) in samples.iter_mut().zip(steps.chunks_exact(horizon)) {
-                let len = smp.len as usize;
-                if t >= len {
-                    continue;
-                }
-                let x = row.get(t).copied().unwrap_or(0);
-                let idx = cell_of(x) * ACTIONS + ((x >> 8) & 3) as usize;
-                let q = cache.get(idx).copied().unwrap_or(ZERO);
-                // beta (Q_t(s_t, a_t) - V_{t+1}(s_{t+1})); the last step has no V term.
-                let v = match row.get(t + 1).filter(|_| t + 1 < len) {
-                    Some(&nx) => view.next_value(cell_of(nx)),
-                    None => ZERO,
-                };
-                for l in 0..LANES {
-                    smp.ll[l] += lane_beta[l] * (q[l] - v[l]) + c0[l];
-                }
+            if t + 1 < horizon {
+                terms.add(t + 1, now, later, rew, y, cache, samples);
             }
+            core::mem::swap(&mut now, &mut later);
         })?;
-        // Close the telescoping sum with -beta V_0(s_0), then the online
-        // softmax over hypotheses.
+        // After the swap `later` holds V_1; V_0 is in the workspace.
+        let v0 = ws.get(..now.len()).unwrap_or_default();
+        terms.add(0, v0, later, rew, y, cache, samples);
+        // Scale by beta, then the online softmax over hypotheses.
         for smp in samples.iter_mut() {
             if smp.len == 0 {
                 continue;
             }
-            let v0 = ws.get(smp.cell as usize).copied().unwrap_or(ZERO);
-            for l in 0..LANES {
-                smp.ll[l] -= lane_beta[l] * v0[l];
-            }
+            let len = f32::from(smp.len);
+            smp.ll = per_lane!(l => lane_beta[l] * smp.ll[l] + c0[l] * len);
             // Padding lanes have log w = -inf: they never set the maximum
             // and `valid` removes their clamped exponential.
             let x = per_lane!(l => block.logw[l] + (smp.ll[l] - smp.reference));
             let bm = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            if bm == f32::NEG_INFINITY || bm < smp.mx - KL_SKIP {
+            let st = &mut smp.chunk;
+            if bm == f32::NEG_INFINITY || bm < st.mx - KL_SKIP {
                 continue;
             }
-            if bm > smp.mx {
-                let scale = if smp.mx == f32::NEG_INFINITY {
+            if bm > st.mx {
+                let scale = if st.mx == f32::NEG_INFINITY {
                     0.0
                 } else {
-                    math::exp64(f64::from(smp.mx - bm))
+                    math::exp64(f64::from(st.mx - bm))
                 };
-                smp.s *= scale;
-                smp.u *= scale;
-                smp.mx = bm;
+                st.s *= scale;
+                st.u *= scale;
+                st.mx = bm;
             }
-            let z = per_lane!(l => x[l] - smp.mx);
+            let z = per_lane!(l => x[l] - st.mx);
             let e = math::exp_lanes(&z);
             let e = per_lane!(l => e[l] * valid[l]);
             let eu = per_lane!(l => e[l] * (smp.ll[l] - smp.reference));
-            smp.s += f64::from(hsum(&e));
-            smp.u += f64::from(hsum(&eu));
+            st.s += f64::from(hsum(&e));
+            st.u += f64::from(hsum(&eu));
         }
     }
     Ok(())
+}
+
+/// What [`likelihood_chunk`] needs to add one time step's terms.
+struct StepTerms<'a> {
+    moves: [[u16; ACTIONS]; MAX_CELLS],
+    c1: f32,
+    c2: f32,
+    k: usize,
+    steps: &'a [u16],
+    visited: &'a Visited,
+}
+
+impl<'a> StepTerms<'a> {
+    fn new(world: &World, k: usize, steps: &'a [u16], visited: &'a Visited) -> Self {
+        let eps = world.eps();
+        let c2 = eps / 3.0;
+        StepTerms {
+            moves: world.move_table(),
+            c1: 1.0 - eps - c2,
+            c2,
+            k,
+            steps,
+            visited,
+        }
+    }
+
+    /// Add `Q_t(s_t, a_t) - V_t(s_t)` to every sample that has a step at
+    /// `t`, from `V_t` (`vt`) and `V_{t+1}` (`vn`): `Y(n) = r(n) + V_{t+1}(n)`
+    /// once per cell, then for the cells visited at `t` the table
+    /// `Q_t(s, a) - V_t(s)` with `Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b)` (the
+    /// unbiased planner of §4), then one gather-add per sample from the step
+    /// table, whose past-the-end code selects zero lanes.
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &self,
+        t: usize,
+        vt: &[Lanes],
+        vn: &[Lanes],
+        rew: &[Lanes],
+        y: &mut [Lanes],
+        cache: &mut [Lanes],
+        samples: &mut [DemoSample],
+    ) {
+        let (c1, c2) = (self.c1, self.c2);
+        for ((yn, rn), v) in y.iter_mut().zip(rew).zip(vn) {
+            *yn = per_lane!(l => rn[l] + v[l]);
+        }
+        let mask = self.visited.get(t).copied().unwrap_or_default();
+        for (word, &bits) in mask.iter().enumerate() {
+            let mut bits = bits;
+            while bits != 0 {
+                let cell = word * 64 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let m = self.moves.get(cell).copied().unwrap_or([0; ACTIONS]);
+                let ya = m.map(|n| *y.get(n as usize).unwrap_or(&ZERO));
+                let v = *vt.get(cell).unwrap_or(&ZERO);
+                let sum = per_lane!(l => ((ya[0][l] + ya[1][l]) + ya[2][l]) + ya[3][l]);
+                if let Some(c) = cache.get_mut(cell * ACTIONS..cell * ACTIONS + ACTIONS) {
+                    for (ca, yb) in c.iter_mut().zip(&ya) {
+                        *ca = per_lane!(l => (c1 * yb[l] + c2 * sum[l]) - v[l]);
+                    }
+                }
+            }
+        }
+        let cache = &*cache;
+        let k = self.k;
+        let cur = self.steps.get(t * k..(t + 1) * k).unwrap_or_default();
+        for (smp, &x) in samples.iter_mut().zip(cur) {
+            let q = cache.get(usize::from(x)).unwrap_or(&ZERO);
+            smp.ll = per_lane!(l => smp.ll[l] + q[l]);
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -1180,7 +1403,7 @@ pub fn generate_trajectories(
             Some(s) => s as u16,
             None => random_non_goal(world, rng) as u16,
         };
-        smp.s = uniform64(rng);
+        smp.key = uniform64(rng);
     }
     assign_hypotheses(belief, samples);
     for smp in samples.iter() {
@@ -1811,7 +2034,7 @@ mod tests {
         let mut rng = SplitMix64::new(3);
         let mut samples = [DemoSample::EMPTY; 4000];
         for s in samples.iter_mut() {
-            s.s = uniform64(&mut rng);
+            s.key = uniform64(&mut rng);
         }
         assign_hypotheses(&belief, &mut samples);
         let mut counts = [0usize; 5];

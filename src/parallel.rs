@@ -1,17 +1,22 @@
 //! Threads for hosts (`std` feature only): demonstration likelihoods split
-//! over hypothesis blocks.
+//! over hypothesis blocks, the demonstration EIG's likelihood pass split
+//! over fixed chunks of blocks.
 //!
 //! Every hypothesis' log-likelihood is computed by the same code whichever
-//! thread runs it, so the results are identical bit for bit to the
-//! single-threaded ones for any number of threads. std's threads allocate
-//! their stacks; the core without this feature never allocates.
+//! thread runs it, and partial results are combined in a fixed order, so the
+//! results are identical bit for bit to the single-threaded ones for any
+//! number of threads. std's threads allocate their stacks (and here their
+//! workspaces); the core without this feature never allocates.
 
+use crate::active::{self, DemoSample, HypBlock, Online};
+use crate::error::Error;
 use crate::feedback::demonstrations_serial;
-use crate::math::LANES;
+use crate::math::{Lanes, LANES};
 use crate::plan;
-use crate::world::{Trajectory, World};
+use crate::world::{Trajectory, World, MAX_CELLS, MAX_HORIZON};
 use glam::Vec4;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::vec::Vec;
 
 /// Hypotheses below which one thread is faster than spawning more.
 const MIN_PARALLEL_HYPOTHESES: usize = 64;
@@ -60,6 +65,72 @@ pub(crate) fn demonstrations(
         }
     });
     true
+}
+
+/// The demonstration EIG's likelihood pass on several threads: contiguous
+/// runs of the fixed chunks of blocks per thread, each thread with its own
+/// lanes and copy of the samples; the per-chunk states are merged into the
+/// samples' totals in chunk order, as the serial pass does. Returns `None`
+/// (and does nothing) when one thread would do.
+pub(crate) fn demo_likelihood(
+    world: &World,
+    blocks: &[HypBlock],
+    beta: f32,
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &[[u64; MAX_CELLS / 64]; MAX_HORIZON],
+) -> Option<Result<(), Error>> {
+    let chunks = active::demo_chunks(blocks.len());
+    let n_threads = threads().min(chunks);
+    if n_threads <= 1 {
+        return None;
+    }
+    let per_thread = chunks.div_ceil(n_threads);
+    let shared: &[DemoSample] = samples;
+    let results: Vec<Result<Vec<Vec<Online>>, Error>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..chunks)
+            .step_by(per_thread)
+            .map(|c0| {
+                scope.spawn(move || {
+                    let mut lanes: Vec<Lanes> =
+                        std::vec![[0.0; LANES]; active::demo_thread_lanes(world)];
+                    let mut mine = shared.to_vec();
+                    let mut out = Vec::new();
+                    for c in c0..(c0 + per_thread).min(chunks) {
+                        let mut states = Vec::new();
+                        active::demo_chunk_states(
+                            world,
+                            blocks,
+                            c,
+                            beta,
+                            &mut lanes,
+                            &mut mine,
+                            steps,
+                            visited,
+                            &mut states,
+                        )?;
+                        out.push(states);
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(Error::Parameter)))
+            .collect()
+    });
+    for r in results {
+        match r {
+            Ok(states) => {
+                for st in &states {
+                    active::demo_merge(samples, st);
+                }
+            }
+            Err(e) => return Some(Err(e)),
+        }
+    }
+    Some(Ok(()))
 }
 
 #[cfg(test)]
