@@ -823,10 +823,97 @@ fn sampling_pass(
             needed: horizon * s_cells,
             got: 0,
         })?;
-    // The distinct sampled hypotheses, packed densely into lanes: at most
-    // ceil(distinct / LANES) backward passes.
+    #[cfg(feature = "std")]
+    if crate::parallel::threads() > 1 {
+        return sampling_pass_threaded(world, belief, beta, ws, table, samples, rng, emit);
+    }
     let mut k0 = 0usize;
     while k0 < samples.len() {
+        let g = SampleGroup::new(belief, beta, samples, k0)?;
+        record_values(world, &g.params, ws, table)?;
+        g.draw(world, table, samples, rng, &mut emit);
+        k0 = g.k1;
+    }
+    Ok(())
+}
+
+/// [`sampling_pass`] with the value tables of every other group computed
+/// on a second thread while this one computes the others and draws every
+/// group in order: the same tables and the same use of `rng`, so the same
+/// samples bit for bit.
+#[cfg(feature = "std")]
+#[allow(clippy::too_many_arguments)]
+fn sampling_pass_threaded(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    ws: &mut [Lanes],
+    table: &mut [Lanes],
+    samples: &mut [DemoSample],
+    rng: &mut dyn RngCore,
+    mut emit: impl FnMut(usize, usize, usize, usize, usize, usize),
+) -> Result<(), Error> {
+    use std::sync::mpsc::sync_channel;
+    use std::vec::Vec;
+    let mut groups = Vec::new();
+    let mut k0 = 0usize;
+    while k0 < samples.len() {
+        let g = SampleGroup::new(belief, beta, samples, k0)?;
+        k0 = g.k1;
+        groups.push(g);
+    }
+    let table_len = table.len();
+    let ws_len = ws.len();
+    std::thread::scope(|scope| {
+        let (tx, rx) = sync_channel::<Result<Vec<Lanes>, Error>>(1);
+        let (back_tx, back_rx) = sync_channel::<Vec<Lanes>>(2);
+        let odd: Vec<&SampleGroup> = groups.iter().skip(1).step_by(2).collect();
+        scope.spawn(move || {
+            let mut ws2: Vec<Lanes> = std::vec![ZERO; ws_len];
+            for g in odd {
+                let mut t = back_rx
+                    .try_recv()
+                    .unwrap_or_else(|_| std::vec![ZERO; table_len]);
+                let r = record_values(world, &g.params, &mut ws2, &mut t).map(|_| t);
+                if tx.send(r).is_err() {
+                    break;
+                }
+            }
+        });
+        for (i, g) in groups.iter().enumerate() {
+            if i % 2 == 0 {
+                record_values(world, &g.params, ws, table)?;
+                g.draw(world, table, samples, rng, &mut emit);
+            } else {
+                let t = rx.recv().map_err(|_| Error::Parameter)??;
+                g.draw(world, &t, samples, rng, &mut emit);
+                let _ = back_tx.try_send(t);
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Up to [`LANES`] distinct sampled hypotheses, packed densely into lanes
+/// (at most `ceil(distinct / LANES)` backward passes), and their samples
+/// `k0..k1`.
+struct SampleGroup {
+    k0: usize,
+    k1: usize,
+    hyps: [u32; LANES],
+    count: usize,
+    thetas: [Vec4; LANES],
+    betas: [f32; LANES],
+    params: LaneParams,
+}
+
+impl SampleGroup {
+    fn new(
+        belief: &Belief<'_>,
+        beta: f32,
+        samples: &[DemoSample],
+        k0: usize,
+    ) -> Result<Self, Error> {
         let mut hyps = [0u32; LANES];
         let mut count = 0usize;
         let mut k1 = k0;
@@ -842,6 +929,7 @@ fn sampling_pass(
             }
             k1 += 1;
         }
+        let count = count.max(1);
         let mut thetas = [Vec4::ZERO; LANES];
         let mut betas = [0.0f32; LANES];
         for ((t, b), &h) in thetas
@@ -854,21 +942,34 @@ fn sampling_pass(
             *b *= beta;
         }
         let params = LaneParams::new(&thetas[..count], &betas[..count])?;
-        plan::soft_backward(world, &params, &PlanSpec::UNBIASED, ws, |t, view| {
-            if let Some(row) = table.get_mut(t * s_cells..(t + 1) * s_cells) {
-                for (cell, v) in row.iter_mut().enumerate() {
-                    *v = view.next_value(cell);
-                }
-            }
-        })?;
+        Ok(SampleGroup {
+            k0,
+            k1: k1.max(k0 + 1),
+            hyps,
+            count,
+            thetas,
+            betas,
+            params,
+        })
+    }
+
+    /// Draw the group's samples forward from `table` (see [`record_values`]).
+    fn draw(
+        &self,
+        world: &World,
+        table: &[Lanes],
+        samples: &mut [DemoSample],
+        rng: &mut dyn RngCore,
+        emit: &mut impl FnMut(usize, usize, usize, usize, usize, usize),
+    ) {
         let mut lane = 0usize;
-        for (k, smp) in samples.iter_mut().enumerate().take(k1).skip(k0) {
-            while lane + 1 < count && hyps.get(lane) != Some(&smp.hyp) {
+        for (k, smp) in samples.iter_mut().enumerate().take(self.k1).skip(self.k0) {
+            while lane + 1 < self.count && self.hyps.get(lane) != Some(&smp.hyp) {
                 lane += 1;
             }
             let (theta, b) = (
-                thetas.get(lane).copied().unwrap_or(Vec4::ZERO),
-                betas.get(lane).copied().unwrap_or(0.0),
+                self.thetas.get(lane).copied().unwrap_or(Vec4::ZERO),
+                self.betas.get(lane).copied().unwrap_or(0.0),
             );
             let slot = smp.slot as usize;
             let (len, lp) = sample_forward(
@@ -884,9 +985,24 @@ fn sampling_pass(
             smp.len = len as u16;
             smp.reference = lp;
         }
-        k0 = k1;
     }
-    Ok(())
+}
+
+/// One backward pass recording `V_{t+1}` into row `t` of `table` (`T S` lanes).
+fn record_values(
+    world: &World,
+    params: &LaneParams,
+    ws: &mut [Lanes],
+    table: &mut [Lanes],
+) -> Result<(), Error> {
+    let s_cells = world.cells();
+    plan::soft_backward(world, params, &PlanSpec::UNBIASED, ws, |t, view| {
+        if let Some(row) = table.get_mut(t * s_cells..(t + 1) * s_cells) {
+            for (cell, v) in row.iter_mut().enumerate() {
+                *v = view.next_value(cell);
+            }
+        }
+    })
 }
 
 /// Draw one trajectory of lane `lane` from `start` with the soft policy whose

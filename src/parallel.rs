@@ -173,4 +173,50 @@ mod tests {
         }
         set_threads(0);
     }
+
+    #[test]
+    fn threaded_demonstration_eig_equals_the_serial_one_bit_for_bit() {
+        use crate::active::{
+            blocks_needed, demo_lanes_len, eig_demonstrations, Belief, DemoEig, DemoScratch,
+        };
+        let mut colours = [0u8; 100];
+        random_colours(5, &mut colours);
+        let world = World::paper(&colours);
+        // 41 blocks: three chunks, the last one short.
+        let n = 321;
+        let mut thetas = std::vec![Vec4::ZERO; n];
+        super_fibonacci(&mut thetas);
+        let logw: std::vec::Vec<f32> = (0..n).map(|i| -0.01 * (i % 17) as f32).collect();
+        let mut storage = std::vec![HypBlock::EMPTY; blocks_needed(n)];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        let starts = [0u16, 17, 45, 98];
+        let m = 6;
+        let k = starts.len() * m;
+        let run = |threads: usize| {
+            set_threads(threads);
+            let mut lanes = std::vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+            let mut samples = std::vec![DemoSample::EMPTY; k];
+            let mut steps = std::vec![0u16; k * world.horizon()];
+            let mut results = std::vec![DemoEig::default(); starts.len()];
+            let mut scratch = DemoScratch {
+                lanes: &mut lanes,
+                samples: &mut samples,
+                steps: &mut steps,
+                results: &mut results,
+            };
+            let mut rng = SplitMix64::new(99);
+            eig_demonstrations(&world, &belief, 1.3, &starts, m, &mut scratch, &mut rng).unwrap();
+            results
+        };
+        let serial = run(1);
+        assert!(serial.iter().take(3).all(|r| r.eig > 0.0), "{serial:?}");
+        for n in [2, 3, 5] {
+            let par = run(n);
+            for (a, b) in serial.iter().zip(&par) {
+                assert_eq!(a.eig.to_bits(), b.eig.to_bits(), "{n} threads");
+                assert_eq!(a.std_error.to_bits(), b.std_error.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
+    }
 }
