@@ -221,46 +221,38 @@ fn eval_block(
     calibration: &[CalibrationObservation],
     betas: &Lanes,
     ws: &mut [Lanes],
+    helper: &Helper<'_>,
 ) -> [f64; LANES] {
+    #[cfg(not(feature = "std"))]
+    let _ = helper;
     let mut total = [0.0f64; LANES];
     let goal_reward = world.goal_reward();
+    #[cfg(feature = "std")]
+    let mut own: heapless::Vec<[f32; LANES], 64> = heapless::Vec::new();
     for (i, c) in calibration.iter().enumerate() {
         match &c.answer {
             CalibrationAnswer::Demonstration(_) => {
-                // One backward pass per distinct reward: skip a reward seen before.
+                // One backward pass per distinct reward: the first
+                // observation of each reward stands for its pass.
                 let r = c.reward;
                 if calibration.iter().take(i).any(|e| same_reward(e.reward, r)) {
                     continue;
                 }
-                let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
-                    continue;
-                };
-                // Plan only the rows these demonstrations' log-policies need.
-                let mut rows = plan::RowSpans::empty();
-                for e in calibration.iter().skip(i) {
-                    if let CalibrationAnswer::Demonstration(d) = &e.answer {
-                        if same_reward(e.reward, r) {
-                            rows.add(world, d);
-                        }
+                #[cfg(feature = "std")]
+                if let Some((tx, _)) = helper.chan {
+                    // Every other reward's pass goes to the helper thread;
+                    // its sums are added in reward order below.
+                    if demo_rank(calibration, i) % 2 == 1 {
+                        let _ = tx.send((i, *betas));
+                        continue;
                     }
                 }
-                let mut acc = [0.0f32; LANES];
-                let spec = &PlanSpec::UNBIASED;
-                let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
-                    for e in calibration.iter().skip(i) {
-                        let CalibrationAnswer::Demonstration(d) = &e.answer else {
-                            continue;
-                        };
-                        if t >= d.len() || !same_reward(e.reward, r) {
-                            continue;
-                        }
-                        let (s, _, a) = d.step(t);
-                        let la = view.log_policy(s)[a & 3];
-                        for l in 0..LANES {
-                            acc[l] += la[l];
-                        }
-                    }
-                });
+                let acc = demo_reward_pass(world, calibration, i, betas, ws);
+                #[cfg(feature = "std")]
+                if helper.chan.is_some() {
+                    let _ = own.push(acc);
+                    continue;
+                }
                 for (t, a) in total.iter_mut().zip(acc) {
                     *t += f64::from(a);
                 }
@@ -304,7 +296,157 @@ fn eval_block(
             }
         }
     }
+    #[cfg(feature = "std")]
+    if let Some((_, rx)) = helper.chan {
+        // Sums in reward order: even ranks were computed here, odd ranks by
+        // the helper (received in the order they were sent).
+        let distinct = (0..calibration.len())
+            .filter(|&i| is_first_demo_reward(calibration, i))
+            .count();
+        let mut mine = own.iter();
+        for rank in 0..distinct {
+            let acc = if rank % 2 == 0 {
+                mine.next().copied()
+            } else {
+                rx.recv().ok()
+            };
+            // A lost helper (it cannot fail) would leave the sums incomplete:
+            // then compute nothing more and report -inf.
+            let Some(acc) = acc else {
+                return [f64::NEG_INFINITY; LANES];
+            };
+            for (t, a) in total.iter_mut().zip(acc) {
+                *t += f64::from(a);
+            }
+        }
+    }
     total
+}
+
+/// Whether observation `i` is a demonstration and the first of its reward.
+#[cfg(feature = "std")]
+fn is_first_demo_reward(calibration: &[CalibrationObservation], i: usize) -> bool {
+    let Some(c) = calibration.get(i) else {
+        return false;
+    };
+    matches!(c.answer, CalibrationAnswer::Demonstration(_))
+        && !calibration
+            .iter()
+            .take(i)
+            .any(|e| same_reward(e.reward, c.reward))
+}
+
+/// Rank of observation `i`'s reward among the distinct demonstration rewards.
+#[cfg(feature = "std")]
+fn demo_rank(calibration: &[CalibrationObservation], i: usize) -> usize {
+    (0..i)
+        .filter(|&j| is_first_demo_reward(calibration, j))
+        .count()
+}
+
+/// The summed log-policies, per lane of `betas`, of every demonstration
+/// under the reward of observation `i`: one backward pass restricted to the
+/// rows those demonstrations' log-policies need.
+fn demo_reward_pass(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    i: usize,
+    betas: &Lanes,
+    ws: &mut [Lanes],
+) -> [f32; LANES] {
+    let mut acc = [0.0f32; LANES];
+    let Some(r) = calibration.get(i).map(|c| c.reward) else {
+        return acc;
+    };
+    let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
+        return acc;
+    };
+    // Plan only the rows these demonstrations' log-policies need.
+    let mut rows = plan::RowSpans::empty();
+    for e in calibration.iter().skip(i) {
+        if let CalibrationAnswer::Demonstration(d) = &e.answer {
+            if same_reward(e.reward, r) {
+                rows.add(world, d);
+            }
+        }
+    }
+    let spec = &PlanSpec::UNBIASED;
+    let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
+        for e in calibration.iter().skip(i) {
+            let CalibrationAnswer::Demonstration(d) = &e.answer else {
+                continue;
+            };
+            if t >= d.len() || !same_reward(e.reward, r) {
+                continue;
+            }
+            let (s, _, a) = d.step(t);
+            let la = view.log_policy(s)[a & 3];
+            for l in 0..LANES {
+                acc[l] += la[l];
+            }
+        }
+    });
+    acc
+}
+
+/// A helper thread for the demonstration passes of [`eval_block`] (under
+/// `std`, when more than one thread is allowed); without one every pass
+/// runs on the calling thread. The result is the same bit for bit.
+struct Helper<'h> {
+    #[cfg(feature = "std")]
+    chan: Option<(
+        &'h std::sync::mpsc::Sender<(usize, Lanes)>,
+        &'h std::sync::mpsc::Receiver<[f32; LANES]>,
+    )>,
+    _life: core::marker::PhantomData<&'h ()>,
+}
+
+impl Helper<'_> {
+    const NONE: Helper<'static> = Helper {
+        #[cfg(feature = "std")]
+        chan: None,
+        _life: core::marker::PhantomData,
+    };
+}
+
+/// Run `f` with a [`Helper`] thread when it can help: `std`, more than one
+/// thread allowed, and at least two distinct demonstration rewards.
+fn with_helper<R>(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    f: impl FnOnce(&Helper<'_>) -> R,
+) -> R {
+    #[cfg(feature = "std")]
+    {
+        let distinct = (0..calibration.len())
+            .filter(|&i| is_first_demo_reward(calibration, i))
+            .count();
+        if distinct >= 2 && distinct <= 64 && crate::parallel::threads() > 1 {
+            return std::thread::scope(|scope| {
+                let (job_tx, job_rx) = std::sync::mpsc::channel::<(usize, Lanes)>();
+                let (res_tx, res_rx) = std::sync::mpsc::channel::<[f32; LANES]>();
+                scope.spawn(move || {
+                    let mut ws = std::vec![[0.0f32; LANES]; plan::workspace_len(world)];
+                    while let Ok((i, betas)) = job_rx.recv() {
+                        let acc = demo_reward_pass(world, calibration, i, &betas, &mut ws);
+                        if res_tx.send(acc).is_err() {
+                            break;
+                        }
+                    }
+                });
+                let h = Helper {
+                    chan: Some((&job_tx, &res_rx)),
+                    _life: core::marker::PhantomData,
+                };
+                let r = f(&h);
+                drop(h);
+                drop(job_tx);
+                r
+            });
+        }
+    }
+    let _ = (world, calibration);
+    f(&Helper::NONE)
 }
 
 fn same_reward(a: Vec4, b: Vec4) -> bool {
@@ -338,7 +480,7 @@ pub fn log_likelihood(
     for (bs, os) in betas.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let lanes: Lanes =
             core::array::from_fn(|l| bs.get(l.min(bs.len() - 1)).copied().unwrap_or(1.0));
-        let f = eval_block(world, calibration, &lanes, ws);
+        let f = eval_block(world, calibration, &lanes, ws, &Helper::NONE);
         for (o, v) in os.iter_mut().zip(f) {
             *o = v as f32;
         }
@@ -421,17 +563,18 @@ impl Golden {
 }
 
 /// `f` at points of `log beta`, with a cache filled [`LANES`] points per pass.
-struct Evaluator<'w, 'c, 's> {
+struct Evaluator<'w, 'c, 's, 'h> {
     world: &'w World,
     calibration: &'c [CalibrationObservation],
     ws: &'s mut [Lanes],
+    helper: &'h Helper<'h>,
     keys: [f64; LANES],
     vals: [f64; LANES],
     filled: usize,
     passes: usize,
 }
 
-impl Evaluator<'_, '_, '_> {
+impl Evaluator<'_, '_, '_, '_> {
     fn batch(&mut self, xs: &[f64]) {
         let n = xs.len().clamp(1, LANES);
         let mut betas = [1.0f32; LANES];
@@ -440,7 +583,7 @@ impl Evaluator<'_, '_, '_> {
             *beta = math::exp64(x) as f32;
             *key = x;
         }
-        self.vals = eval_block(self.world, self.calibration, &betas, self.ws);
+        self.vals = eval_block(self.world, self.calibration, &betas, self.ws, self.helper);
         self.filled = n;
         self.passes += 1;
     }
@@ -507,10 +650,24 @@ pub fn fit_mle(
     let kind = check_calibration(world, calibration)?;
     check_workspace(world, kind, ws)?;
     BetaRange::new(range.min, range.max)?;
+    with_helper(world, calibration, |helper| {
+        mle_search(world, calibration, range, ws, helper)
+    })
+}
+
+/// The §7a search of [`fit_mle`] on validated input.
+fn mle_search(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    range: BetaRange,
+    ws: &mut [Lanes],
+    helper: &Helper<'_>,
+) -> Result<MleFit, Error> {
     let mut ev = Evaluator {
         world,
         calibration,
         ws,
+        helper,
         keys: [0.0; LANES],
         vals: [0.0; LANES],
         filled: 0,
@@ -813,17 +970,20 @@ pub fn fit_bayes<'a>(
         });
     }
     let norm = grid.prior_norm();
-    for (chunk, out) in logp
-        .chunks_mut(LANES)
-        .enumerate()
-        .map(|(c, o)| (c * LANES, o))
-    {
-        let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
-        let f = eval_block(world, calibration, &betas, ws);
-        for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
-            *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+    with_helper(world, calibration, |helper| {
+        for (chunk, out) in logp
+            .chunks_mut(LANES)
+            .enumerate()
+            .map(|(c, o)| (c * LANES, o))
+        {
+            let betas: Lanes =
+                core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
+            let f = eval_block(world, calibration, &betas, ws, helper);
+            for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
+                *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+            }
         }
-    }
+    });
     normalise_f32(logp);
     BetaPosterior::new(grid, logp)
 }
@@ -1149,7 +1309,7 @@ mod tests {
         range: BetaRange,
         ws: &mut [Lanes],
     ) -> (f64, f64) {
-        let mut f = |x: f64| eval_block(world, cal, &[math::exp64(x) as f32; LANES], ws)[0];
+        let mut f = |x: f64| eval_block(world, cal, &[math::exp64(x) as f32; LANES], ws, &Helper::NONE)[0];
         let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
         let fs: [f64; SCAN_POINTS] = core::array::from_fn(|k| f(xs[k]));
         let best = (0..SCAN_POINTS).fold(0, |b, k| if fs[k] >= fs[b] { k } else { b });
