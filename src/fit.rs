@@ -597,42 +597,136 @@ impl Evaluator<'_, '_, '_, '_> {
             .map(|(_, v)| *v)
     }
 
-    /// `f(x)` for the golden section: on a miss, evaluate `x` together with
-    /// the points of the next two iterations for both outcomes of each
-    /// comparison (1 + 2 + 4 = 7 lanes), so one pass serves three iterations
-    /// with exactly the points the sequential search would visit.
-    fn golden(&mut self, after: &Golden, x: f64) -> f64 {
+    /// `f(x)` of a point the search needs next, from the last batch, or
+    /// else from a new batch of `ahead` (see [`lookahead`]).
+    fn need(&mut self, x: f64, ahead: &[f64]) -> f64 {
         if let Some(v) = self.cached(x) {
             return v;
         }
-        let mut pts = [x; LANES];
-        let mut n = 1;
-        let mut level = [*after; 4];
-        let mut width = 1;
-        for _ in 0..2 {
-            let mut next = [*after; 4];
-            let mut m = 0;
-            for g in level.iter().take(width) {
-                if !g.open() {
-                    continue;
-                }
-                for up in [true, false] {
-                    let (g2, p) = g.step(up);
-                    if let (Some(slot), Some(ns)) = (pts.get_mut(n), next.get_mut(m)) {
-                        *slot = p;
-                        *ns = g2;
-                        n += 1;
+        self.batch(ahead);
+        self.cached(x).unwrap_or(f64::NEG_INFINITY)
+    }
+}
+
+/// A point the golden-section search may need: `x` with the bracket after
+/// the step that chose it, or (`end`) the final bracket's midpoint.
+#[derive(Clone, Copy)]
+struct Node {
+    g: Golden,
+    x: f64,
+    end: bool,
+}
+
+impl Node {
+    /// The point needed after bracket `g` was chosen: a new interior point,
+    /// or the midpoint once `g` is narrow enough.
+    fn after(g: Golden, x: f64) -> Node {
+        if g.open() {
+            Node { g, x, end: false }
+        } else {
+            Node {
+                g,
+                x: 0.5 * (g.lo + g.hi),
+                end: true,
+            }
+        }
+    }
+
+    /// The two points that may be needed next (for either outcome of the
+    /// comparison that `f(x)` takes part in).
+    fn children(&self) -> [Node; 2] {
+        [true, false].map(|up| {
+            let (g2, x) = self.g.step(up);
+            Node::after(g2, x)
+        })
+    }
+}
+
+/// Up to [`LANES`] points the search may need, breadth first from `first`
+/// (the points it needs now, e.g. `c` and `d`) and their possible
+/// successors `next`: one batch then serves several iterations with exactly
+/// the points the sequential search visits.
+fn lookahead(first: &[f64], next: &[Node]) -> ([f64; LANES], usize) {
+    let mut pts = [0.0f64; LANES];
+    let mut n = 0;
+    for &x in first.iter().take(LANES) {
+        if let Some(p) = pts.get_mut(n) {
+            *p = x;
+            n += 1;
+        }
+    }
+    let mut level = [None::<Node>; LANES];
+    for (l, nd) in level.iter_mut().zip(next) {
+        *l = Some(*nd);
+    }
+    while n < LANES && level.iter().any(Option::is_some) {
+        let mut below = [None::<Node>; LANES];
+        let mut m = 0;
+        for nd in level.iter().flatten() {
+            if n >= LANES {
+                break;
+            }
+            if let Some(p) = pts.get_mut(n) {
+                *p = nd.x;
+                n += 1;
+            }
+            if !nd.end {
+                for c in nd.children() {
+                    if let Some(b) = below.get_mut(m) {
+                        *b = Some(c);
                         m += 1;
                     }
                 }
             }
-            level = next;
-            width = m;
         }
-        let n = n.min(LANES);
-        self.batch(pts.get(..n).unwrap_or(&pts));
-        self.cached(x).unwrap_or(f64::NEG_INFINITY)
+        level = below;
     }
+    (pts, n.max(1))
+}
+
+/// Golden section from bracket `g` (§7a): keep the upper part when
+/// `f(d) >= f(c)`, stop once the bracket is narrower than the tolerance;
+/// returns the final midpoint and `f` there. Each batch holds the points
+/// of the next iterations for every outcome (see [`lookahead`]); the point
+/// that the sequential search evaluates after its last comparison, whose
+/// value it never uses, is not evaluated.
+fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
+    if !g.open() {
+        let mid = 0.5 * (g.lo + g.hi);
+        return (mid, ev.need(mid, &[mid]));
+    }
+    let root = Node {
+        g,
+        x: g.c,
+        end: false,
+    };
+    let (pts, n) = lookahead(&[g.c, g.d], &root.children());
+    ev.batch(pts.get(..n).unwrap_or(&pts));
+    let mut fc = ev.cached(g.c).unwrap_or(f64::NEG_INFINITY);
+    let mut fd = ev.cached(g.d).unwrap_or(f64::NEG_INFINITY);
+    let mut g = g;
+    // At most about 40 iterations for any range; the bound only guards.
+    for _ in 0..200 {
+        let up = fd >= fc;
+        let (g2, x) = g.step(up);
+        let node = Node::after(g2, x);
+        if node.end {
+            let (pts, n) = lookahead(&[], &[node]);
+            return (node.x, ev.need(node.x, pts.get(..n).unwrap_or(&pts)));
+        }
+        let (pts, n) = lookahead(&[], &[node]);
+        let fx = ev.need(x, pts.get(..n).unwrap_or(&pts));
+        if up {
+            fc = fd;
+            fd = fx;
+        } else {
+            fd = fc;
+            fc = fx;
+        }
+        g = g2;
+    }
+    let mid = 0.5 * (g.lo + g.hi);
+    (mid, ev.need(mid, &[mid]))
 }
 
 /// Maximum-likelihood beta of a calibration set (§7a): the scan of
@@ -694,25 +788,7 @@ fn mle_search(
     let point = |k: usize| xs.get(k).copied().unwrap_or(0.0);
     let lo = point(best.saturating_sub(1));
     let hi = point((best + 1).min(SCAN_POINTS - 1));
-    let mut g = Golden::new(lo, hi);
-    ev.batch(&[g.c, g.d]);
-    let [mut fc, mut fd, ..] = ev.vals;
-    while g.open() {
-        let up = fd >= fc;
-        let (g2, x) = g.step(up);
-        let fx = ev.golden(&g2, x);
-        if up {
-            fc = fd;
-            fd = fx;
-        } else {
-            fd = fc;
-            fc = fx;
-        }
-        g = g2;
-    }
-    let mid = 0.5 * (g.lo + g.hi);
-    ev.batch(&[mid]);
-    let [f_mid, ..] = ev.vals;
+    let (mid, f_mid) = golden_search(&mut ev, Golden::new(lo, hi));
     let (f_min, f_max) = (fs.first().copied(), fs.last().copied());
     let (f_min, f_max) = (
         f_min.unwrap_or(f64::NEG_INFINITY),
@@ -976,8 +1052,7 @@ pub fn fit_bayes<'a>(
             .enumerate()
             .map(|(c, o)| (c * LANES, o))
         {
-            let betas: Lanes =
-                core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
+            let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
             let f = eval_block(world, calibration, &betas, ws, helper);
             for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
                 *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
@@ -1309,7 +1384,15 @@ mod tests {
         range: BetaRange,
         ws: &mut [Lanes],
     ) -> (f64, f64) {
-        let mut f = |x: f64| eval_block(world, cal, &[math::exp64(x) as f32; LANES], ws, &Helper::NONE)[0];
+        let mut f = |x: f64| {
+            eval_block(
+                world,
+                cal,
+                &[math::exp64(x) as f32; LANES],
+                ws,
+                &Helper::NONE,
+            )[0]
+        };
         let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
         let fs: [f64; SCAN_POINTS] = core::array::from_fn(|k| f(xs[k]));
         let best = (0..SCAN_POINTS).fold(0, |b, k| if fs[k] >= fs[b] { k } else { b });

@@ -136,10 +136,10 @@ pub(crate) fn demo_likelihood(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::Lanes;
     use crate::posterior::super_fibonacci;
     use crate::rng::SplitMix64;
     use crate::world::random_colours;
-    use crate::math::Lanes;
     use crate::{plan::Agent, sample};
 
     #[test]
