@@ -394,12 +394,16 @@ fn demo_reward_pass(
 /// runs on the calling thread. The result is the same bit for bit.
 struct Helper<'h> {
     #[cfg(feature = "std")]
-    chan: Option<(
-        &'h std::sync::mpsc::Sender<(usize, Lanes)>,
-        &'h std::sync::mpsc::Receiver<[f32; LANES]>,
-    )>,
+    chan: Option<HelperChannels<'h>>,
     _life: core::marker::PhantomData<&'h ()>,
 }
+
+/// Jobs `(observation, betas)` to the helper, and its sums back.
+#[cfg(feature = "std")]
+type HelperChannels<'h> = (
+    &'h std::sync::mpsc::Sender<(usize, Lanes)>,
+    &'h std::sync::mpsc::Receiver<[f32; LANES]>,
+);
 
 impl Helper<'_> {
     const NONE: Helper<'static> = Helper {
@@ -421,7 +425,7 @@ fn with_helper<R>(
         let distinct = (0..calibration.len())
             .filter(|&i| is_first_demo_reward(calibration, i))
             .count();
-        if distinct >= 2 && distinct <= 64 && crate::parallel::threads() > 1 {
+        if (2..=64).contains(&distinct) && crate::parallel::threads() > 1 {
             return std::thread::scope(|scope| {
                 let (job_tx, job_rx) = std::sync::mpsc::channel::<(usize, Lanes)>();
                 let (res_tx, res_rx) = std::sync::mpsc::channel::<[f32; LANES]>();
@@ -439,7 +443,7 @@ fn with_helper<R>(
                     _life: core::marker::PhantomData,
                 };
                 let r = f(&h);
-                drop(h);
+                // Closing the job channel ends the helper's loop.
                 drop(job_tx);
                 r
             });
