@@ -737,8 +737,11 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
 /// [`SCAN_POINTS`] log-spaced points over `range` (ties to the larger beta),
 /// golden section on `[x_{k-1}, x_{k+1}]` (clipped to the grid) until the
 /// bracket is narrower than `ln(1 + 1e-4)`, its midpoint, then the bound rule
-/// (upper bound tested first). Demonstrations take about 16 backward passes
-/// per distinct calibration reward. `ws` is a [`plan::workspace_len`] workspace.
+/// (upper bound tested first). Demonstrations take about 14 backward passes
+/// per distinct calibration reward at the default range (8 for the scan, 6
+/// for the golden section and the midpoint), split over two threads under
+/// `std` with the same result bit for bit. `ws` is a [`plan::workspace_len`]
+/// workspace.
 pub fn fit_mle(
     world: &World,
     calibration: &[CalibrationObservation],
