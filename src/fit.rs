@@ -280,8 +280,9 @@ fn eval_block(
     calibration: &[CalibrationObservation],
     betas: &Lanes,
     ws: &mut [Lanes],
+    helper: &Helper<'_>,
 ) -> [f64; LANES] {
-    eval_block_with(world, calibration, &Returns::NONE, betas, ws)
+    eval_block_with(world, calibration, &Returns::NONE, betas, ws, helper)
 }
 
 /// [`eval_block`] with the comparisons' return differences of `cached`.
@@ -291,48 +292,40 @@ fn eval_block_with(
     cached: &Returns,
     betas: &Lanes,
     ws: &mut [Lanes],
+    helper: &Helper<'_>,
 ) -> [f64; LANES] {
+    #[cfg(not(feature = "std"))]
+    let _ = helper;
     let mut total = [0.0f64; LANES];
     // Comparisons: log-sigmoids summed in f32 per observation, into f64.
     let beta4 = math::load(betas);
     let goal_reward = world.goal_reward();
+    #[cfg(feature = "std")]
+    let mut own: heapless::Vec<[f32; LANES], 64> = heapless::Vec::new();
     for (i, c) in calibration.iter().enumerate() {
         match &c.answer {
             CalibrationAnswer::Demonstration(_) => {
-                // One backward pass per distinct reward: skip a reward seen before.
+                // One backward pass per distinct reward: the first
+                // observation of each reward stands for its pass.
                 let r = c.reward;
                 if calibration.iter().take(i).any(|e| same_reward(e.reward, r)) {
                     continue;
                 }
-                let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
-                    continue;
-                };
-                // Plan only the rows these demonstrations' log-policies need.
-                let mut rows = plan::RowSpans::empty();
-                for e in calibration.iter().skip(i) {
-                    if let CalibrationAnswer::Demonstration(d) = &e.answer {
-                        if same_reward(e.reward, r) {
-                            rows.add(world, d);
-                        }
+                #[cfg(feature = "std")]
+                if let Some((tx, _)) = helper.chan {
+                    // Every other reward's pass goes to the helper thread;
+                    // its sums are added in reward order below.
+                    if demo_rank(calibration, i) % 2 == 1 {
+                        let _ = tx.send((i, *betas));
+                        continue;
                     }
                 }
-                let mut acc = [0.0f32; LANES];
-                let spec = &PlanSpec::UNBIASED;
-                let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
-                    for e in calibration.iter().skip(i) {
-                        let CalibrationAnswer::Demonstration(d) = &e.answer else {
-                            continue;
-                        };
-                        if t >= d.len() || !same_reward(e.reward, r) {
-                            continue;
-                        }
-                        let (s, _, a) = d.step(t);
-                        let la = view.log_policy(s)[a & 3];
-                        for l in 0..LANES {
-                            acc[l] += la[l];
-                        }
-                    }
-                });
+                let acc = demo_reward_pass(world, calibration, i, betas, ws);
+                #[cfg(feature = "std")]
+                if helper.chan.is_some() {
+                    let _ = own.push(acc);
+                    continue;
+                }
                 for (t, a) in total.iter_mut().zip(acc) {
                     *t += f64::from(a);
                 }
@@ -375,7 +368,161 @@ fn eval_block_with(
             }
         }
     }
+    #[cfg(feature = "std")]
+    if let Some((_, rx)) = helper.chan {
+        // Sums in reward order: even ranks were computed here, odd ranks by
+        // the helper (received in the order they were sent).
+        let distinct = (0..calibration.len())
+            .filter(|&i| is_first_demo_reward(calibration, i))
+            .count();
+        let mut mine = own.iter();
+        for rank in 0..distinct {
+            let acc = if rank % 2 == 0 {
+                mine.next().copied()
+            } else {
+                rx.recv().ok()
+            };
+            // A lost helper (it cannot fail) would leave the sums incomplete:
+            // then compute nothing more and report -inf.
+            let Some(acc) = acc else {
+                return [f64::NEG_INFINITY; LANES];
+            };
+            for (t, a) in total.iter_mut().zip(acc) {
+                *t += f64::from(a);
+            }
+        }
+    }
     total
+}
+
+/// Whether observation `i` is a demonstration and the first of its reward.
+#[cfg(feature = "std")]
+fn is_first_demo_reward(calibration: &[CalibrationObservation], i: usize) -> bool {
+    let Some(c) = calibration.get(i) else {
+        return false;
+    };
+    matches!(c.answer, CalibrationAnswer::Demonstration(_))
+        && !calibration
+            .iter()
+            .take(i)
+            .any(|e| same_reward(e.reward, c.reward))
+}
+
+/// Rank of observation `i`'s reward among the distinct demonstration rewards.
+#[cfg(feature = "std")]
+fn demo_rank(calibration: &[CalibrationObservation], i: usize) -> usize {
+    (0..i)
+        .filter(|&j| is_first_demo_reward(calibration, j))
+        .count()
+}
+
+/// The summed log-policies, per lane of `betas`, of every demonstration
+/// under the reward of observation `i`: one backward pass restricted to the
+/// rows those demonstrations' log-policies need.
+fn demo_reward_pass(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    i: usize,
+    betas: &Lanes,
+    ws: &mut [Lanes],
+) -> [f32; LANES] {
+    let mut acc = [0.0f32; LANES];
+    let Some(r) = calibration.get(i).map(|c| c.reward) else {
+        return acc;
+    };
+    let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
+        return acc;
+    };
+    // Plan only the rows these demonstrations' log-policies need.
+    let mut rows = plan::RowSpans::empty();
+    for e in calibration.iter().skip(i) {
+        if let CalibrationAnswer::Demonstration(d) = &e.answer {
+            if same_reward(e.reward, r) {
+                rows.add(world, d);
+            }
+        }
+    }
+    let spec = &PlanSpec::UNBIASED;
+    let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
+        for e in calibration.iter().skip(i) {
+            let CalibrationAnswer::Demonstration(d) = &e.answer else {
+                continue;
+            };
+            if t >= d.len() || !same_reward(e.reward, r) {
+                continue;
+            }
+            let (s, _, a) = d.step(t);
+            let la = view.log_policy(s)[a & 3];
+            for l in 0..LANES {
+                acc[l] += la[l];
+            }
+        }
+    });
+    acc
+}
+
+/// A helper thread for the demonstration passes of [`eval_block`] (under
+/// `std`, when more than one thread is allowed); without one every pass
+/// runs on the calling thread. The result is the same bit for bit.
+struct Helper<'h> {
+    #[cfg(feature = "std")]
+    chan: Option<HelperChannels<'h>>,
+    _life: core::marker::PhantomData<&'h ()>,
+}
+
+/// Jobs `(observation, betas)` to the helper, and its sums back.
+#[cfg(feature = "std")]
+type HelperChannels<'h> = (
+    &'h std::sync::mpsc::Sender<(usize, Lanes)>,
+    &'h std::sync::mpsc::Receiver<[f32; LANES]>,
+);
+
+impl Helper<'_> {
+    const NONE: Helper<'static> = Helper {
+        #[cfg(feature = "std")]
+        chan: None,
+        _life: core::marker::PhantomData,
+    };
+}
+
+/// Run `f` with a [`Helper`] thread when it can help: `std`, more than one
+/// thread allowed, and at least two distinct demonstration rewards.
+fn with_helper<R>(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    f: impl FnOnce(&Helper<'_>) -> R,
+) -> R {
+    #[cfg(feature = "std")]
+    {
+        let distinct = (0..calibration.len())
+            .filter(|&i| is_first_demo_reward(calibration, i))
+            .count();
+        if (2..=64).contains(&distinct) && crate::parallel::threads() > 1 {
+            return std::thread::scope(|scope| {
+                let (job_tx, job_rx) = std::sync::mpsc::channel::<(usize, Lanes)>();
+                let (res_tx, res_rx) = std::sync::mpsc::channel::<[f32; LANES]>();
+                scope.spawn(move || {
+                    let mut ws = std::vec![[0.0f32; LANES]; plan::workspace_len(world)];
+                    while let Ok((i, betas)) = job_rx.recv() {
+                        let acc = demo_reward_pass(world, calibration, i, &betas, &mut ws);
+                        if res_tx.send(acc).is_err() {
+                            break;
+                        }
+                    }
+                });
+                let h = Helper {
+                    chan: Some((&job_tx, &res_rx)),
+                    _life: core::marker::PhantomData,
+                };
+                let r = f(&h);
+                // Closing the job channel ends the helper's loop.
+                drop(job_tx);
+                r
+            });
+        }
+    }
+    let _ = (world, calibration);
+    f(&Helper::NONE)
 }
 
 fn same_reward(a: Vec4, b: Vec4) -> bool {
@@ -409,7 +556,7 @@ pub fn log_likelihood(
     for (bs, os) in betas.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let lanes: Lanes =
             core::array::from_fn(|l| bs.get(l.min(bs.len() - 1)).copied().unwrap_or(1.0));
-        let f = eval_block(world, calibration, &lanes, ws);
+        let f = eval_block(world, calibration, &lanes, ws, &Helper::NONE);
         for (o, v) in os.iter_mut().zip(f) {
             *o = v as f32;
         }
@@ -492,18 +639,19 @@ impl Golden {
 }
 
 /// `f` at points of `log beta`, with a cache filled [`LANES`] points per pass.
-struct Evaluator<'w, 'c, 's> {
+struct Evaluator<'w, 'c, 's, 'h> {
     world: &'w World,
     calibration: &'c [CalibrationObservation],
     cached: Returns,
     ws: &'s mut [Lanes],
+    helper: &'h Helper<'h>,
     keys: [f64; LANES],
     vals: [f64; LANES],
     filled: usize,
     passes: usize,
 }
 
-impl Evaluator<'_, '_, '_> {
+impl Evaluator<'_, '_, '_, '_> {
     fn batch(&mut self, xs: &[f64]) {
         let n = xs.len().clamp(1, LANES);
         let mut betas = [1.0f32; LANES];
@@ -512,7 +660,14 @@ impl Evaluator<'_, '_, '_> {
             *beta = math::exp64(x) as f32;
             *key = x;
         }
-        self.vals = eval_block_with(self.world, self.calibration, &self.cached, &betas, self.ws);
+        self.vals = eval_block_with(
+            self.world,
+            self.calibration,
+            &self.cached,
+            &betas,
+            self.ws,
+            self.helper,
+        );
         self.filled = n;
         self.passes += 1;
     }
@@ -526,50 +681,147 @@ impl Evaluator<'_, '_, '_> {
             .map(|(_, v)| *v)
     }
 
-    /// `f(x)` for the golden section: on a miss, evaluate `x` together with
-    /// the points of the next two iterations for both outcomes of each
-    /// comparison (1 + 2 + 4 = 7 lanes), so one pass serves three iterations
-    /// with exactly the points the sequential search would visit.
-    fn golden(&mut self, after: &Golden, x: f64) -> f64 {
+    /// `f(x)` of a point the search needs next, from the last batch, or
+    /// else from a new batch of `ahead` (see [`lookahead`]).
+    fn need(&mut self, x: f64, ahead: &[f64]) -> f64 {
         if let Some(v) = self.cached(x) {
             return v;
         }
-        let mut pts = [x; LANES];
-        let mut n = 1;
-        let mut level = [*after; 4];
-        let mut width = 1;
-        for _ in 0..2 {
-            let mut next = [*after; 4];
-            let mut m = 0;
-            for g in level.iter().take(width) {
-                if !g.open() {
-                    continue;
-                }
-                for up in [true, false] {
-                    let (g2, p) = g.step(up);
-                    if let (Some(slot), Some(ns)) = (pts.get_mut(n), next.get_mut(m)) {
-                        *slot = p;
-                        *ns = g2;
-                        n += 1;
+        self.batch(ahead);
+        self.cached(x).unwrap_or(f64::NEG_INFINITY)
+    }
+}
+
+/// A point the golden-section search may need: `x` with the bracket after
+/// the step that chose it, or (`end`) the final bracket's midpoint.
+#[derive(Clone, Copy)]
+struct Node {
+    g: Golden,
+    x: f64,
+    end: bool,
+}
+
+impl Node {
+    /// The point needed after bracket `g` was chosen: a new interior point,
+    /// or the midpoint once `g` is narrow enough.
+    fn after(g: Golden, x: f64) -> Node {
+        if g.open() {
+            Node { g, x, end: false }
+        } else {
+            Node {
+                g,
+                x: 0.5 * (g.lo + g.hi),
+                end: true,
+            }
+        }
+    }
+
+    /// The two points that may be needed next (for either outcome of the
+    /// comparison that `f(x)` takes part in).
+    fn children(&self) -> [Node; 2] {
+        [true, false].map(|up| {
+            let (g2, x) = self.g.step(up);
+            Node::after(g2, x)
+        })
+    }
+}
+
+/// Up to [`LANES`] points the search may need, breadth first from `first`
+/// (the points it needs now, e.g. `c` and `d`) and their possible
+/// successors `next`: one batch then serves several iterations with exactly
+/// the points the sequential search visits.
+fn lookahead(first: &[f64], next: &[Node]) -> ([f64; LANES], usize) {
+    let mut pts = [0.0f64; LANES];
+    let mut n = 0;
+    for &x in first.iter().take(LANES) {
+        if let Some(p) = pts.get_mut(n) {
+            *p = x;
+            n += 1;
+        }
+    }
+    let mut level = [None::<Node>; LANES];
+    for (l, nd) in level.iter_mut().zip(next) {
+        *l = Some(*nd);
+    }
+    while n < LANES && level.iter().any(Option::is_some) {
+        let mut below = [None::<Node>; LANES];
+        let mut m = 0;
+        for nd in level.iter().flatten() {
+            if n >= LANES {
+                break;
+            }
+            if let Some(p) = pts.get_mut(n) {
+                *p = nd.x;
+                n += 1;
+            }
+            if !nd.end {
+                for c in nd.children() {
+                    if let Some(b) = below.get_mut(m) {
+                        *b = Some(c);
                         m += 1;
                     }
                 }
             }
-            level = next;
-            width = m;
         }
-        let n = n.min(LANES);
-        self.batch(pts.get(..n).unwrap_or(&pts));
-        self.cached(x).unwrap_or(f64::NEG_INFINITY)
+        level = below;
     }
+    (pts, n.max(1))
+}
+
+/// Golden section from bracket `g` (§7a): keep the upper part when
+/// `f(d) >= f(c)`, stop once the bracket is narrower than the tolerance;
+/// returns the final midpoint and `f` there. Each batch holds the points
+/// of the next iterations for every outcome (see [`lookahead`]); the point
+/// that the sequential search evaluates after its last comparison, whose
+/// value it never uses, is not evaluated.
+fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
+    if !g.open() {
+        let mid = 0.5 * (g.lo + g.hi);
+        return (mid, ev.need(mid, &[mid]));
+    }
+    let root = Node {
+        g,
+        x: g.c,
+        end: false,
+    };
+    let (pts, n) = lookahead(&[g.c, g.d], &root.children());
+    ev.batch(pts.get(..n).unwrap_or(&pts));
+    let mut fc = ev.cached(g.c).unwrap_or(f64::NEG_INFINITY);
+    let mut fd = ev.cached(g.d).unwrap_or(f64::NEG_INFINITY);
+    let mut g = g;
+    // At most about 40 iterations for any range; the bound only guards.
+    for _ in 0..200 {
+        let up = fd >= fc;
+        let (g2, x) = g.step(up);
+        let node = Node::after(g2, x);
+        if node.end {
+            let (pts, n) = lookahead(&[], &[node]);
+            return (node.x, ev.need(node.x, pts.get(..n).unwrap_or(&pts)));
+        }
+        let (pts, n) = lookahead(&[], &[node]);
+        let fx = ev.need(x, pts.get(..n).unwrap_or(&pts));
+        if up {
+            fc = fd;
+            fd = fx;
+        } else {
+            fd = fc;
+            fc = fx;
+        }
+        g = g2;
+    }
+    let mid = 0.5 * (g.lo + g.hi);
+    (mid, ev.need(mid, &[mid]))
 }
 
 /// Maximum-likelihood beta of a calibration set (§7a): the scan of
 /// [`SCAN_POINTS`] log-spaced points over `range` (ties to the larger beta),
 /// golden section on `[x_{k-1}, x_{k+1}]` (clipped to the grid) until the
 /// bracket is narrower than `ln(1 + 1e-4)`, its midpoint, then the bound rule
-/// (upper bound tested first). Demonstrations take about 16 backward passes
-/// per distinct calibration reward. `ws` is a [`plan::workspace_len`] workspace.
+/// (upper bound tested first). Demonstrations take about 14 backward passes
+/// per distinct calibration reward at the default range (8 for the scan, 6
+/// for the golden section and the midpoint), split over two threads under
+/// `std` with the same result bit for bit. `ws` is a [`plan::workspace_len`]
+/// workspace.
 pub fn fit_mle(
     world: &World,
     calibration: &[CalibrationObservation],
@@ -579,11 +831,25 @@ pub fn fit_mle(
     let kind = check_calibration(world, calibration)?;
     check_workspace(world, kind, ws)?;
     BetaRange::new(range.min, range.max)?;
+    with_helper(world, calibration, |helper| {
+        mle_search(world, calibration, range, ws, helper)
+    })
+}
+
+/// The §7a search of [`fit_mle`] on validated input.
+fn mle_search(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    range: BetaRange,
+    ws: &mut [Lanes],
+    helper: &Helper<'_>,
+) -> Result<MleFit, Error> {
     let mut ev = Evaluator {
         world,
         calibration,
         cached: Returns::new(world, calibration),
         ws,
+        helper,
         keys: [0.0; LANES],
         vals: [0.0; LANES],
         filled: 0,
@@ -610,25 +876,7 @@ pub fn fit_mle(
     let point = |k: usize| xs.get(k).copied().unwrap_or(0.0);
     let lo = point(best.saturating_sub(1));
     let hi = point((best + 1).min(SCAN_POINTS - 1));
-    let mut g = Golden::new(lo, hi);
-    ev.batch(&[g.c, g.d]);
-    let [mut fc, mut fd, ..] = ev.vals;
-    while g.open() {
-        let up = fd >= fc;
-        let (g2, x) = g.step(up);
-        let fx = ev.golden(&g2, x);
-        if up {
-            fc = fd;
-            fd = fx;
-        } else {
-            fd = fc;
-            fc = fx;
-        }
-        g = g2;
-    }
-    let mid = 0.5 * (g.lo + g.hi);
-    ev.batch(&[mid]);
-    let [f_mid, ..] = ev.vals;
+    let (mid, f_mid) = golden_search(&mut ev, Golden::new(lo, hi));
     let (f_min, f_max) = (fs.first().copied(), fs.last().copied());
     let (f_min, f_max) = (
         f_min.unwrap_or(f64::NEG_INFINITY),
@@ -887,17 +1135,19 @@ pub fn fit_bayes<'a>(
     }
     let norm = grid.prior_norm();
     let cached = Returns::new(world, calibration);
-    for (chunk, out) in logp
-        .chunks_mut(LANES)
-        .enumerate()
-        .map(|(c, o)| (c * LANES, o))
-    {
-        let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
-        let f = eval_block_with(world, calibration, &cached, &betas, ws);
-        for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
-            *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+    with_helper(world, calibration, |helper| {
+        for (chunk, out) in logp
+            .chunks_mut(LANES)
+            .enumerate()
+            .map(|(c, o)| (c * LANES, o))
+        {
+            let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
+            let f = eval_block_with(world, calibration, &cached, &betas, ws, helper);
+            for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
+                *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+            }
         }
-    }
+    });
     normalise_f32(logp);
     BetaPosterior::new(grid, logp)
 }
@@ -1223,7 +1473,15 @@ mod tests {
         range: BetaRange,
         ws: &mut [Lanes],
     ) -> (f64, f64) {
-        let mut f = |x: f64| eval_block(world, cal, &[math::exp64(x) as f32; LANES], ws)[0];
+        let mut f = |x: f64| {
+            eval_block(
+                world,
+                cal,
+                &[math::exp64(x) as f32; LANES],
+                ws,
+                &Helper::NONE,
+            )[0]
+        };
         let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
         let fs: [f64; SCAN_POINTS] = core::array::from_fn(|k| f(xs[k]));
         let best = (0..SCAN_POINTS).fold(0, |b, k| if fs[k] >= fs[b] { k } else { b });

@@ -1,17 +1,22 @@
 //! Threads for hosts (`std` feature only): demonstration likelihoods split
-//! over hypothesis blocks.
+//! over hypothesis blocks, the demonstration EIG's likelihood pass split
+//! over fixed chunks of blocks.
 //!
 //! Every hypothesis' log-likelihood is computed by the same code whichever
-//! thread runs it, so the results are identical bit for bit to the
-//! single-threaded ones for any number of threads. std's threads allocate
-//! their stacks; the core without this feature never allocates.
+//! thread runs it, and partial results are combined in a fixed order, so the
+//! results are identical bit for bit to the single-threaded ones for any
+//! number of threads. std's threads allocate their stacks (and here their
+//! workspaces); the core without this feature never allocates.
 
+use crate::active::{self, DemoSample, HypBlock, Online};
+use crate::error::Error;
 use crate::feedback::demonstrations_serial;
-use crate::math::LANES;
+use crate::math::{Lanes, LANES};
 use crate::plan;
-use crate::world::{Trajectory, World};
+use crate::world::{Trajectory, World, MAX_CELLS, MAX_HORIZON};
 use glam::Vec4;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::vec::Vec;
 
 /// Hypotheses below which one thread is faster than spawning more.
 const MIN_PARALLEL_HYPOTHESES: usize = 64;
@@ -62,9 +67,76 @@ pub(crate) fn demonstrations(
     true
 }
 
+/// The demonstration EIG's likelihood pass on several threads: contiguous
+/// runs of the fixed chunks of blocks per thread, each thread with its own
+/// lanes and copy of the samples; the per-chunk states are merged into the
+/// samples' totals in chunk order, as the serial pass does. Returns `None`
+/// (and does nothing) when one thread would do.
+pub(crate) fn demo_likelihood(
+    world: &World,
+    blocks: &[HypBlock],
+    beta: f32,
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &[[u64; MAX_CELLS / 64]; MAX_HORIZON],
+) -> Option<Result<(), Error>> {
+    let chunks = active::demo_chunks(blocks.len());
+    let n_threads = threads().min(chunks);
+    if n_threads <= 1 {
+        return None;
+    }
+    let per_thread = chunks.div_ceil(n_threads);
+    let shared: &[DemoSample] = samples;
+    let results: Vec<Result<Vec<Vec<Online>>, Error>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..chunks)
+            .step_by(per_thread)
+            .map(|c0| {
+                scope.spawn(move || {
+                    let mut lanes: Vec<Lanes> =
+                        std::vec![[0.0; LANES]; active::demo_thread_lanes(world)];
+                    let mut mine = shared.to_vec();
+                    let mut out = Vec::new();
+                    for c in c0..(c0 + per_thread).min(chunks) {
+                        let mut states = Vec::new();
+                        active::demo_chunk_states(
+                            world,
+                            blocks,
+                            c,
+                            beta,
+                            &mut lanes,
+                            &mut mine,
+                            steps,
+                            visited,
+                            &mut states,
+                        )?;
+                        out.push(states);
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(Error::Parameter)))
+            .collect()
+    });
+    for r in results {
+        match r {
+            Ok(states) => {
+                for st in &states {
+                    active::demo_merge(samples, st);
+                }
+            }
+            Err(e) => return Some(Err(e)),
+        }
+    }
+    Some(Ok(()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::Lanes;
     use crate::posterior::super_fibonacci;
     use crate::rng::SplitMix64;
     use crate::world::random_colours;
@@ -97,6 +169,102 @@ mod tests {
             let mut par = std::vec![0.0f32; thetas.len()];
             assert!(demonstrations(&world, &thetas, 1.5, &demos, &mut par));
             for (a, b) in serial.iter().zip(&par) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
+    }
+
+    #[test]
+    fn threaded_demonstration_eig_equals_the_serial_one_bit_for_bit() {
+        use crate::active::{
+            blocks_needed, demo_lanes_len, eig_demonstrations, Belief, DemoEig, DemoScratch,
+        };
+        let mut colours = [0u8; 100];
+        random_colours(5, &mut colours);
+        let world = World::paper(&colours);
+        // 41 blocks: three chunks, the last one short.
+        let n = 321;
+        let mut thetas = std::vec![Vec4::ZERO; n];
+        super_fibonacci(&mut thetas);
+        let logw: std::vec::Vec<f32> = (0..n).map(|i| -0.01 * (i % 17) as f32).collect();
+        let mut storage = std::vec![HypBlock::EMPTY; blocks_needed(n)];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        let starts = [0u16, 17, 45, 98];
+        let m = 6;
+        let k = starts.len() * m;
+        let run = |threads: usize| {
+            set_threads(threads);
+            let mut lanes = std::vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+            let mut samples = std::vec![DemoSample::EMPTY; k];
+            let mut steps = std::vec![0u16; k * world.horizon()];
+            let mut results = std::vec![DemoEig::default(); starts.len()];
+            let mut scratch = DemoScratch {
+                lanes: &mut lanes,
+                samples: &mut samples,
+                steps: &mut steps,
+                results: &mut results,
+            };
+            let mut rng = SplitMix64::new(99);
+            eig_demonstrations(&world, &belief, 1.3, &starts, m, &mut scratch, &mut rng).unwrap();
+            results
+        };
+        let serial = run(1);
+        assert!(serial.iter().take(3).all(|r| r.eig > 0.0), "{serial:?}");
+        for n in [2, 3, 5] {
+            let par = run(n);
+            for (a, b) in serial.iter().zip(&par) {
+                assert_eq!(a.eig.to_bits(), b.eig.to_bits(), "{n} threads");
+                assert_eq!(a.std_error.to_bits(), b.std_error.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
+    }
+
+    #[test]
+    fn threaded_beta_fits_equal_the_serial_ones_bit_for_bit() {
+        use crate::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
+        use crate::sim::{Query, SimulatedHuman};
+        let mut colours = [0u8; 100];
+        random_colours(8, &mut colours);
+        let world = World::paper(&colours);
+        let mut ws = std::boxed::Box::new(plan::workspace());
+        let mut table = std::vec![0.0f32; plan::value_table_len(&world)];
+        let mut rng = SplitMix64::new(4);
+        let person = SimulatedHuman::rational(Vec4::X, [2.0; 4]).unwrap();
+        let rewards = [
+            Vec4::new(0.5, -0.5, 0.5, -0.5),
+            Vec4::new(-0.2, 0.9, 0.1, -0.3),
+            Vec4::new(0.7, 0.1, -0.6, 0.2),
+        ];
+        let mut cal: std::vec::Vec<CalibrationObservation> = std::vec::Vec::new();
+        for (r, &reward) in rewards.iter().enumerate() {
+            for j in 0..3 {
+                let q = Query::Demonstration {
+                    start: (r * 3 + j) * 7,
+                };
+                cal.push(
+                    person
+                        .calibrate(&world, reward, &q, &mut ws[..], &mut table, &mut rng)
+                        .unwrap(),
+                );
+            }
+        }
+        let grid = BetaGrid::default();
+        let run = |threads: usize, ws: &mut [Lanes]| {
+            set_threads(threads);
+            let mle = fit_mle(&world, &cal, BetaRange::DEFAULT, ws).unwrap();
+            let mut logp = std::vec![0.0f32; grid.len()];
+            fit_bayes(&world, &cal, &grid, ws, &mut logp).unwrap();
+            (mle, logp)
+        };
+        let (mle1, logp1) = run(1, &mut ws[..]);
+        assert!(mle1.bound.is_none(), "{mle1:?}");
+        for n in [2, 3] {
+            let (mle, logp) = run(n, &mut ws[..]);
+            assert_eq!(mle.beta.to_bits(), mle1.beta.to_bits(), "{n} threads");
+            assert_eq!(mle.log_likelihood.to_bits(), mle1.log_likelihood.to_bits());
+            for (a, b) in logp.iter().zip(&logp1) {
                 assert_eq!(a.to_bits(), b.to_bits(), "{n} threads");
             }
         }
