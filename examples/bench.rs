@@ -338,9 +338,7 @@ fn main() {
 fn path_description() -> String {
     #[cfg(feature = "std")]
     {
-        let simd = if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx512f") {
-            "avx512f copy"
-        } else if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2") {
+        let simd = if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2") {
             "avx2 copy"
         } else {
             "portable"

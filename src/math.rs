@@ -643,6 +643,21 @@ pub(crate) mod avx {
     // SAFETY (every `unsafe` below): the CPU has AVX2 wherever an `Avx` exists
     // (see the type); `load`/`store` go through `&Lanes` / `&mut Lanes`, valid
     // for eight unaligned f32.
+    /// A lane-wise operation of two blocks as one intrinsic.
+    macro_rules! binary {
+        ($name:ident, $op:ident) => {
+            #[inline(always)]
+            fn $name(self, b: Self) -> Self {
+                #[target_feature(enable = "avx2")]
+                #[inline]
+                fn f(a: __m256, b: __m256) -> __m256 {
+                    $op(a, b)
+                }
+                Avx(unsafe { f(self.0, b.0) })
+            }
+        };
+    }
+
     impl Block for Avx {
         #[inline(always)]
         fn load(a: &Lanes) -> Self {
@@ -671,51 +686,11 @@ pub(crate) mod avx {
             }
             Avx(unsafe { f(x) })
         }
-        #[inline(always)]
-        fn add(self, b: Self) -> Self {
-            #[target_feature(enable = "avx2")]
-            #[inline]
-            fn f(a: __m256, b: __m256) -> __m256 {
-                _mm256_add_ps(a, b)
-            }
-            Avx(unsafe { f(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn sub(self, b: Self) -> Self {
-            #[target_feature(enable = "avx2")]
-            #[inline]
-            fn f(a: __m256, b: __m256) -> __m256 {
-                _mm256_sub_ps(a, b)
-            }
-            Avx(unsafe { f(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn mul(self, b: Self) -> Self {
-            #[target_feature(enable = "avx2")]
-            #[inline]
-            fn f(a: __m256, b: __m256) -> __m256 {
-                _mm256_mul_ps(a, b)
-            }
-            Avx(unsafe { f(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn min(self, b: Self) -> Self {
-            #[target_feature(enable = "avx2")]
-            #[inline]
-            fn f(a: __m256, b: __m256) -> __m256 {
-                _mm256_min_ps(a, b)
-            }
-            Avx(unsafe { f(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn max(self, b: Self) -> Self {
-            #[target_feature(enable = "avx2")]
-            #[inline]
-            fn f(a: __m256, b: __m256) -> __m256 {
-                _mm256_max_ps(a, b)
-            }
-            Avx(unsafe { f(self.0, b.0) })
-        }
+        binary!(add, _mm256_add_ps);
+        binary!(sub, _mm256_sub_ps);
+        binary!(mul, _mm256_mul_ps);
+        binary!(min, _mm256_min_ps);
+        binary!(max, _mm256_max_ps);
         #[inline(always)]
         fn exp_in_range(self) -> Self {
             Avx(unsafe { exp8_in_range(self.0) })

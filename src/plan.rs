@@ -477,10 +477,10 @@ const FACTORED_SPREAD: f32 = 60.0;
 /// [`FACTORED_SPREAD`] over the grid in every lane (no underflow); otherwise
 /// the max-subtracted log-sum-exp over the four actions is used.
 ///
-/// With the `std` feature on x86_64, the pass runs in a copy of this code
-/// compiled for AVX-512 or AVX2 when the CPU has them (checked at run time);
-/// the results are the same bit for bit, since every operation is
-/// element-wise and nothing is fused or reordered.
+/// With the `std` feature on x86_64, the pass runs on one 256-bit AVX register
+/// per block when the CPU has AVX2 (checked at run time); the results are the
+/// same bit for bit, since every operation is element-wise and nothing is
+/// fused or reordered.
 pub fn soft_backward<F>(
     world: &World,
     params: &LaneParams,
@@ -509,9 +509,6 @@ where
 {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     {
-        if simd::has_avx512() {
-            return simd::soft_backward_avx512(world, params, spec, ws, rows, visit);
-        }
         if simd::has_avx2() {
             return simd::soft_backward_avx2(world, params, spec, ws, rows, visit);
         }
@@ -519,35 +516,17 @@ where
     backward_rows(world, params, spec, ws, rows, visit)
 }
 
-/// Run-time selected copies of the backward pass for wider SIMD.
+/// The run-time selected copy of the backward pass for AVX2: a block of
+/// [`LANES`] = 8 lanes fills one 256-bit register, so an AVX-512 copy would run
+/// the same instructions (it would pay with 16 lanes per block).
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 mod simd {
     use super::*;
     use crate::math::avx::Avx;
 
-    /// Whether the CPU runs AVX-512F (cached by std).
-    pub(super) fn has_avx512() -> bool {
-        std::is_x86_feature_detected!("avx512f")
-    }
-
     /// Whether the CPU runs AVX2 (cached by std).
     pub(super) fn has_avx2() -> bool {
         std::is_x86_feature_detected!("avx2")
-    }
-
-    #[target_feature(enable = "avx512f")]
-    fn avx512<F>(
-        world: &World,
-        params: &LaneParams,
-        spec: &PlanSpec,
-        ws: &mut [Lanes],
-        rows: &RowSpans,
-        visit: F,
-    ) -> Result<(), Error>
-    where
-        F: FnMut(usize, &StepView<'_>),
-    {
-        backward_rows_in::<Avx, F>(world, params, spec, ws, rows, visit)
     }
 
     #[target_feature(enable = "avx2")]
@@ -563,25 +542,6 @@ mod simd {
         F: FnMut(usize, &StepView<'_>),
     {
         backward_rows_in::<Avx, F>(world, params, spec, ws, rows, visit)
-    }
-
-    /// The AVX-512 copy; the caller has checked [`has_avx512`].
-    #[allow(unsafe_code)]
-    pub(super) fn soft_backward_avx512<F>(
-        world: &World,
-        params: &LaneParams,
-        spec: &PlanSpec,
-        ws: &mut [Lanes],
-        rows: &RowSpans,
-        visit: F,
-    ) -> Result<(), Error>
-    where
-        F: FnMut(usize, &StepView<'_>),
-    {
-        debug_assert!(has_avx512());
-        // SAFETY: only called after `has_avx512()` returned true, so the CPU
-        // executes every instruction the AVX-512F copy may contain.
-        unsafe { avx512(world, params, spec, ws, rows, visit) }
     }
 
     /// The AVX2 copy; the caller has checked [`has_avx2`].
