@@ -1359,6 +1359,71 @@ mod tests {
         }
     }
 
+    /// The cells each `log pi_t(. | s_t)` depends on, by brute force: `V_{t+1}`
+    /// at the moves from `s_t` and from every cell `V_t` was needed on.
+    fn needed_cells(w: &World, demo: &Trajectory) -> std::vec::Vec<std::vec::Vec<bool>> {
+        let mut need = std::vec![std::vec![false; w.cells()]; w.horizon() + 1];
+        for t in 0..w.horizon() {
+            let mut from: std::vec::Vec<usize> = (0..w.cells()).filter(|&c| need[t][c]).collect();
+            if t < demo.len() {
+                from.push(demo.step(t).0);
+            }
+            for c in from {
+                for n in w.moves(c) {
+                    need[t + 1][n] = true;
+                }
+            }
+        }
+        need
+    }
+
+    #[test]
+    fn spans_hold_every_cell_the_demonstration_needs_and_fewer_than_whole_rows() {
+        // The bench's demonstration (examples/bench.rs): 25 steps from cell 0
+        // under hypothesis 123 of the paper space, seed 7.
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(1, &mut colours);
+        let world = World::paper(&colours);
+        let mut thetas = [Vec4::ZERO; 1000];
+        crate::posterior::super_fibonacci(&mut thetas);
+        let mut ws = std::boxed::Box::new(workspace());
+        let mut table = std::vec![0.0f32; value_table_len(&world)];
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let agent = Agent::new(thetas[123], 1.0);
+        let demo = loop {
+            let d =
+                crate::sample::demonstration(&world, &agent, 0, &mut ws[..], &mut table, &mut rng)
+                    .unwrap();
+            if d.len() == 25 {
+                break d;
+            }
+        };
+        let mut spans = RowSpans::empty();
+        spans.add(&world, &demo);
+        let need = needed_cells(&world, &demo);
+        let (mut exact, mut in_spans, mut whole_rows) = (0, 0, 0);
+        // Cell-steps V_t, t = 0 .. T-1, the pass computes.
+        for (t, need_t) in need.iter().enumerate().take(world.horizon()) {
+            for c in 0..world.cells() {
+                assert!(!need_t[c] || spans.contains(t, &world, c), "t {t} cell {c}");
+            }
+            exact += need_t.iter().filter(|&&n| n).count();
+            in_spans += (0..world.cells())
+                .filter(|&c| spans.contains(t, &world, c))
+                .count();
+            let rows = (0..world.height())
+                .filter(|&y| {
+                    (0..world.width()).any(|x| spans.contains(t, &world, y * world.width() + x))
+                })
+                .count();
+            whole_rows += rows * world.width();
+        }
+        std::println!(
+            "cell-steps per block: exact {exact}, spans {in_spans}, whole rows {whole_rows}"
+        );
+        assert!(exact <= in_spans && in_spans < whole_rows);
+    }
+
     #[test]
     fn backward_pass_rejects_a_short_workspace() {
         let w = line_world();
