@@ -1404,8 +1404,8 @@ mod tests {
         let (mut exact, mut in_spans, mut whole_rows) = (0, 0, 0);
         // Cell-steps V_t, t = 0 .. T-1, the pass computes.
         for (t, need_t) in need.iter().enumerate().take(world.horizon()) {
-            for c in 0..world.cells() {
-                assert!(!need_t[c] || spans.contains(t, &world, c), "t {t} cell {c}");
+            for (c, &needed) in need_t.iter().enumerate() {
+                assert!(!needed || spans.contains(t, &world, c), "t {t} cell {c}");
             }
             exact += need_t.iter().filter(|&&n| n).count();
             in_spans += (0..world.cells())
