@@ -93,22 +93,20 @@ fn main() {
     ));
     {
         // One thread, no run-time dispatch: the portable pass a C host or a
-        // firmware gets, called block by block as the serial update does.
+        // firmware gets, block by block as the serial update runs it.
         let mut out = vec![0.0f32; thetas.len()];
         results.push((
             "demo_update_1t_ms",
             median_ms(|| {
-                for (block, o) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
-                    let params = plan::LaneParams::new(block, &[1.0]).unwrap();
-                    let ll = betafit::feedback::demonstrations_lanes_portable(
-                        &world,
-                        &params,
-                        &plan::PlanSpec::UNBIASED,
-                        &demos,
-                        &mut ws[..],
-                    );
-                    o.copy_from_slice(&ll[..o.len()]);
-                }
+                out.fill(0.0);
+                betafit::feedback::demonstrations_portable(
+                    &world,
+                    &thetas,
+                    1.0,
+                    &demos,
+                    &mut ws[..],
+                    &mut out,
+                );
                 let mut logw = out.clone();
                 betafit::posterior::normalise(&mut logw);
                 std::hint::black_box(&logw);

@@ -353,9 +353,40 @@ pub(crate) fn demonstrations_serial(
     ws: &mut [Lanes],
     out: &mut [f32],
 ) {
+    demonstrations_blocks(world, thetas, beta, demos, ws, out, true);
+}
+
+/// Add the summed log-likelihood of validated demonstrations under each of
+/// `thetas` (one rationality `beta`) to `out`, block by block on the calling
+/// thread with the portable pass: no run-time SIMD dispatch even with the
+/// `std` feature, so what a C host or a firmware runs (the same bits as the
+/// dispatched pass). `ws` holds [`plan::workspace_len`] lanes.
+pub fn demonstrations_portable(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) {
+    demonstrations_blocks(world, thetas, beta, demos, ws, out, false);
+}
+
+/// The blocks of one update share the cells their passes need: found once.
+fn demonstrations_blocks(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+    dispatch: bool,
+) {
+    let rows = demo_rows(world, demos);
     for (block, out_block) in thetas.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let params = LaneParams::block(block, beta);
-        let acc = demonstrations_lanes(world, &params, &PlanSpec::UNBIASED, demos, ws);
+        let spec = &PlanSpec::UNBIASED;
+        let acc = demo_lanes(world, &params, spec, demos, &rows, ws, dispatch);
         for (o, a) in out_block.iter_mut().zip(acc) {
             *o += a;
         }
@@ -373,7 +404,8 @@ pub fn demonstrations_lanes(
     demos: &[Trajectory],
     ws: &mut [Lanes],
 ) -> Lanes {
-    demo_lanes(world, params, spec, demos, ws, true)
+    let rows = demo_rows(world, demos);
+    demo_lanes(world, params, spec, demos, &rows, ws, true)
 }
 
 /// [`demonstrations_lanes`] on the portable pass: no run-time SIMD dispatch
@@ -385,7 +417,17 @@ pub fn demonstrations_lanes_portable(
     demos: &[Trajectory],
     ws: &mut [Lanes],
 ) -> Lanes {
-    demo_lanes(world, params, spec, demos, ws, false)
+    let rows = demo_rows(world, demos);
+    demo_lanes(world, params, spec, demos, &rows, ws, false)
+}
+
+/// The cells each `V_t` is needed on for the demonstrations' likelihood.
+fn demo_rows(world: &World, demos: &[Trajectory]) -> plan::RowSpans {
+    let mut rows = plan::RowSpans::empty();
+    for d in demos {
+        rows.add(world, d);
+    }
+    rows
 }
 
 #[inline(always)]
@@ -394,13 +436,10 @@ fn demo_lanes(
     params: &LaneParams,
     spec: &PlanSpec,
     demos: &[Trajectory],
+    rows: &plan::RowSpans,
     ws: &mut [Lanes],
     dispatch: bool,
 ) -> Lanes {
-    let mut rows = plan::RowSpans::empty();
-    for d in demos {
-        rows.add(world, d);
-    }
     let mut acc = [0.0f32; LANES];
     let visit = |t: usize, view: &plan::StepView<'_>| {
         for d in demos.iter().filter(|d| t < d.len()) {
@@ -413,9 +452,9 @@ fn demo_lanes(
         }
     };
     let _ = if dispatch {
-        plan::soft_backward_rows(world, params, spec, ws, &rows, visit)
+        plan::soft_backward_rows(world, params, spec, ws, rows, visit)
     } else {
-        plan::backward_rows(world, params, spec, ws, &rows, visit)
+        plan::backward_rows(world, params, spec, ws, rows, visit)
     };
     acc
 }

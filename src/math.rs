@@ -561,8 +561,11 @@ mod sse {
     #[inline(always)]
     pub(super) fn map_quads(x: &Lanes, f: impl Fn(Vec4) -> Vec4) -> Lanes {
         let mut out = [0.0f32; super::LANES];
-        for (o, i) in out.chunks_exact_mut(4).zip(x.chunks_exact(4)) {
-            f(Vec4::from_slice(i)).write_to_slice(o);
+        // Fixed-size quads: no length check left for the optimiser to prove.
+        let (outs, _) = out.as_chunks_mut::<4>();
+        let (ins, _) = x.as_chunks::<4>();
+        for (o, i) in outs.iter_mut().zip(ins) {
+            *o = f(Vec4::from_array(*i)).to_array();
         }
         out
     }

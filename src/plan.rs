@@ -619,9 +619,21 @@ where
             got: ws.len(),
         });
     }
-    let (value, rest) = ws.split_at_mut(s);
-    let (backup, rest) = rest.split_at_mut(s);
-    let expo = &mut rest[..s];
+    let too_small = Error::BufferTooSmall {
+        needed,
+        got: ws.len(),
+    };
+    // Checked splits: `3 * S` lanes were checked above, but the optimiser
+    // need not see that, and must not keep a panic path.
+    let Some((value, rest)) = ws.split_at_mut_checked(s) else {
+        return Err(too_small);
+    };
+    let Some((backup, rest)) = rest.split_at_mut_checked(s) else {
+        return Err(too_small);
+    };
+    let Some(expo) = rest.get_mut(..s) else {
+        return Err(too_small);
+    };
     value.fill(ZERO);
     let goal = world.goal();
     let gamma = spec.gamma;
@@ -726,9 +738,10 @@ where
                 goal_backup,
             },
         );
-        let spread_ok = (0..LANES).all(|l| zmax[l] - zmin[l] <= FACTORED_SPREAD);
+        let range = zmax.iter().zip(&zmin);
+        let spread_ok = range.clone().all(|(hi, lo)| hi - lo <= FACTORED_SPREAD);
         // Shift z only when exp(z) could leave the normal f32 range.
-        let needs_shift = (0..LANES).any(|l| zmax[l] > EXP_SAFE || zmin[l] < -EXP_SAFE);
+        let needs_shift = { range }.any(|(&hi, &lo)| hi > EXP_SAFE || lo < -EXP_SAFE);
         let fused = fuse;
         fuse = factorable && spread_ok && !needs_shift;
         if segments(cur, w, h).next().is_none() {
