@@ -305,25 +305,30 @@ macro_rules! per_lane {
 }
 pub(crate) use per_lane;
 
-pub(crate) const EXP_POLY: [f32; 6] = [
-    1.987_569_1e-4,
-    1.398_199_9e-3,
-    8.333_452e-3,
-    4.166_579_6e-2,
-    1.666_666_5e-1,
-    0.5,
+/// `exp(r) = 1 + r + r^2 p(r)` on `|r| <= ln(2) / 2`: a minimax fit of `p`
+/// (degree 4) for relative error (`python3 tools/fit_poly.py`, Lawson's
+/// algorithm); 0.67 ulp at most over `[-87, 88]` in f32, the same as the
+/// degree-5 Cephes polynomial it replaced, with two operations fewer.
+pub(crate) const EXP_POLY: [f32; 5] = [
+    1.381_459_9e-3,
+    8.368_717e-3,
+    4.166_839e-2,
+    1.666_652_1e-1,
+    4.999_999_4e-1,
 ];
 
-pub(crate) const LN_POLY: [f32; 9] = [
-    7.037_683_6e-2,
-    -1.151_461e-1,
-    1.167_699_9e-1,
-    -1.242_014_1e-1,
-    1.424_932_3e-1,
-    -1.666_805_8e-1,
-    2.000_071_5e-1,
-    -2.499_999_4e-1,
-    3.333_333e-1,
+/// `ln(1 + m) = m - m^2 / 2 + m^3 q(m)` on `sqrt(1/2) - 1 <= m < sqrt(2) - 1`:
+/// a minimax fit of `q` (degree 6) for relative error (`tools/fit_poly.py`);
+/// 0.95 ulp at most where the error exceeds `1e-7` absolute, the same as the
+/// degree-8 Cephes polynomial it replaced, with four operations fewer.
+pub(crate) const LN_POLY: [f32; 7] = [
+    8.700_438_6e-2,
+    -1.426_748_8e-1,
+    1.491_476_7e-1,
+    -1.657_758_5e-1,
+    1.996_306_3e-1,
+    -2.500_133_8e-1,
+    3.333_391e-1,
 ];
 
 /// Lane-wise [`fast_exp`], written stage by stage so that every stage is one
