@@ -649,6 +649,8 @@ struct Evaluator<'w, 'c, 's, 'h> {
     vals: [f64; LANES],
     filled: usize,
     passes: usize,
+    /// The three highest `(x, f(x))` evaluated so far, best first.
+    best: [(f64, f64); 3],
 }
 
 impl Evaluator<'_, '_, '_, '_> {
@@ -670,6 +672,28 @@ impl Evaluator<'_, '_, '_, '_> {
         );
         self.filled = n;
         self.passes += 1;
+        let (keys, vals) = (self.keys, self.vals);
+        for (&x, &f) in keys.iter().zip(&vals).take(n) {
+            self.note(x, f);
+        }
+    }
+
+    /// Keep `(x, f)` among the three best points if it is one.
+    fn note(&mut self, x: f64, f: f64) {
+        if !f.is_finite() || self.best.iter().any(|b| b.0.to_bits() == x.to_bits()) {
+            return;
+        }
+        let mut item = (x, f);
+        for b in self.best.iter_mut() {
+            if item.1 > b.1 {
+                core::mem::swap(b, &mut item);
+            }
+        }
+    }
+
+    /// Where the search is heading, from the points evaluated so far.
+    fn forecast(&self) -> Option<Forecast> {
+        Forecast::through(&self.best)
     }
 
     fn cached(&self, x: f64) -> Option<f64> {
@@ -726,44 +750,95 @@ impl Node {
     }
 }
 
-/// Up to [`LANES`] points the search may need, breadth first from `first`
-/// (the points it needs now, e.g. `c` and `d`) and their possible
-/// successors `next`: one batch then serves several iterations with exactly
-/// the points the sequential search visits.
-fn lookahead(first: &[f64], next: &[Node]) -> ([f64; LANES], usize) {
+/// Where the golden-section search is heading: the vertex of the parabola
+/// through the three best points evaluated so far, and a guess at how far
+/// off it may be. Only used to choose which points to evaluate ahead; the
+/// search itself compares evaluated values, so a bad forecast costs passes,
+/// never a different result.
+#[derive(Clone, Copy)]
+struct Forecast {
+    peak: f64,
+    spread: f64,
+}
+
+impl Forecast {
+    /// `None` when the three points do not bound a concave parabola.
+    fn through(best: &[(f64, f64); 3]) -> Option<Forecast> {
+        let [(x1, f1), (x2, f2), (x3, f3)] = *best;
+        let d12 = (f2 - f1) / (x2 - x1);
+        let d23 = (f3 - f2) / (x3 - x2);
+        let a = (d23 - d12) / (x3 - x1);
+        let peak = 0.5 * (x1 + x2) - d12 / (2.0 * a);
+        let width = x1.max(x2).max(x3) - x1.min(x2).min(x3);
+        let spread = 0.1 * width;
+        (a < 0.0 && peak.is_finite() && spread > 0.0).then_some(Forecast { peak, spread })
+    }
+
+    /// Probability that the comparison of `f(c)` with `f(d)` keeps the upper
+    /// part: it does when the peak lies above their midpoint (a logistic
+    /// stand-in for the normal CDF of the forecast's error).
+    fn keeps_upper(forecast: Option<Forecast>, g: &Golden) -> f64 {
+        forecast.map_or(0.5, |fc| {
+            let z = (fc.peak - 0.5 * (g.c + g.d)) / fc.spread;
+            1.0 / (1.0 + math::exp64(-1.7 * z.clamp(-40.0, 40.0)))
+        })
+    }
+}
+
+/// Up to [`LANES`] points the search may need: `first` (the points it needs
+/// now, e.g. `c` and `d`), then the possible successors `next` (each with
+/// the probability that the search reaches it) and theirs, most probable
+/// first. Without a forecast every outcome is even and this is breadth
+/// first; with one the batch follows the likely path deeper. One batch then
+/// serves several iterations with exactly the points the sequential search
+/// visits.
+fn lookahead(
+    first: &[f64],
+    next: &[(Node, f64)],
+    forecast: Option<Forecast>,
+) -> ([f64; LANES], usize) {
     let mut pts = [0.0f64; LANES];
     let mut n = 0;
-    for &x in first.iter().take(LANES) {
-        if let Some(p) = pts.get_mut(n) {
+    let add = |x: f64, pts: &mut [f64; LANES], n: &mut usize| {
+        let seen = pts.iter().take(*n).any(|p| p.to_bits() == x.to_bits());
+        if let Some(p) = pts.get_mut(*n).filter(|_| !seen) {
             *p = x;
-            n += 1;
+            *n += 1;
         }
+    };
+    for &x in first {
+        add(x, &mut pts, &mut n);
     }
-    let mut level = [None::<Node>; LANES];
-    for (l, nd) in level.iter_mut().zip(next) {
-        *l = Some(*nd);
+    // Each node taken adds at most two: the frontier never exceeds this.
+    let mut frontier = [None::<(Node, f64)>; 3 * LANES];
+    for (f, nd) in frontier.iter_mut().zip(next) {
+        *f = Some(*nd);
     }
-    while n < LANES && level.iter().any(Option::is_some) {
-        let mut below = [None::<Node>; LANES];
-        let mut m = 0;
-        for nd in level.iter().flatten() {
-            if n >= LANES {
-                break;
-            }
-            if let Some(p) = pts.get_mut(n) {
-                *p = nd.x;
-                n += 1;
-            }
-            if !nd.end {
-                for c in nd.children() {
-                    if let Some(b) = below.get_mut(m) {
-                        *b = Some(c);
-                        m += 1;
-                    }
+    while n < LANES {
+        // The most probable node; the earliest on ties (breadth first).
+        let mut pick: Option<(usize, f64)> = None;
+        for (i, f) in frontier.iter().enumerate() {
+            if let Some((_, p)) = f {
+                if pick.is_none_or(|(_, q)| *p > q) {
+                    pick = Some((i, *p));
                 }
             }
         }
-        level = below;
+        let Some((node, p)) = pick
+            .and_then(|(i, _)| frontier.get_mut(i))
+            .and_then(Option::take)
+        else {
+            break;
+        };
+        add(node.x, &mut pts, &mut n);
+        if !node.end {
+            let up = Forecast::keeps_upper(forecast, &node.g);
+            for (child, q) in node.children().into_iter().zip([up, 1.0 - up]) {
+                if let Some(slot) = frontier.iter_mut().find(|f| f.is_none()) {
+                    *slot = Some((child, p * q));
+                }
+            }
+        }
     }
     (pts, n.max(1))
 }
@@ -784,7 +859,13 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
         x: g.c,
         end: false,
     };
-    let (pts, n) = lookahead(&[g.c, g.d], &root.children());
+    let up = Forecast::keeps_upper(ev.forecast(), &g);
+    let [upper, lower] = root.children();
+    let (pts, n) = lookahead(
+        &[g.c, g.d],
+        &[(upper, up), (lower, 1.0 - up)],
+        ev.forecast(),
+    );
     ev.batch(pts.get(..n).unwrap_or(&pts));
     let mut fc = ev.cached(g.c).unwrap_or(f64::NEG_INFINITY);
     let mut fd = ev.cached(g.d).unwrap_or(f64::NEG_INFINITY);
@@ -794,11 +875,10 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
         let up = fd >= fc;
         let (g2, x) = g.step(up);
         let node = Node::after(g2, x);
+        let (pts, n) = lookahead(&[], &[(node, 1.0)], ev.forecast());
         if node.end {
-            let (pts, n) = lookahead(&[], &[node]);
             return (node.x, ev.need(node.x, pts.get(..n).unwrap_or(&pts)));
         }
-        let (pts, n) = lookahead(&[], &[node]);
         let fx = ev.need(x, pts.get(..n).unwrap_or(&pts));
         if up {
             fc = fd;
@@ -817,9 +897,10 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
 /// [`SCAN_POINTS`] log-spaced points over `range` (ties to the larger beta),
 /// golden section on `[x_{k-1}, x_{k+1}]` (clipped to the grid) until the
 /// bracket is narrower than `ln(1 + 1e-4)`, its midpoint, then the bound rule
-/// (upper bound tested first). Demonstrations take about 14 backward passes
-/// per distinct calibration reward at the default range (8 for the scan, 6
-/// for the golden section and the midpoint), split over two threads under
+/// (upper bound tested first). Demonstrations take about 13 backward passes
+/// per distinct calibration reward at the default range (8 for the scan, 4
+/// to 6 for the golden section and the midpoint, fewer when the likelihood's
+/// peak is well forecast), split over two threads under
 /// `std` with the same result bit for bit. `ws` is a [`plan::workspace_len`]
 /// workspace.
 pub fn fit_mle(
@@ -854,6 +935,7 @@ fn mle_search(
         vals: [0.0; LANES],
         filled: 0,
         passes: 0,
+        best: [(0.0, f64::NEG_INFINITY); 3],
     };
     let xs: [f64; SCAN_POINTS] = core::array::from_fn(|k| range.log_point(k, SCAN_POINTS));
     let mut fs = [0.0f64; SCAN_POINTS];
@@ -1533,6 +1615,42 @@ mod tests {
         assert_eq!(fit.bound, None, "{fit:?}");
         assert_eq!(fit.beta, math::exp64(mid) as f32);
         assert_eq!(fit.log_likelihood, f_mid as f32);
+    }
+
+    #[test]
+    fn forecast_batches_end_on_the_sequential_search_result_on_the_paper_world() {
+        // Sampled demonstrations on the paper world, where the forecast makes
+        // the batches follow the likely path: the result must still be the
+        // sequential search's, bit for bit, at each rationality.
+        use crate::sim::{Query, SimulatedHuman};
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(3, &mut colours);
+        let w = World::paper(&colours);
+        let mut ws = std::boxed::Box::new(plan::workspace());
+        let mut table = std::vec![0.0f32; plan::value_table_len(&w) * LANES];
+        let rewards = [
+            Vec4::new(0.6, -0.2, 0.7, 0.3),
+            Vec4::new(-0.5, 0.5, 0.1, -0.7),
+        ];
+        for (seed, beta) in [(1u64, 0.3f32), (2, 2.0), (3, 20.0)] {
+            let person = SimulatedHuman::rational(rewards[0], [beta; 4]).unwrap();
+            let mut rng = crate::rng::SplitMix64::new(seed);
+            let mut cal = std::vec::Vec::new();
+            for (r, &reward) in rewards.iter().enumerate() {
+                for j in 0..3 {
+                    let d = Query::Demonstration {
+                        start: 7 * r + 31 * j,
+                    };
+                    let c = person.calibrate(&w, reward, &d, &mut ws[..], &mut table, &mut rng);
+                    cal.push(c.unwrap());
+                }
+            }
+            let fit = fit_mle(&w, &cal, BetaRange::DEFAULT, &mut ws[..]).unwrap();
+            let (mid, f_mid) = fit_mle_sequential(&w, &cal, BetaRange::DEFAULT, &mut ws[..]);
+            assert_eq!(fit.bound, None, "{fit:?}");
+            assert_eq!(fit.beta, math::exp64(mid) as f32, "beta* {beta}");
+            assert_eq!(fit.log_likelihood, f_mid as f32, "beta* {beta}");
+        }
     }
 
     #[test]
