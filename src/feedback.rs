@@ -424,9 +424,7 @@ pub fn demonstrations_lanes_portable(
 /// The cells each `V_t` is needed on for the demonstrations' likelihood.
 fn demo_rows(world: &World, demos: &[Trajectory]) -> plan::RowSpans {
     let mut rows = plan::RowSpans::empty();
-    for d in demos {
-        rows.add(world, d);
-    }
+    rows.add_all(world, demos.iter());
     rows
 }
 

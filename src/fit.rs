@@ -435,13 +435,11 @@ fn demo_reward_pass(
     };
     // Plan only the rows these demonstrations' log-policies need.
     let mut rows = plan::RowSpans::empty();
-    for e in calibration.iter().skip(i) {
-        if let CalibrationAnswer::Demonstration(d) = &e.answer {
-            if same_reward(e.reward, r) {
-                rows.add(world, d);
-            }
-        }
-    }
+    let demos = calibration.iter().skip(i).filter_map(|e| match &e.answer {
+        CalibrationAnswer::Demonstration(d) if same_reward(e.reward, r) => Some(d),
+        _ => None,
+    });
+    rows.add_all(world, demos);
     let spec = &PlanSpec::UNBIASED;
     let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
         for e in calibration.iter().skip(i) {

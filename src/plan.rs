@@ -385,13 +385,27 @@ impl RowSpans {
     }
 
     /// Add the cells a (validated) trajectory's log-policies need.
+    #[cfg(test)]
     pub(crate) fn add(&mut self, world: &World, traj: &Trajectory) {
+        self.add_all(world, core::slice::from_ref(traj).iter());
+    }
+
+    /// Add the cells several (validated) trajectories' log-policies need,
+    /// propagated together: growing the union of their states by one move is
+    /// the union of growing each (a row's span of a union is the span of the
+    /// rows' spans, and moves keep columns or rows), so this gives the spans
+    /// of adding each in turn, in one pass over time instead of one each.
+    pub(crate) fn add_all<'t>(
+        &mut self,
+        world: &World,
+        trajs: impl Iterator<Item = &'t Trajectory> + Clone,
+    ) {
         let w = world.width().clamp(1, MAX_WIDTH);
         let h = world.height().min(MAX_HEIGHT);
-        // Cells of V_t needed (with s_t), as spans per row.
+        // Cells of V_t needed (with every s_t), as spans per row.
         let mut cur = [EMPTY_SPAN; MAX_HEIGHT];
         for t in 0..world.horizon() {
-            if t < traj.len() {
+            for traj in trajs.clone().filter(|d| t < d.len()) {
                 let s = usize::from(traj.states().get(t).copied().unwrap_or(0));
                 let (x, y) = ((s % w) as u8, s / w);
                 if let Some(sp) = cur.get_mut(y) {
@@ -1307,7 +1321,7 @@ mod tests {
     }
 
     #[test]
-    fn span_restricted_passes_give_the_full_pass_log_policies_for_random_walks_and_grids() {
+    fn span_restricted_passes_match_the_full_pass_and_walks_added_together_give_the_same_spans() {
         use crate::rng::SplitMix64;
         use rand_core::RngCore;
         let mut rng = SplitMix64::new(11);
@@ -1346,6 +1360,10 @@ mod tests {
                 for d in &demos {
                     spans.add(&w, d);
                 }
+                // Propagated together, the trajectories need the same cells.
+                let mut together = RowSpans::empty();
+                together.add_all(&w, demos.iter());
+                assert_eq!(together, spans);
                 for beta in [0.05f32, 1.0] {
                     let params = LaneParams::new(&thetas, &[beta]).unwrap();
                     let read = |ws: &mut [Lanes], restricted: bool| {
