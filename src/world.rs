@@ -307,7 +307,61 @@ impl World {
     }
 
     /// Check that a trajectory is one that this world can produce (§3).
+    ///
+    /// A branch-free pass over all steps accepts a valid trajectory (the
+    /// common case, and every trajectory that reaches a kernel); anything it
+    /// does not accept goes through the rule-by-rule check, which finds the
+    /// first failing rule (length, every state in range, every action in
+    /// range, then step by step: a step out of the goal, a landing no move
+    /// leads to) and its error.
     pub fn check(&self, traj: &Trajectory) -> Result<(), Error> {
+        if self.plainly_valid(traj) {
+            return Ok(());
+        }
+        self.check_rules(traj)
+    }
+
+    /// True only for a trajectory that [`World::check_rules`] accepts (a
+    /// false negative costs the slow path, never a wrong answer). Per step,
+    /// with `y = from / w` by a multiply (exact for cells below 256 and
+    /// `w <= 16`) and `x = from - y w`: the landing is the cell below or
+    /// above (in range by the state test), the right or left neighbour in
+    /// the same row, or the cell itself at a wall. Flags combined without
+    /// branches (a random walk's directions defeat branch prediction) and
+    /// no division per step.
+    fn plainly_valid(&self, traj: &Trajectory) -> bool {
+        let cells = self.cells() as u32;
+        let (w, h) = ((self.width as u32).max(1), self.height as u32);
+        let goal = self.goal as u32;
+        // ceil(2^16 / w): floor(s m / 2^16) = floor(s / w) for s < 256, w <= 16.
+        let m = 65_536u32.div_ceil(w);
+        let states = traj.states();
+        let actions = traj.actions();
+        let max_state = states.iter().fold(0u16, |a, &s| a.max(s));
+        let max_action = actions.iter().fold(0u8, |a, &x| a.max(x));
+        let mut bad = 0u32;
+        for (&f, &t) in states.iter().zip(states.iter().skip(1)) {
+            let (f, t) = (u32::from(f), u32::from(t));
+            let y = (f * m) >> 16;
+            let x = f - y * w;
+            let d = t.wrapping_sub(f);
+            let vertical = (d == w) | (d == w.wrapping_neg());
+            let right = (d == 1) & (x + 1 < w);
+            let left = (d == u32::MAX) & (x > 0);
+            let wall = (x == 0) | (x + 1 == w) | (y == 0) | (y + 1 == h);
+            let stay = (d == 0) & wall;
+            let ok = (vertical | right | left | stay) & (f != goal);
+            bad |= u32::from(!ok);
+        }
+        traj.len() <= self.horizon()
+            && u32::from(max_state) < cells
+            && usize::from(max_action) < ACTIONS
+            && cells <= 256
+            && bad == 0
+    }
+
+    /// [`World::check`] rule by rule, in the order of its errors.
+    fn check_rules(&self, traj: &Trajectory) -> Result<(), Error> {
         let l = traj.len();
         if l > self.horizon() {
             return Err(Error::TrajectoryTooLong {
@@ -534,5 +588,59 @@ pub fn random_colours(seed: u64, out: &mut [u8]) {
     let mut rng = crate::rng::SplitMix64::new(seed);
     for c in out.iter_mut() {
         *c = (rand_core::RngCore::next_u32(&mut rng) % COLOURS as u32) as u8;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `check` (and its fast path) against `moves(from).contains(&to)` for every
+    /// pair of cells, on grids of every shape up to 4 x 4 (1-wide and 1-high
+    /// ones included) and every goal, with the column and row tracked over a
+    /// preceding valid step.
+    #[test]
+    fn check_accepts_exactly_the_landings_that_moves_lists() {
+        for (w, h) in (1..=4).flat_map(|w| (1..=4).map(move |h| (w, h))) {
+            let colours = [0u8; 16];
+            for goal in 0..w * h {
+                let world = World::new(&WorldConfig {
+                    width: w,
+                    height: h,
+                    colours: &colours[..w * h],
+                    goal,
+                    eps: 0.1,
+                    horizon: 3,
+                    goal_reward: 0.0,
+                })
+                .unwrap();
+                for s0 in (0..w * h).filter(|&s| s != goal) {
+                    for from in world.moves(s0) {
+                        for to in 0..w * h {
+                            let t = Trajectory::new(
+                                &[s0 as u16, from as u16, to as u16],
+                                &[0, 1],
+                            )
+                            .unwrap();
+                            let want = if from == goal {
+                                Err(Error::StepAfterGoal { step: 1 })
+                            } else if world.moves(from).contains(&to) {
+                                Ok(())
+                            } else {
+                                Err(Error::ImpossibleTransition {
+                                    step: 1,
+                                    from,
+                                    action: 1,
+                                    to,
+                                })
+                            };
+                            assert_eq!(world.check(&t), want, "{w}x{h} {s0}->{from}->{to}");
+                            // Valid ones take the fast path.
+                            assert_eq!(world.plainly_valid(&t), want.is_ok());
+                        }
+                    }
+                }
+            }
+        }
     }
 }
