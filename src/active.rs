@@ -22,7 +22,7 @@
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, FeedbackType, Observation, MAX_OPTIONS};
 pub use crate::feedback::{Answer, Query};
-use crate::math::{self, load, per_lane, Lanes, LANES, QUADS};
+use crate::math::{self, load, per_lane, BlockKernel, KernelBlock, Lanes, LANES, QUADS};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::{check_hypotheses, log_sum_exp_lanes, Posterior, MAX_HYPOTHESES};
 use crate::rng::{sample_weights, uniform64, SplitMix64};
@@ -461,29 +461,187 @@ fn estop_kernel(world: &World, belief: &Belief<'_>, beta: f32, traj: &Trajectory
         codes,
         counts,
     };
-    let mut mix = [0.0f64; MAX_OPTIONS];
-    let mut tot_h = 0.0f64;
-    let mut quads = [PAD_QUAD; CHUNK_QUADS];
-    for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
-        let nq = quads_of(chunk, &mut quads);
-        let mut acc = [Vec4::ZERO; MAX_OPTIONS];
-        let mut acc_h = Vec4::ZERO;
-        for g in quads.get(..nq).unwrap_or(&[]).chunks(GROUP) {
-            // A partial group is padded with weightless copies of its first quad.
-            let first = g.first().copied().unwrap_or(PAD_QUAD);
-            let pad = Quad {
-                w: Vec4::ZERO,
-                ..first
-            };
-            let grp: [Quad; GROUP] = core::array::from_fn(|k| g.get(k).copied().unwrap_or(pad));
-            estop_group(&ctx, &grp, &mut acc[..n], &mut acc_h);
-        }
-        for (t, a) in mix.iter_mut().zip(acc.iter()).take(n) {
-            *t += f64::from(a.element_sum());
-        }
-        tot_h += f64::from(acc_h.element_sum());
-    }
+    let (mix, tot_h) = math::run_kernel(EstopEig {
+        ctx: &ctx,
+        blocks: belief.blocks,
+        n,
+    });
     finish(&mix[..n], tot_h, belief.total)
+}
+
+/// The e-stop EIG's sums over a belief's blocks (`n` outcomes), written
+/// once over [`KernelBlock`]: the mixture masses `sum_i w_i p_i(t)` and
+/// `sum_i w_i H(p_i)`, in `f64` per chunk of [`FLUSH_BLOCKS`] blocks.
+struct EstopEig<'c> {
+    ctx: &'c EstopCtx<'c>,
+    blocks: &'c [HypBlock],
+    n: usize,
+}
+
+impl BlockKernel for EstopEig<'_> {
+    type Output = ([f64; MAX_OPTIONS], f64);
+
+    #[inline(always)]
+    fn run<B: KernelBlock>(self) -> Self::Output {
+        let n = self.n.min(MAX_OPTIONS);
+        let mut mix = [0.0f64; MAX_OPTIONS];
+        let mut tot_h = 0.0f64;
+        let mut acc = [ZERO; MAX_OPTIONS];
+        // Blocks beyond the products' range: the quad kernel's sums.
+        let mut acc_q = [Vec4::ZERO; MAX_OPTIONS];
+        for chunk in self.blocks.chunks(FLUSH_BLOCKS) {
+            let mut acc_h = B::splat(0.0);
+            let mut acc_hq = Vec4::ZERO;
+            let mut general = false;
+            // Pairs of blocks share the mixture pass (one accumulator update
+            // per outcome for both).
+            for pair in chunk.chunks(2) {
+                let mut z = [[B::splat(1.0); 8]; 2];
+                let mut terms: [Option<B>; 2] = [None, None];
+                for ((t, zk), b) in terms.iter_mut().zip(z.iter_mut()).zip(pair) {
+                    *t = estop_terms::<B>(self.ctx, b, zk, &mut acc_h);
+                    if t.is_none() {
+                        if !general {
+                            for a in acc_q.iter_mut().take(n) {
+                                *a = Vec4::ZERO;
+                            }
+                            general = true;
+                        }
+                        estop_block_quads(self.ctx, b, &mut acc_q[..n], &mut acc_hq);
+                    }
+                }
+                let [z0, z1] = &z;
+                match terms {
+                    [Some(t0), Some(t1)] => {
+                        estop_mixture2(self.ctx.codes, z0, t0, z1, t1, &mut acc[..n]);
+                    }
+                    [Some(t), None] => estop_mixture1(self.ctx.codes, z0, t, &mut acc[..n]),
+                    [None, Some(t)] => estop_mixture1(self.ctx.codes, z1, t, &mut acc[..n]),
+                    [None, None] => {}
+                }
+            }
+            let mut h = ZERO;
+            acc_h.store(&mut h);
+            for (t, a) in mix.iter_mut().zip(acc.iter_mut()).take(n) {
+                *t += f64::from(hsum(a));
+                *a = ZERO;
+            }
+            tot_h += f64::from(hsum(&h));
+            if general {
+                for (t, a) in mix.iter_mut().zip(acc_q.iter()).take(n) {
+                    *t += f64::from(a.element_sum());
+                }
+                tot_h += f64::from(acc_hq.element_sum());
+            }
+        }
+        (mix, tot_h)
+    }
+}
+
+/// One block's e-stop terms by running products without a shift pass
+/// (see [`estop_group`]): adds `w_i H(p_i)` to `acc_h` and returns the
+/// per-code factors `z_c = exp(beta v_c)` (into `z`) and `w_i / S'_i`, from which
+/// [`estop_mixture2`] recomputes `w_i p_i(t)`. `None` (adding nothing) when
+/// a lane's bound on its prefix logits exceeds [`SHIFT_FREE_BOUND`].
+/// `z` holds ones on entry.
+#[inline(always)]
+fn estop_terms<B: KernelBlock>(
+    ctx: &EstopCtx<'_>,
+    b: &HypBlock,
+    z: &mut [B; 8],
+    acc_h: &mut B,
+) -> Option<B> {
+    let (zero, one) = (B::splat(0.0), B::splat(1.0));
+    let eb = B::load(&b.beta).mul(B::splat(ctx.beta));
+    // Scaled landing rewards per code (0..4 colours, 4 the goal), padded to 8
+    // so that `code & 7` indexes without a check.
+    let mut st = [zero; 8];
+    for (s, th) in st.iter_mut().zip(&b.theta) {
+        *s = eb.mul(B::load(th));
+    }
+    st[COLOURS] = eb.mul(B::splat(ctx.goal_reward));
+    let mut bound = zero;
+    let mut last = zero;
+    for (c, &k) in ctx.counts.iter().enumerate() {
+        let (nk, v) = (B::splat(k), st[c & 7]);
+        bound = bound.add(nk.mul(v.abs()));
+        last = last.add(nk.mul(v));
+    }
+    if !bound.all_le(B::splat(SHIFT_FREE_BOUND)) {
+        return None;
+    }
+    for (c, &k) in ctx.counts.iter().enumerate() {
+        if k > 0.0 {
+            z[c & 7] = math::exp_block(st[c & 7]);
+        }
+    }
+    // Products from 1 (unshifted, within e^+-SHIFT_FREE_BOUND), logits y
+    // shifted by max(0, x_L): S' = sum_j e_j, SY = sum_j e_j y_j, e_L.
+    let shift = last.max(zero);
+    let (mut t, mut y, mut s) = (one, zero.sub(shift), one);
+    let mut sy = y;
+    for &c in ctx.codes {
+        let i = (c & 7) as usize;
+        t = t.mul(z[i]);
+        y = y.add(st[i]);
+        s = s.add(t);
+        sy = sy.add(t.mul(y));
+    }
+    let w = B::load(&b.w);
+    let inv = one.div(s);
+    // The normaliser of the shifted logits is S' / e_L when the shift is x_L.
+    let shifted = last.select_gt(zero, s.div(t), s);
+    *acc_h = acc_h.add(w.mul(shifted.ln().sub(sy.mul(inv))));
+    Some(w.mul(inv))
+}
+
+/// Add two blocks' `w_i p_i(t) = (w_i / S'_i) prod_{j<t} z_{c_j}` to `acc[t]`.
+#[inline(always)]
+fn estop_mixture2<B: KernelBlock>(
+    codes: &[u8],
+    z0: &[B; 8],
+    mut t0: B,
+    z1: &[B; 8],
+    mut t1: B,
+    acc: &mut [Lanes],
+) {
+    let mut slots = acc.iter_mut();
+    if let Some(a0) = slots.next() {
+        B::load(a0).add(t0.add(t1)).store(a0);
+    }
+    for (a, &c) in slots.zip(codes) {
+        let i = (c & 7) as usize;
+        t0 = t0.mul(z0[i]);
+        t1 = t1.mul(z1[i]);
+        B::load(a).add(t0.add(t1)).store(a);
+    }
+}
+
+/// [`estop_mixture2`] for one block.
+#[inline(always)]
+fn estop_mixture1<B: KernelBlock>(codes: &[u8], z: &[B; 8], mut t: B, acc: &mut [Lanes]) {
+    let mut slots = acc.iter_mut();
+    if let Some(a0) = slots.next() {
+        B::load(a0).add(t).store(a0);
+    }
+    for (a, &c) in slots.zip(codes) {
+        t = t.mul(z[(c & 7) as usize]);
+        B::load(a).add(t).store(a);
+    }
+}
+
+/// A block through the quad kernel [`estop_group`] (exact maximum, or one
+/// exponential per outcome), padded with weightless copies of its first quad.
+fn estop_block_quads(ctx: &EstopCtx<'_>, b: &HypBlock, acc: &mut [Vec4], acc_h: &mut Vec4) {
+    let mut quads = [PAD_QUAD; CHUNK_QUADS];
+    let nq = quads_of(core::slice::from_ref(b), &mut quads);
+    let first = quads[0];
+    let pad = Quad {
+        w: Vec4::ZERO,
+        ..first
+    };
+    let grp: [Quad; GROUP] = core::array::from_fn(|k| if k < nq { quads[k] } else { pad });
+    estop_group(ctx, &grp, acc, acc_h);
 }
 
 const PAD_QUAD: Quad = Quad {
@@ -2323,6 +2481,75 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A paper world, 203 hypotheses with uneven weights (a padded last
+    /// block, odd block count), and full-length trajectories.
+    fn kernel_case() -> (
+        World,
+        std::vec::Vec<Vec4>,
+        std::vec::Vec<f32>,
+        std::vec::Vec<Trajectory>,
+    ) {
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(9, &mut colours);
+        let world = World::paper(&colours);
+        let n = 203;
+        let mut thetas = std::vec![Vec4::ZERO; n];
+        crate::posterior::super_fibonacci(&mut thetas);
+        let logw: std::vec::Vec<f32> = (0..n).map(|i| -0.05 * (i % 23) as f32).collect();
+        let mut rng = SplitMix64::new(5);
+        let trajs = (0..6)
+            .map(|k| {
+                let mut t = Trajectory::at((k * 7) as u16);
+                let mut s = k * 7;
+                while t.len() < world.horizon() && s != world.goal() {
+                    let a = (rng.next_u32() % 4) as usize;
+                    s = world.moves(s)[a];
+                    t.push(a as u8, s as u16).unwrap();
+                }
+                t
+            })
+            .collect();
+        (world, thetas, logw, trajs)
+    }
+
+    /// The e-stop EIG sums on the run-time selected block (AVX2 where the
+    /// CPU has it) equal the portable ones bit for bit, on the product path
+    /// and (large beta) the quad fallbacks.
+    #[test]
+    fn estop_eig_kernel_gives_the_same_bits_on_every_block_type() {
+        let (world, thetas, logw, trajs) = kernel_case();
+        let mut storage = std::vec![HypBlock::EMPTY; blocks_needed(thetas.len())];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        for traj in &trajs {
+            let mut codes = [0u8; MAX_HORIZON];
+            let l = landing_codes(&world, traj, &mut codes);
+            let mut counts = [0.0f32; COLOURS + 1];
+            for &c in &codes[..l] {
+                counts[c as usize] += 1.0;
+            }
+            for beta in [0.3f32, 1.0, 2.5, 40.0] {
+                let ctx = EstopCtx {
+                    beta,
+                    goal_reward: world.goal_reward(),
+                    codes: &codes[..l],
+                    counts,
+                };
+                let kernel = || EstopEig {
+                    ctx: &ctx,
+                    blocks: belief.blocks,
+                    n: l + 1,
+                };
+                let (mix_a, h_a) = math::run_kernel(kernel());
+                let (mix_p, h_p) = math::run_kernel_portable(kernel());
+                assert_eq!(h_a.to_bits(), h_p.to_bits(), "beta {beta}");
+                for (a, p) in mix_a.iter().zip(&mix_p) {
+                    assert_eq!(a.to_bits(), p.to_bits(), "beta {beta}");
+                }
+                assert!(h_p > 0.0 && mix_p[..l + 1].iter().all(|&m| m >= 0.0));
+            }
+        }
+    }
 
     #[test]
     fn pair_helpers_enumerate_the_expected_pairs_and_stop_when_full() {

@@ -280,6 +280,131 @@ impl Block for Quads {
     }
 }
 
+/// What the cheap kernels (comparisons, e-stops: likelihoods and EIG) need
+/// of a [`Block`] beyond the backward pass's operations. As for [`Block`],
+/// every implementation performs the same IEEE operations, so a kernel
+/// written once over `KernelBlock` gives the same bits on the portable
+/// [`Quads`] and on the AVX block.
+pub(crate) trait KernelBlock: Block {
+    /// Lane-wise `self / b` (correctly rounded).
+    fn div(self, b: Self) -> Self;
+    /// Lane-wise `|self|` (the sign bit cleared).
+    fn abs(self) -> Self;
+    /// `yes` in the lanes where `self >= b`, else `no`.
+    fn select_ge(self, b: Self, yes: Self, no: Self) -> Self;
+    /// `yes` in the lanes where `self > b`, else `no`.
+    fn select_gt(self, b: Self, yes: Self, no: Self) -> Self;
+    /// Whether every lane has `self <= b`.
+    fn all_le(self, b: Self) -> bool;
+    /// Colour rows of [`LANES`] reward vectors: `rows[c]` lane `l` is
+    /// `th[l][c]` (a transpose; no arithmetic).
+    fn rows(th: &[glam::Vec4; LANES]) -> [Self; 4];
+}
+
+impl KernelBlock for Quads {
+    #[inline(always)]
+    fn div(self, b: Self) -> Self {
+        map2(&self, &b, |x, y| x / y)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        map1(&self, glam::Vec4::abs)
+    }
+    #[inline(always)]
+    fn select_ge(self, b: Self, yes: Self, no: Self) -> Self {
+        core::array::from_fn(|q| glam::Vec4::select(self[q].cmpge(b[q]), yes[q], no[q]))
+    }
+    #[inline(always)]
+    fn select_gt(self, b: Self, yes: Self, no: Self) -> Self {
+        core::array::from_fn(|q| glam::Vec4::select(self[q].cmpgt(b[q]), yes[q], no[q]))
+    }
+    #[inline(always)]
+    fn all_le(self, b: Self) -> bool {
+        self.iter().zip(b.iter()).all(|(x, y)| x.cmple(*y).all())
+    }
+    #[inline(always)]
+    fn rows(th: &[glam::Vec4; LANES]) -> [Self; 4] {
+        let m: [glam::Mat4; QUADS] = core::array::from_fn(|q| {
+            glam::Mat4::from_cols(th[4 * q], th[4 * q + 1], th[4 * q + 2], th[4 * q + 3])
+                .transpose()
+        });
+        core::array::from_fn(|c| core::array::from_fn(|q| m[q].col(c)))
+    }
+}
+
+/// A computation written once over [`KernelBlock`], run by [`run_kernel`]
+/// on the best block type the CPU has.
+pub(crate) trait BlockKernel {
+    /// What the computation returns.
+    type Output;
+    /// Run on block type `B`. Implementations are `#[inline(always)]` (and
+    /// so is everything they call that uses `B`), so that the AVX copy is
+    /// compiled inside the AVX2 function that calls it.
+    fn run<B: KernelBlock>(self) -> Self::Output;
+}
+
+/// Run `k` on the AVX block when the CPU has AVX2 (`std` on x86_64), else on
+/// the portable [`Quads`]; the same bits either way.
+#[inline]
+pub(crate) fn run_kernel<K: BlockKernel>(k: K) -> K::Output {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    let k = match avx::run(k) {
+        Ok(out) => return out,
+        Err(k) => k,
+    };
+    k.run::<Quads>()
+}
+
+/// [`run_kernel`] without run-time dispatch: the portable [`Quads`] (what a
+/// C host or a firmware runs), for tests that compare the copies.
+#[cfg(test)]
+pub(crate) fn run_kernel_portable<K: BlockKernel>(k: K) -> K::Output {
+    k.run::<Quads>()
+}
+
+/// [`exp4`] on a block: clamp to `[-87, 88]`, then [`Block::exp_in_range`].
+#[inline(always)]
+pub(crate) fn exp_block<B: Block>(x: B) -> B {
+    x.max(B::splat(-87.0)).min(B::splat(88.0)).exp_in_range()
+}
+
+/// [`exp_neg_abs4`] on a block.
+#[inline(always)]
+pub(crate) fn exp_neg_abs_block<B: KernelBlock>(x: B) -> B {
+    exp_block(B::splat(0.0).sub(x.abs().min(B::splat(TAIL_CLAMP))))
+}
+
+/// [`atanh_series`] on a block.
+#[inline(always)]
+fn atanh_series_block<B: KernelBlock>(t: B) -> B {
+    let u = t.mul(t);
+    let mut p = B::splat(ATANH_SERIES[6]);
+    for &c in ATANH_SERIES[..6].iter().rev() {
+        p = p.mul(u).add(B::splat(c));
+    }
+    p.mul(t)
+}
+
+/// [`log_sigmoid_tail4`] on a block.
+#[inline(always)]
+pub(crate) fn log_sigmoid_tail_block<B: KernelBlock>(x: B, e: B) -> B {
+    let t = e.div(B::splat(2.0).add(e));
+    x.min(B::splat(0.0)).sub(atanh_series_block(t))
+}
+
+/// [`sigmoid_entropy_tail4`] on a block.
+#[inline(always)]
+pub(crate) fn sigmoid_entropy_tail_block<B: KernelBlock>(x: B, e: B) -> (B, B) {
+    let a = x.abs();
+    let (s1, s2) = (B::splat(1.0).add(e), B::splat(2.0).add(e));
+    let r = B::splat(1.0).div(s1.mul(s2));
+    let d = s2.mul(r);
+    let ed = e.mul(d);
+    let p = x.select_ge(B::splat(0.0), d, ed);
+    let h = atanh_series_block(e.mul(s1).mul(r)).add(a.mul(ed));
+    (p, h)
+}
+
 /// [`fast_ln`] on one `Vec4`.
 #[inline(always)]
 fn ln_quad(x: glam::Vec4) -> glam::Vec4 {
@@ -634,7 +759,9 @@ mod sse {
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(unsafe_code)]
 pub(crate) mod avx {
-    use super::{Block, Lanes, EXP_POLY, LN2_HI, LN2_LO, LN_POLY, LOG2E, ROUND_MAGIC};
+    use super::{
+        Block, BlockKernel, Lanes, EXP_POLY, LANES, LN2_HI, LN2_LO, LN_POLY, LOG2E, ROUND_MAGIC,
+    };
     use core::arch::x86_64::*;
 
     /// Eight lanes in one AVX register. A value is only created and used in
@@ -706,6 +833,94 @@ pub(crate) mod avx {
         #[inline(always)]
         fn ln(self) -> Self {
             Avx(unsafe { ln8(self.0) })
+        }
+    }
+
+    impl super::KernelBlock for Avx {
+        binary!(div, _mm256_div_ps);
+        #[inline(always)]
+        fn abs(self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256) -> __m256 {
+                _mm256_andnot_ps(_mm256_set1_ps(-0.0), a)
+            }
+            Avx(unsafe { f(self.0) })
+        }
+        #[inline(always)]
+        fn select_ge(self, b: Self, yes: Self, no: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256, yes: __m256, no: __m256) -> __m256 {
+                _mm256_blendv_ps(no, yes, _mm256_cmp_ps::<_CMP_GE_OQ>(a, b))
+            }
+            Avx(unsafe { f(self.0, b.0, yes.0, no.0) })
+        }
+        #[inline(always)]
+        fn select_gt(self, b: Self, yes: Self, no: Self) -> Self {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256, yes: __m256, no: __m256) -> __m256 {
+                _mm256_blendv_ps(no, yes, _mm256_cmp_ps::<_CMP_GT_OQ>(a, b))
+            }
+            Avx(unsafe { f(self.0, b.0, yes.0, no.0) })
+        }
+        #[inline(always)]
+        fn all_le(self, b: Self) -> bool {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(a: __m256, b: __m256) -> bool {
+                _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(a, b)) == 0xff
+            }
+            unsafe { f(self.0, b.0) }
+        }
+        #[inline(always)]
+        fn rows(th: &[glam::Vec4; LANES]) -> [Self; 4] {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            fn f(th: &[glam::Vec4; LANES]) -> [__m256; 4] {
+                // Row k: reward vectors k and k + 4 in the two halves, then
+                // a 4 x 4 transpose within each half.
+                let v: [__m256; 4] = core::array::from_fn(|k| {
+                    let (lo, hi): (__m128, __m128) = (th[k].into(), th[k + 4].into());
+                    _mm256_set_m128(hi, lo)
+                });
+                let t0 = _mm256_unpacklo_ps(v[0], v[1]);
+                let t1 = _mm256_unpacklo_ps(v[2], v[3]);
+                let t2 = _mm256_unpackhi_ps(v[0], v[1]);
+                let t3 = _mm256_unpackhi_ps(v[2], v[3]);
+                let (d0, d1) = (_mm256_castps_pd(t0), _mm256_castps_pd(t1));
+                let (d2, d3) = (_mm256_castps_pd(t2), _mm256_castps_pd(t3));
+                [
+                    _mm256_castpd_ps(_mm256_unpacklo_pd(d0, d1)),
+                    _mm256_castpd_ps(_mm256_unpackhi_pd(d0, d1)),
+                    _mm256_castpd_ps(_mm256_unpacklo_pd(d2, d3)),
+                    _mm256_castpd_ps(_mm256_unpackhi_pd(d2, d3)),
+                ]
+            }
+            unsafe { f(th) }.map(Avx)
+        }
+    }
+
+    /// Whether the CPU runs AVX2 (cached by std).
+    fn has_avx2() -> bool {
+        std::is_x86_feature_detected!("avx2")
+    }
+
+    /// `k` on [`Avx`] blocks, compiled with AVX2 (`k.run` is inline(always)).
+    #[target_feature(enable = "avx2")]
+    fn run_avx2<K: BlockKernel>(k: K) -> K::Output {
+        k.run::<Avx>()
+    }
+
+    /// `k` on [`Avx`] blocks when the CPU has AVX2; otherwise `k` back.
+    #[inline]
+    pub(crate) fn run<K: BlockKernel>(k: K) -> Result<K::Output, K> {
+        if has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            Ok(unsafe { run_avx2(k) })
+        } else {
+            Err(k)
         }
     }
 

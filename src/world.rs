@@ -617,11 +617,8 @@ mod tests {
                 for s0 in (0..w * h).filter(|&s| s != goal) {
                     for from in world.moves(s0) {
                         for to in 0..w * h {
-                            let t = Trajectory::new(
-                                &[s0 as u16, from as u16, to as u16],
-                                &[0, 1],
-                            )
-                            .unwrap();
+                            let t = Trajectory::new(&[s0 as u16, from as u16, to as u16], &[0, 1])
+                                .unwrap();
                             let want = if from == goal {
                                 Err(Error::StepAfterGoal { step: 1 })
                             } else if world.moves(from).contains(&to) {
