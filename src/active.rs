@@ -264,47 +264,73 @@ fn exp_flat(xs: &mut [f32]) {
 /// [`math::sigmoid_entropy4`] (one exponential, two divisions, one
 /// polynomial) for `P(A)` and the binary entropy.
 fn comparison_kernel(belief: &Belief<'_>, beta: f32, d_phi: Vec4, d_goal: f32) -> f32 {
-    let mut tot_p = 0.0f64;
-    let mut tot_h = 0.0f64;
-    let (dx, dy, dz, dw) = (d_phi.x, d_phi.y, d_phi.z, d_phi.w);
-    let dg = Vec4::splat(d_goal);
-    // Stage by stage over a chunk (independent iterations: see
-    // `math::log_sigmoid_quads`).
-    let mut x = [Vec4::ZERO; CHUNK_QUADS];
-    let mut e = [Vec4::ZERO; CHUNK_QUADS];
-    let mut w = [Vec4::ZERO; CHUNK_QUADS];
-    for chunk in belief.blocks.chunks(FLUSH_BLOCKS) {
-        let mut n = 0;
-        for b in chunk {
-            let th = b.theta.map(|t| load(&t));
-            let (bb, wb) = (load(&b.beta), load(&b.w));
-            for q in 0..QUADS {
-                let r = th[0][q] * dx + th[1][q] * dy + th[2][q] * dz + th[3][q] * dw + dg;
-                if let (Some(xs), Some(ws)) = (x.get_mut(n), w.get_mut(n)) {
-                    *xs = r * (bb[q] * beta);
-                    *ws = wb[q];
-                    n += 1;
-                }
-            }
-        }
-        for (ei, xi) in e.iter_mut().zip(x.iter()).take(n) {
-            *ei = math::exp_neg_abs4(*xi);
-        }
-        let mut acc_p = Vec4::ZERO;
-        let mut acc_h = Vec4::ZERO;
-        for ((xi, ei), wi) in x.iter().zip(e.iter()).zip(w.iter()).take(n) {
-            let (p, h) = math::sigmoid_entropy_tail4(*xi, *ei);
-            acc_p += *wi * p;
-            acc_h += *wi * h;
-        }
-        tot_p += f64::from(acc_p.element_sum());
-        tot_h += f64::from(acc_h.element_sum());
-    }
+    let (tot_p, tot_h) = math::run_kernel(ComparisonEig {
+        blocks: belief.blocks,
+        beta,
+        d_phi,
+        d_goal,
+    });
     let total = belief.total;
     // max/min, not clamp: clamp asserts `0 <= total` (a panic path the C ABI reaches).
     #[allow(clippy::manual_clamp)]
     let pa = tot_p.max(0.0).min(total);
     finish(&[pa, total - pa], tot_h, belief.total)
+}
+
+/// The comparison EIG's sums `sum_i w_i P_i(A)` and `sum_i w_i H(P_i)` over
+/// a belief's blocks, written once over [`KernelBlock`], stage by stage over
+/// chunks of [`FLUSH_BLOCKS`] blocks (independent iterations per stage keep
+/// many exponential and division chains in flight; see
+/// `math::log_sigmoid_quads`).
+struct ComparisonEig<'b> {
+    blocks: &'b [HypBlock],
+    beta: f32,
+    d_phi: Vec4,
+    d_goal: f32,
+}
+
+impl BlockKernel for ComparisonEig<'_> {
+    type Output = (f64, f64);
+
+    #[inline(always)]
+    fn run<B: KernelBlock>(self) -> (f64, f64) {
+        let mut tot_p = 0.0f64;
+        let mut tot_h = 0.0f64;
+        let d: [B; COLOURS] = core::array::from_fn(|c| B::splat(self.d_phi[c]));
+        let (dg, beta) = (B::splat(self.d_goal), B::splat(self.beta));
+        let mut x = [B::splat(0.0); FLUSH_BLOCKS];
+        let mut e = [B::splat(0.0); FLUSH_BLOCKS];
+        for chunk in self.blocks.chunks(FLUSH_BLOCKS) {
+            for (xi, b) in x.iter_mut().zip(chunk) {
+                let th = b.theta.map(|t| B::load(&t));
+                let r = th[0]
+                    .mul(d[0])
+                    .add(th[1].mul(d[1]))
+                    .add(th[2].mul(d[2]))
+                    .add(th[3].mul(d[3]))
+                    .add(dg);
+                *xi = r.mul(B::load(&b.beta).mul(beta));
+            }
+            let m = chunk.len().min(FLUSH_BLOCKS);
+            for (ei, xi) in e.iter_mut().zip(x.iter()).take(m) {
+                *ei = math::exp_neg_abs_block(*xi);
+            }
+            let mut acc_p = B::splat(0.0);
+            let mut acc_h = B::splat(0.0);
+            for ((xi, ei), b) in x.iter().zip(e.iter()).zip(chunk) {
+                let (p, h) = math::sigmoid_entropy_tail_block(*xi, *ei);
+                let w = B::load(&b.w);
+                acc_p = acc_p.add(w.mul(p));
+                acc_h = acc_h.add(w.mul(h));
+            }
+            let (mut sp, mut sh) = (ZERO, ZERO);
+            acc_p.store(&mut sp);
+            acc_h.store(&mut sh);
+            tot_p += f64::from(hsum(&sp));
+            tot_h += f64::from(hsum(&sh));
+        }
+        (tot_p, tot_h)
+    }
 }
 
 /// Exact EIG of a softmax choice among `n` outcomes whose per-lane logits
@@ -2511,6 +2537,31 @@ mod tests {
             })
             .collect();
         (world, thetas, logw, trajs)
+    }
+
+    /// The comparison EIG sums on the run-time selected block equal the
+    /// portable ones bit for bit, from tiny to saturated logits.
+    #[test]
+    fn comparison_eig_kernel_gives_the_same_bits_on_every_block_type() {
+        let (world, thetas, logw, trajs) = kernel_case();
+        let mut storage = std::vec![HypBlock::EMPTY; blocks_needed(thetas.len())];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        for pair in trajs.windows(2) {
+            let (fa, fb) = (world.features(&pair[0], 1.0), world.features(&pair[1], 1.0));
+            for beta in [1e-3f32, 0.3, 1.0, 10.0, 1e3] {
+                let kernel = || ComparisonEig {
+                    blocks: belief.blocks,
+                    beta,
+                    d_phi: fa.phi - fb.phi,
+                    d_goal: 0.5,
+                };
+                let (pa, ha) = math::run_kernel(kernel());
+                let (pp, hp) = math::run_kernel_portable(kernel());
+                assert_eq!(pa.to_bits(), pp.to_bits(), "beta {beta}");
+                assert_eq!(ha.to_bits(), hp.to_bits(), "beta {beta}");
+                assert!(pp > 0.0 && hp > 0.0);
+            }
+        }
     }
 
     /// The e-stop EIG sums on the run-time selected block (AVX2 where the
