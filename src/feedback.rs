@@ -7,7 +7,7 @@
 //! time: a demonstration streams over hypotheses, one backward pass per block.
 
 use crate::error::{check_beta, Error};
-use crate::math::{self, load, map2, store, Lanes, Quads, LANES, QUADS};
+use crate::math::{self, load, map2, store, BlockKernel, KernelBlock, Lanes, Quads, LANES, QUADS};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::world::{Features, Trajectory, World, MAX_HORIZON};
 use glam::Vec4;
@@ -457,9 +457,12 @@ fn demo_lanes(
     acc
 }
 
-/// Comparison: `log sigma(beta (r_win - r_lose))` per hypothesis, four
-/// hypotheses at a time: their thetas transposed into colour rows (one
-/// multiply-add per colour for four dot products), then [`math::log_sigmoid4`].
+/// Comparison: `log sigma(beta (r_win - r_lose))` per hypothesis, a block of
+/// [`LANES`] hypotheses at a time: their thetas transposed into colour rows
+/// (one multiply-add per colour for the block's dot products), then the
+/// log-sigmoid of [`math::log_sigmoid4`] on the block, staged over chunks
+/// (see [`math::log_sigmoid_quads`]). Runs on the best block type the CPU
+/// has ([`math::run_kernel`]; the same bits on each).
 pub(crate) fn comparison(
     thetas: &[Vec4],
     beta: f32,
@@ -468,33 +471,69 @@ pub(crate) fn comparison(
     goal_reward: f32,
     out: &mut [f32],
 ) {
-    let d = (win.phi - lose.phi) * beta;
-    let d_goal = Vec4::splat(beta * (goal_reward * (win.goal - lose.goal)));
-    let x_of = |t: &[Vec4; 4]| {
-        let rows = glam::Mat4::from_cols(t[0], t[1], t[2], t[3]).transpose();
-        rows.x_axis * d.x + rows.y_axis * d.y + rows.z_axis * d.z + rows.w_axis * d.w + d_goal
-    };
-    let (quads, rest) = thetas.as_chunks::<4>();
-    let (out_quads, out_rest) = out.as_chunks_mut::<4>();
-    let mut x = [Vec4::ZERO; math::STAGE_QUADS];
-    for (t, o) in quads
-        .chunks(math::STAGE_QUADS)
-        .zip(out_quads.chunks_mut(math::STAGE_QUADS))
-    {
-        for (xq, tq) in x.iter_mut().zip(t) {
-            *xq = x_of(tq);
+    math::run_kernel(ComparisonLik {
+        thetas,
+        d: (win.phi - lose.phi) * beta,
+        d_goal: beta * (goal_reward * (win.goal - lose.goal)),
+        out,
+    });
+}
+
+/// Blocks per stage of the comparison likelihood.
+const COMPARISON_STAGE: usize = 16;
+
+/// [`comparison`]'s kernel: adds `log sigma(theta_i . d + d_goal)` to `out[i]`.
+struct ComparisonLik<'a> {
+    thetas: &'a [Vec4],
+    d: Vec4,
+    d_goal: f32,
+    out: &'a mut [f32],
+}
+
+impl BlockKernel for ComparisonLik<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<B: KernelBlock>(self) {
+        let d: [B; 4] = core::array::from_fn(|c| B::splat(self.d[c]));
+        let dg = B::splat(self.d_goal);
+        let x_of = |th: &[Vec4; LANES]| {
+            let r = B::rows(th);
+            r[0].mul(d[0])
+                .add(r[1].mul(d[1]))
+                .add(r[2].mul(d[2]))
+                .add(r[3].mul(d[3]))
+                .add(dg)
+        };
+        let (blocks, rest) = self.thetas.as_chunks::<LANES>();
+        let (out_blocks, out_rest) = self.out.as_chunks_mut::<LANES>();
+        let mut x = [B::splat(0.0); COMPARISON_STAGE];
+        let mut e = [B::splat(0.0); COMPARISON_STAGE];
+        for (t, o) in blocks
+            .chunks(COMPARISON_STAGE)
+            .zip(out_blocks.chunks_mut(COMPARISON_STAGE))
+        {
+            for (xi, th) in x.iter_mut().zip(t) {
+                *xi = x_of(th);
+            }
+            for (ei, xi) in e.iter_mut().zip(x.iter()).take(t.len()) {
+                *ei = math::exp_neg_abs_block(*xi);
+            }
+            for ((ob, xi), ei) in o.iter_mut().zip(x.iter()).zip(e.iter()) {
+                B::load(ob)
+                    .add(math::log_sigmoid_tail_block(*xi, *ei))
+                    .store(ob);
+            }
         }
-        let xs = x.get_mut(..t.len()).unwrap_or(&mut []);
-        math::log_sigmoid_quads(xs);
-        for (oq, v) in o.iter_mut().zip(xs.iter()) {
-            *oq = (Vec4::from_array(*oq) + *v).to_array();
-        }
-    }
-    if !rest.is_empty() {
-        let t: [Vec4; 4] = core::array::from_fn(|i| rest.get(i).copied().unwrap_or(Vec4::ZERO));
-        let ls = math::log_sigmoid4(x_of(&t)).to_array();
-        for (o, v) in out_rest.iter_mut().zip(ls) {
-            *o += v;
+        if !rest.is_empty() {
+            let th: [Vec4; LANES] =
+                core::array::from_fn(|i| rest.get(i).copied().unwrap_or(Vec4::ZERO));
+            let xi = x_of(&th);
+            let mut ls = [0.0f32; LANES];
+            math::log_sigmoid_tail_block(xi, math::exp_neg_abs_block(xi)).store(&mut ls);
+            for (o, v) in out_rest.iter_mut().zip(ls) {
+                *o += v;
+            }
         }
     }
 }
@@ -512,16 +551,13 @@ pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
 /// per-colour exponentials (no overflow or denormals in f32).
 const ESTOP_PRODUCT_LIMIT: f32 = 80.0;
 
-/// Hypotheses per group of the e-stop likelihood: four quads whose running
-/// products are independent chains.
-const ESTOP_GROUP: usize = 16;
-
 /// E-stop: `beta r(xi_{0:stop}) - log sum_t exp(beta r(xi_{0:t}))`.
 ///
 /// Prefix returns grow by one landing per step, so with `z_c = exp(beta theta_c)`
 /// every term is the previous one times the `z` of the colour landed on: four
-/// exponentials per hypothesis instead of `L + 1`, sixteen hypotheses (four
-/// quads, colours transposed into rows) at a time. Used while
+/// exponentials per hypothesis instead of `L + 1`, four blocks of [`LANES`]
+/// hypotheses (colours transposed into rows) at a time, on the best block
+/// type the CPU has ([`math::run_kernel`]; the same bits on each). Used while
 /// `beta * sum_c n_c |theta_c|` (`n_c` the landings on `c`, a bound on every
 /// prefix return) stays below [`ESTOP_PRODUCT_LIMIT`] for the whole group;
 /// otherwise the max-subtracted general choice. Inputs validated by the caller.
@@ -574,27 +610,129 @@ pub(crate) fn estop(
         prefix: prefix.get(..n).unwrap_or(&[]),
         pick,
     };
-    // Whole quads in groups of four, then the last (padded) quad.
-    let (quads, rest) = thetas.as_chunks::<4>();
-    let (out_quads, out_rest) = out.as_chunks_mut::<4>();
-    for (g, o) in quads
-        .chunks(ESTOP_GROUP / 4)
-        .zip(out_quads.chunks_mut(ESTOP_GROUP / 4))
-    {
-        let first = g.first().copied().unwrap_or([Vec4::ZERO; 4]);
-        let group: [[Vec4; 4]; 4] = core::array::from_fn(|q| g.get(q).copied().unwrap_or(first));
-        let lp = estop_group(&ctx, &group);
-        for (oq, v) in o.iter_mut().zip(lp) {
-            *oq = (Vec4::from_array(*oq) + v).to_array();
+    math::run_kernel(EstopLik {
+        ctx: &ctx,
+        thetas,
+        out,
+    });
+}
+
+/// Blocks per group of [`EstopLik`]: four independent chains of running
+/// products in flight (a multiply's latency is three cycles).
+const ESTOP_BLOCKS: usize = 4;
+
+/// [`estop`]'s kernel, written once over [`KernelBlock`]: groups of
+/// [`ESTOP_BLOCKS`] blocks of [`LANES`] hypotheses, a last partial group
+/// padded with copies of its first block, a partial last block with zero
+/// rewards (their results are not written).
+struct EstopLik<'a> {
+    ctx: &'a EstopLanes<'a>,
+    thetas: &'a [Vec4],
+    out: &'a mut [f32],
+}
+
+impl BlockKernel for EstopLik<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<B: KernelBlock>(self) {
+        let (blocks, rest) = self.thetas.as_chunks::<LANES>();
+        let (out_blocks, out_rest) = self.out.as_chunks_mut::<LANES>();
+        for (g, o) in blocks
+            .chunks(ESTOP_BLOCKS)
+            .zip(out_blocks.chunks_mut(ESTOP_BLOCKS))
+        {
+            let first = g.first().copied().unwrap_or([Vec4::ZERO; LANES]);
+            let group: [[Vec4; LANES]; ESTOP_BLOCKS] =
+                core::array::from_fn(|k| g.get(k).copied().unwrap_or(first));
+            let lp = estop_blocks::<B>(self.ctx, &group);
+            for (ob, v) in o.iter_mut().zip(lp) {
+                B::load(ob).add(v).store(ob);
+            }
+        }
+        if !rest.is_empty() {
+            let th: [Vec4; LANES] =
+                core::array::from_fn(|i| rest.get(i).copied().unwrap_or(Vec4::ZERO));
+            let lp = estop_blocks::<B>(self.ctx, &[th; ESTOP_BLOCKS]);
+            let mut v = [0.0f32; LANES];
+            lp[0].store(&mut v);
+            for (o, x) in out_rest.iter_mut().zip(v) {
+                *o += x;
+            }
         }
     }
-    if let Some(&t0) = rest.first() {
-        let quad: [Vec4; 4] = core::array::from_fn(|i| rest.get(i).copied().unwrap_or(t0));
-        let lp = estop_group(&ctx, &[quad; 4]);
-        for (o, v) in out_rest.iter_mut().zip(lp[0].to_array()) {
-            *o += v;
+}
+
+/// Log-likelihoods of an e-stop for [`ESTOP_BLOCKS`] blocks of hypotheses:
+/// running products while every lane's bound `beta sum_c n_c |theta_c|`
+/// stays below [`ESTOP_PRODUCT_LIMIT`], else the general choice per block.
+#[inline(always)]
+fn estop_blocks<B: KernelBlock>(
+    ctx: &EstopLanes<'_>,
+    group: &[[Vec4; LANES]; ESTOP_BLOCKS],
+) -> [B; ESTOP_BLOCKS] {
+    // Loops, not closures (`from_fn`, `all`): a closure that is not inlined
+    // would be compiled without AVX2 and call every block operation.
+    let beta = B::splat(ctx.beta);
+    let zero = B::splat(0.0);
+    let mut rows = [[zero; 4]; ESTOP_BLOCKS];
+    for (r, th) in rows.iter_mut().zip(group) {
+        *r = B::rows(th);
+    }
+    let (limit, goal_bound) = (B::splat(ESTOP_PRODUCT_LIMIT), B::splat(ctx.goal_bound));
+    let mut safe = true;
+    for r in &rows {
+        let mut bound = zero;
+        for (c, (rc, nc)) in r.iter().zip(ctx.n_colours.to_array()).enumerate() {
+            let term = rc.abs().mul(B::splat(nc));
+            bound = if c == 0 { term } else { bound.add(term) };
+        }
+        safe &= bound.mul(beta).add(goal_bound).all_le(limit);
+    }
+    if !safe {
+        let mut out = [zero; ESTOP_BLOCKS];
+        for (o, th) in out.iter_mut().zip(group) {
+            let lp = choice_lanes(th, ctx.beta, ctx.prefix, &ctx.pick, ctx.goal_reward);
+            *o = B::load(&lp);
+        }
+        return out;
+    }
+    // z[code][block], code 4 the goal; colours that never occur stay 1.
+    let one = B::splat(1.0);
+    let mut z = [[one; ESTOP_BLOCKS]; 8];
+    for (c, zc) in z.iter_mut().enumerate().take(4) {
+        if ctx.counts.get(c).is_some_and(|&k| k > 0.0) {
+            for (zk, r) in zc.iter_mut().zip(&rows) {
+                *zk = math::exp_block(r[c].mul(beta));
+            }
         }
     }
+    z[4] = [B::splat(ctx.z_goal.x); ESTOP_BLOCKS];
+    // Scalars, not arrays: LLVM keeps these eight chains in registers.
+    let (mut t0, mut t1, mut t2, mut t3) = (one, one, one, one);
+    let (mut s0, mut s1, mut s2, mut s3) = (one, one, one, one);
+    for &c in ctx.codes {
+        let zc = &z[(c & 7) as usize];
+        t0 = t0.mul(zc[0]);
+        t1 = t1.mul(zc[1]);
+        t2 = t2.mul(zc[2]);
+        t3 = t3.mul(zc[3]);
+        s0 = s0.add(t0);
+        s1 = s1.add(t1);
+        s2 = s2.add(t2);
+        s3 = s3.add(t3);
+    }
+    let sum = [s0, s1, s2, s3];
+    let pick_goal = B::splat(ctx.pick_goal.x);
+    let mut out = [zero; ESTOP_BLOCKS];
+    for ((o, r), sk) in out.iter_mut().zip(&rows).zip(sum) {
+        let mut ret = pick_goal;
+        for (rc, pc) in r.iter().zip(ctx.pick_phi.to_array()) {
+            ret = rc.mul(B::splat(pc)).add(ret);
+        }
+        *o = ret.sub(sk.ln());
+    }
+    out
 }
 
 /// What every group of an e-stop likelihood shares.
@@ -610,65 +748,6 @@ struct EstopLanes<'c> {
     pick_goal: Vec4,
     prefix: &'c [Features],
     pick: Features,
-}
-
-/// Log-likelihoods of an e-stop for four quads of hypotheses.
-#[inline(always)]
-fn estop_group(ctx: &EstopLanes<'_>, group: &[[Vec4; 4]; 4]) -> [Vec4; 4] {
-    let beta = ctx.beta;
-    let rows: [glam::Mat4; 4] = core::array::from_fn(|q| {
-        let t = &group[q];
-        glam::Mat4::from_cols(t[0], t[1], t[2], t[3]).transpose()
-    });
-    let n = ctx.n_colours;
-    let safe = rows.iter().all(|r| {
-        let bound = (r.x_axis.abs() * n.x
-            + r.y_axis.abs() * n.y
-            + r.z_axis.abs() * n.z
-            + r.w_axis.abs() * n.w)
-            * beta
-            + ctx.goal_bound;
-        bound.cmple(Vec4::splat(ESTOP_PRODUCT_LIMIT)).all()
-    });
-    if !safe {
-        return core::array::from_fn(|q| {
-            let t = &group[q];
-            let tb: [Vec4; LANES] = core::array::from_fn(|l| t[l % 4]);
-            let lp = choice_lanes(&tb, beta, ctx.prefix, &ctx.pick, ctx.goal_reward);
-            Vec4::new(lp[0], lp[1], lp[2], lp[3])
-        });
-    }
-    // z[code][quad], code 4 the goal; colours that never occur stay 1.
-    let mut z = [[Vec4::ONE; 4]; 8];
-    for (c, zc) in z.iter_mut().enumerate().take(4) {
-        if ctx.counts.get(c).is_some_and(|&k| k > 0.0) {
-            for (q, r) in rows.iter().enumerate() {
-                zc[q] = math::exp4(r.col(c) * beta);
-            }
-        }
-    }
-    z[4] = [ctx.z_goal; 4];
-    // Scalars, not arrays: LLVM keeps these eight chains in registers.
-    let (mut t0, mut t1, mut t2, mut t3) = (Vec4::ONE, Vec4::ONE, Vec4::ONE, Vec4::ONE);
-    let (mut s0, mut s1, mut s2, mut s3) = (Vec4::ONE, Vec4::ONE, Vec4::ONE, Vec4::ONE);
-    for &c in ctx.codes {
-        let zc = &z[(c & 7) as usize];
-        t0 *= zc[0];
-        t1 *= zc[1];
-        t2 *= zc[2];
-        t3 *= zc[3];
-        s0 += t0;
-        s1 += t1;
-        s2 += t2;
-        s3 += t3;
-    }
-    let sum = [s0, s1, s2, s3];
-    let p = ctx.pick_phi;
-    core::array::from_fn(|q| {
-        let r = &rows[q];
-        let ret = r.x_axis * p.x + r.y_axis * p.y + r.z_axis * p.z + r.w_axis * p.w + ctx.pick_goal;
-        ret - math::ln4(sum[q])
-    })
 }
 
 /// General choice: `beta r_j - log sum_k exp(beta r_k)` per hypothesis.
@@ -792,6 +871,95 @@ mod tests {
             t.push(a, s as u16).unwrap();
         }
         t
+    }
+
+    /// The comparison likelihood on the run-time selected block equals the
+    /// portable copy bit for bit (a partial last block included) and the
+    /// f64 log-sigmoid.
+    #[test]
+    fn comparison_kernel_gives_the_same_bits_on_every_block_type() {
+        let mut thetas = [Vec4::ZERO; 203];
+        super_fibonacci(&mut thetas);
+        let win = Features {
+            phi: Vec4::new(3.0, 9.0, 1.0, 6.0),
+            goal: 1.0,
+        };
+        let lose = Features {
+            phi: Vec4::new(7.0, 2.0, 5.0, 4.0),
+            goal: 0.0,
+        };
+        for beta in [1e-3f32, 0.5, 4.0, 1e3] {
+            let kernel = |out| ComparisonLik {
+                thetas: &thetas,
+                d: (win.phi - lose.phi) * beta,
+                d_goal: beta * (0.7 * (win.goal - lose.goal)),
+                out,
+            };
+            let (mut a, mut p) = ([0.25f32; 203], [0.25f32; 203]);
+            math::run_kernel(kernel(&mut a));
+            math::run_kernel_portable(kernel(&mut p));
+            for ((x, y), th) in a.iter().zip(&p).zip(&thetas) {
+                assert_eq!(x.to_bits(), y.to_bits(), "beta {beta}");
+                let r = f64::from(th.dot(win.phi - lose.phi)) + 0.7;
+                let z = f64::from(beta) * r;
+                let want = 0.25 + z.min(0.0) - (-z.abs()).exp().ln_1p();
+                assert!((f64::from(*y) - want).abs() < 1e-5 * want.abs().max(1.0));
+            }
+        }
+    }
+
+    /// The e-stop likelihood on the run-time selected block equals the
+    /// portable copy bit for bit, on the products and (large beta) the
+    /// general choice, with partial groups and a partial last block.
+    #[test]
+    fn estop_kernel_gives_the_same_bits_on_every_block_type() {
+        let world = paper();
+        let mut thetas = [Vec4::ZERO; 203];
+        super_fibonacci(&mut thetas);
+        let traj = walk(
+            &world,
+            0,
+            &[3, 1, 3, 3, 1, 1, 2, 3, 1, 1, 3, 3, 1, 3, 3, 1, 1, 3],
+        );
+        let mut prefix = [Features::ZERO; MAX_OPTIONS];
+        let n = world.prefix_features(&traj, 1.0, &mut prefix).unwrap();
+        let mut codes = [0u8; MAX_HORIZON];
+        let mut counts = [0.0f32; 5];
+        for (t, c) in codes.iter_mut().enumerate().take(traj.len()) {
+            *c = world.colour(traj.step(t).1) as u8;
+            counts[*c as usize] += 1.0;
+        }
+        for beta in [0.4f32, 2.0, 50.0] {
+            let pick = prefix[7];
+            let ctx = EstopLanes {
+                beta,
+                goal_reward: 0.0,
+                codes: &codes[..traj.len()],
+                counts,
+                n_colours: Vec4::new(counts[0], counts[1], counts[2], counts[3]),
+                goal_bound: 0.0,
+                z_goal: Vec4::ONE,
+                pick_phi: pick.phi * beta,
+                pick_goal: Vec4::ZERO,
+                prefix: &prefix[..n],
+                pick,
+            };
+            let (mut a, mut p) = ([0.0f32; 203], [0.0f32; 203]);
+            math::run_kernel(EstopLik {
+                ctx: &ctx,
+                thetas: &thetas,
+                out: &mut a,
+            });
+            math::run_kernel_portable(EstopLik {
+                ctx: &ctx,
+                thetas: &thetas,
+                out: &mut p,
+            });
+            for (x, y) in a.iter().zip(&p) {
+                assert_eq!(x.to_bits(), y.to_bits(), "beta {beta}");
+                assert!(*y < 0.0);
+            }
+        }
     }
 
     #[test]
