@@ -907,7 +907,8 @@ pub fn eig_comparisons(
     })?;
     #[cfg(feature = "std")]
     {
-        let threads = crate::parallel::threads().min(pairs.len() / MIN_PAIRS_PER_THREAD);
+        let work = pairs.len().saturating_mul(belief.blocks.len());
+        let threads = crate::parallel::threads().min(work / MIN_BLOCKS_PER_THREAD);
         if threads > 1 {
             // Whole pairs per thread: every value is computed by the same code
             // as on one thread, so the results are identical bit for bit.
@@ -930,10 +931,13 @@ pub fn eig_comparisons(
     Ok(())
 }
 
-/// Pairs per thread below which [`eig_comparisons`] stays on one thread (a
-/// pair over 1000 hypotheses takes a few microseconds; a spawn about 20).
+/// Pair-block evaluations per thread below which [`eig_comparisons`] stays
+/// on one thread: one evaluation (a pair's EIG terms for 8 hypotheses) takes
+/// about 35 ns on the AVX2 copy, a thread's start-up 20-50 us, so a thread
+/// needs ~150 us of work to pay (100 pairs over 1000 hypotheses: 12 500
+/// evaluations, two threads; 100 pairs over 64 hypotheses: one).
 #[cfg(feature = "std")]
-const MIN_PAIRS_PER_THREAD: usize = 16;
+const MIN_BLOCKS_PER_THREAD: usize = 4096;
 
 /// [`eig_comparisons`] of validated pairs on the calling thread.
 fn comparisons_serial(

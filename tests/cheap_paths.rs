@@ -289,7 +289,9 @@ fn comparison_and_estop_eig_equal_brute_force_at_extreme_beta_with_a_goal_reward
 fn batched_comparison_eig_is_the_same_for_any_thread_count() {
     let world = goal_world();
     let trajs = trajectories(&world);
-    let th = thetas(5);
+    // 200 blocks x 70 pairs: enough work for three threads (the threshold
+    // counts pair-block evaluations).
+    let th: Vec<Vec4> = thetas(5).into_iter().cycle().take(1600).collect();
     let (logw, _) = belief_weights(th.len(), 6);
     let mut storage = vec![HypBlock::EMPTY; blocks_needed(th.len())];
     let belief = Belief::rewards(&th, &logw, &mut storage).unwrap();
