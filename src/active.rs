@@ -522,11 +522,16 @@ impl BlockKernel for EstopEig<'_> {
             // Pairs of blocks share the mixture pass (one accumulator update
             // per outcome for both).
             for pair in chunk.chunks(2) {
-                let mut z = [[B::splat(1.0); 8]; 2];
-                let mut terms: [Option<B>; 2] = [None, None];
-                for ((t, zk), b) in terms.iter_mut().zip(z.iter_mut()).zip(pair) {
-                    *t = estop_terms::<B>(self.ctx, b, zk, &mut acc_h);
-                    if t.is_none() {
+                let (zero, one) = (B::splat(0.0), B::splat(1.0));
+                let mut st = [[zero; 8]; 2];
+                let mut z = [[one; 8]; 2];
+                let mut last = [zero; 2];
+                let mut ok = [false; 2];
+                for (k, b) in pair.iter().enumerate().take(2) {
+                    ok[k] = estop_setup::<B>(self.ctx, b, &mut st[k], &mut z[k], &mut last[k]);
+                    if !ok[k] {
+                        // Neutral factors: the pair's passes run on, unused.
+                        (st[k], z[k]) = ([zero; 8], [one; 8]);
                         if !general {
                             for a in acc_q.iter_mut().take(n) {
                                 *a = Vec4::ZERO;
@@ -536,15 +541,18 @@ impl BlockKernel for EstopEig<'_> {
                         estop_block_quads(self.ctx, b, &mut acc_q[..n], &mut acc_hq);
                     }
                 }
-                let [z0, z1] = &z;
-                match terms {
-                    [Some(t0), Some(t1)] => {
-                        estop_mixture2(self.ctx.codes, z0, t0, z1, t1, &mut acc[..n]);
-                    }
-                    [Some(t), None] => estop_mixture1(self.ctx.codes, z0, t, &mut acc[..n]),
-                    [None, Some(t)] => estop_mixture1(self.ctx.codes, z1, t, &mut acc[..n]),
-                    [None, None] => {}
+                if !(ok[0] || ok[1]) {
+                    continue;
                 }
+                let sums = estop_pass2::<B>(self.ctx.codes, &st, &z);
+                let mut terms = [zero; 2];
+                for (k, b) in pair.iter().enumerate().take(2) {
+                    if ok[k] {
+                        terms[k] = estop_entropy::<B>(b, sums[k], last[k], &mut acc_h);
+                    }
+                }
+                let [z0, z1] = &z;
+                estop_mixture2(self.ctx.codes, z0, terms[0], z1, terms[1], &mut acc[..n]);
             }
             let mut h = ZERO;
             acc_h.store(&mut h);
@@ -564,61 +572,87 @@ impl BlockKernel for EstopEig<'_> {
     }
 }
 
-/// One block's e-stop terms by running products without a shift pass
-/// (see [`estop_group`]): adds `w_i H(p_i)` to `acc_h` and returns the
-/// per-code factors `z_c = exp(beta v_c)` (into `z`) and `w_i / S'_i`, from which
-/// [`estop_mixture2`] recomputes `w_i p_i(t)`. `None` (adding nothing) when
-/// a lane's bound on its prefix logits exceeds [`SHIFT_FREE_BOUND`].
-/// `z` holds ones on entry.
+/// One block's scaled landing rewards `st[c] = beta beta_i v_c` (code 4 the
+/// goal; padded to 8 so that `code & 7` indexes without a check), the
+/// factors `z_c = exp(st[c])` of the codes that occur, and the last prefix
+/// logit `x_L = sum_c n_c st[c]`. False when a lane's bound on its prefix
+/// logits `sum_c n_c |st[c]|` exceeds [`SHIFT_FREE_BOUND`] (then the running
+/// products of [`estop_pass2`] could leave the range of f32). `z` holds
+/// ones on entry.
 #[inline(always)]
-fn estop_terms<B: KernelBlock>(
+fn estop_setup<B: KernelBlock>(
     ctx: &EstopCtx<'_>,
     b: &HypBlock,
+    st: &mut [B; 8],
     z: &mut [B; 8],
-    acc_h: &mut B,
-) -> Option<B> {
-    let (zero, one) = (B::splat(0.0), B::splat(1.0));
+    last: &mut B,
+) -> bool {
+    let zero = B::splat(0.0);
     let eb = B::load(&b.beta).mul(B::splat(ctx.beta));
-    // Scaled landing rewards per code (0..4 colours, 4 the goal), padded to 8
-    // so that `code & 7` indexes without a check.
-    let mut st = [zero; 8];
     for (s, th) in st.iter_mut().zip(&b.theta) {
         *s = eb.mul(B::load(th));
     }
     st[COLOURS] = eb.mul(B::splat(ctx.goal_reward));
     let mut bound = zero;
-    let mut last = zero;
+    let mut x_l = zero;
     for (c, &k) in ctx.counts.iter().enumerate() {
         let (nk, v) = (B::splat(k), st[c & 7]);
         bound = bound.add(nk.mul(v.abs()));
-        last = last.add(nk.mul(v));
+        x_l = x_l.add(nk.mul(v));
     }
+    *last = x_l;
     if !bound.all_le(B::splat(SHIFT_FREE_BOUND)) {
-        return None;
+        return false;
     }
     for (c, &k) in ctx.counts.iter().enumerate() {
         if k > 0.0 {
             z[c & 7] = math::exp_block(st[c & 7]);
         }
     }
-    // Products from 1 (unshifted, within e^+-SHIFT_FREE_BOUND), logits y
-    // shifted by max(0, x_L): S' = sum_j e_j, SY = sum_j e_j y_j, e_L.
-    let shift = last.max(zero);
-    let (mut t, mut y, mut s) = (one, zero.sub(shift), one);
-    let mut sy = y;
-    for &c in ctx.codes {
+    true
+}
+
+/// Two blocks' running products from `e_0 = 1` (unshifted, within
+/// `e^+-SHIFT_FREE_BOUND`), interleaved (independent chains): per block
+/// `S' = sum_j e_j`, `Q = sum_k st[c_k] P_k` with `P_k = sum_{j<=k} e_j`,
+/// and `e_L`. `Q` gives `sum_j e_j x_j = S' x_L - Q` (each step's logit
+/// increment weighs the terms after it) without a running logit: two
+/// multiplies and two additions per step.
+#[inline(always)]
+fn estop_pass2<B: KernelBlock>(codes: &[u8], st: &[[B; 8]; 2], z: &[[B; 8]; 2]) -> [(B, B, B); 2] {
+    let one = B::splat(1.0);
+    let (mut s0, mut q0, mut t0) = (one, B::splat(0.0), one);
+    let (mut s1, mut q1, mut t1) = (one, B::splat(0.0), one);
+    let [st0, st1] = st;
+    let [z0, z1] = z;
+    for &c in codes {
         let i = (c & 7) as usize;
-        t = t.mul(z[i]);
-        y = y.add(st[i]);
-        s = s.add(t);
-        sy = sy.add(t.mul(y));
+        q0 = q0.add(st0[i].mul(s0));
+        q1 = q1.add(st1[i].mul(s1));
+        t0 = t0.mul(z0[i]);
+        t1 = t1.mul(z1[i]);
+        s0 = s0.add(t0);
+        s1 = s1.add(t1);
     }
+    [(s0, q0, t0), (s1, q1, t1)]
+}
+
+/// Add a block's `w_i H(p_i)` to `acc_h` from its sums `(S', Q, e_L)` and
+/// `x_L`; returns `w_i / S'_i`. With the shift `max(0, x_L)`: `H = ln S -
+/// sum_j e_j y_j / S'` for the shifted logits `y_j = x_j - shift`, whose
+/// normaliser `S` is `S' / e_L` when the shift is `x_L`, and
+/// `sum_j e_j y_j = S' (x_L - shift) - Q`.
+#[inline(always)]
+fn estop_entropy<B: KernelBlock>(b: &HypBlock, sums: (B, B, B), last: B, acc_h: &mut B) -> B {
+    let (s, q, end) = sums;
+    let zero = B::splat(0.0);
     let w = B::load(&b.w);
-    let inv = one.div(s);
-    // The normaliser of the shifted logits is S' / e_L when the shift is x_L.
-    let shifted = last.select_gt(zero, s.div(t), s);
+    let inv = B::splat(1.0).div(s);
+    let shift = last.max(zero);
+    let shifted = last.select_gt(zero, s.div(end), s);
+    let sy = s.mul(last.sub(shift)).sub(q);
     *acc_h = acc_h.add(w.mul(shifted.ln().sub(sy.mul(inv))));
-    Some(w.mul(inv))
+    w.mul(inv)
 }
 
 /// Add two blocks' `w_i p_i(t) = (w_i / S'_i) prod_{j<t} z_{c_j}` to `acc[t]`.
@@ -640,19 +674,6 @@ fn estop_mixture2<B: KernelBlock>(
         t0 = t0.mul(z0[i]);
         t1 = t1.mul(z1[i]);
         B::load(a).add(t0.add(t1)).store(a);
-    }
-}
-
-/// [`estop_mixture2`] for one block.
-#[inline(always)]
-fn estop_mixture1<B: KernelBlock>(codes: &[u8], z: &[B; 8], mut t: B, acc: &mut [Lanes]) {
-    let mut slots = acc.iter_mut();
-    if let Some(a0) = slots.next() {
-        B::load(a0).add(t).store(a0);
-    }
-    for (a, &c) in slots.zip(codes) {
-        t = t.mul(z[(c & 7) as usize]);
-        B::load(a).add(t).store(a);
     }
 }
 
