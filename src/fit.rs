@@ -773,12 +773,14 @@ impl Forecast {
     }
 
     /// Probability that the comparison of `f(c)` with `f(d)` keeps the upper
-    /// part: it does when the peak lies above their midpoint (a logistic
-    /// stand-in for the normal CDF of the forecast's error).
+    /// part: it does when the peak lies above their midpoint (an algebraic
+    /// sigmoid standing in for the normal CDF of the forecast's error, 7/8 at
+    /// one spread above; over the fits of tests/recovery.rs it needs fewer
+    /// batches than a logistic curve, and costs no exponential).
     fn keeps_upper(forecast: Option<Forecast>, g: &Golden) -> f64 {
         forecast.map_or(0.5, |fc| {
-            let z = (fc.peak - 0.5 * (g.c + g.d)) / fc.spread;
-            1.0 / (1.0 + math::exp64(-1.7 * z.clamp(-40.0, 40.0)))
+            let z = 3.0 * (fc.peak - 0.5 * (g.c + g.d)) / fc.spread;
+            0.5 + 0.5 * z / (1.0 + z.abs())
         })
     }
 }
@@ -808,33 +810,27 @@ fn lookahead(
         add(x, &mut pts, &mut n);
     }
     // Each node taken adds at most two: the frontier never exceeds this.
-    let mut frontier = [None::<(Node, f64)>; 3 * LANES];
-    for (f, nd) in frontier.iter_mut().zip(next) {
-        *f = Some(*nd);
+    let mut frontier: heapless::Vec<(Node, f64), { 3 * LANES }> = heapless::Vec::new();
+    for nd in next.iter().take(2) {
+        let _ = frontier.push(*nd);
     }
     while n < LANES {
         // The most probable node; the earliest on ties (breadth first).
-        let mut pick: Option<(usize, f64)> = None;
-        for (i, f) in frontier.iter().enumerate() {
-            if let Some((_, p)) = f {
-                if pick.is_none_or(|(_, q)| *p > q) {
-                    pick = Some((i, *p));
-                }
+        let mut pick = None::<(usize, f64)>;
+        for (i, (_, p)) in frontier.iter().enumerate() {
+            if pick.is_none_or(|(_, q)| *p > q) {
+                pick = Some((i, *p));
             }
         }
-        let Some((node, p)) = pick
-            .and_then(|(i, _)| frontier.get_mut(i))
-            .and_then(Option::take)
-        else {
+        let Some((i, _)) = pick else {
             break;
         };
+        let (node, p) = frontier.remove(i);
         add(node.x, &mut pts, &mut n);
         if !node.end {
             let up = Forecast::keeps_upper(forecast, &node.g);
             for (child, q) in node.children().into_iter().zip([up, 1.0 - up]) {
-                if let Some(slot) = frontier.iter_mut().find(|f| f.is_none()) {
-                    *slot = Some((child, p * q));
-                }
+                let _ = frontier.push((child, p * q));
             }
         }
     }
