@@ -822,10 +822,15 @@ fn lookahead(
                 pick = Some((i, *p));
             }
         }
-        let Some((i, _)) = pick else {
+        let Some((node, p)) = pick.and_then(|(i, _)| frontier.get(i).copied()) else {
             break;
         };
-        let (node, p) = frontier.remove(i);
+        // Take it out, keeping the others' order (no index that can panic).
+        let mut j = 0;
+        frontier.retain(|_| {
+            j += 1;
+            j - 1 != pick.map_or(usize::MAX, |(i, _)| i)
+        });
         add(node.x, &mut pts, &mut n);
         if !node.end {
             let up = Forecast::keeps_upper(forecast, &node.g);
