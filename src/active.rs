@@ -22,7 +22,7 @@
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, FeedbackType, Observation, MAX_OPTIONS};
 pub use crate::feedback::{Answer, Query};
-use crate::math::{self, load, per_lane, Lanes, LANES, QUADS};
+use crate::math::{self, load, per_lane, Block, Lanes, Quads, LANES, QUADS};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::{check_hypotheses, log_sum_exp_lanes, Posterior, MAX_HYPOTHESES};
 use crate::rng::{sample_weights, uniform64, SplitMix64};
@@ -922,7 +922,8 @@ pub struct DemoScratch<'a> {
     pub lanes: &'a mut [Lanes],
     /// One per sample: `starts * M` for the estimator, `K` for the generator.
     pub samples: &'a mut [DemoSample],
-    /// `T` per sample: the sampled steps, time-major, each as `s_t * 4 + a_t`.
+    /// `T` per sample: the sampled steps, sample-major (`steps[j * T + t]`),
+    /// each as `s_t * 4 + a_t`.
     pub steps: &'a mut [u16],
     /// One per start state: the estimates (also read by [`select`]).
     pub results: &'a mut [DemoEig],
@@ -1303,10 +1304,14 @@ pub fn eig_demonstrations(
         }
     }
     assign_hypotheses(belief, samples);
-    // Time-major steps: `steps[t * k + j]` is step t of sample j as
-    // `s_t * 4 + a_t`, or NO_STEP past its end.
+    // Sample-major steps: `steps[j * T + t]` is step t of sample j as its
+    // index in the likelihood pass's buffered tables (see [`step_code`]), or
+    // NO_STEP past its end (never read: that pass stops at each sample's
+    // length). Cells visited at each time by some sample: only their Q is read.
     let steps = &mut scratch.steps[..steps_needed];
     steps.fill(NO_STEP);
+    let mut visited = [[0u64; MAX_CELLS / 64]; MAX_HORIZON];
+    let slots = step_slots(world);
     sampling_pass(
         world,
         belief,
@@ -1315,21 +1320,15 @@ pub fn eig_demonstrations(
         samples,
         rng,
         |j, _, t, s, a, _| {
-            if let Some(x) = steps.get_mut(t * k + j) {
-                *x = step_code(s, a);
+            if let Some(x) = steps.get_mut(j * horizon + t) {
+                *x = step_code(world, slots, t, s, a);
+            }
+            let cell = s % MAX_CELLS;
+            if let Some(word) = visited.get_mut(t).and_then(|v| v.get_mut(cell / 64)) {
+                *word |= 1 << (cell % 64);
             }
         },
     )?;
-    // Cells visited at each time by some sample: only their Q is read.
-    let mut visited = [[0u64; MAX_CELLS / 64]; MAX_HORIZON];
-    for (v, row) in visited.iter_mut().zip(steps.chunks_exact(k)) {
-        for &x in row.iter().filter(|&&x| x != NO_STEP) {
-            let cell = usize::from(x >> 2) % MAX_CELLS;
-            if let Some(word) = v.get_mut(cell / 64) {
-                *word |= 1 << (cell % 64);
-            }
-        }
-    }
     let steps = &scratch.steps[..steps_needed];
     likelihood_pass(world, belief, beta, scratch.lanes, samples, steps, &visited)?;
     // Per start: mean and standard error of the KL terms.
@@ -1374,13 +1373,23 @@ fn sample_kl(s: &DemoSample) -> f64 {
 /// of the largest one, under the f64 rounding of the sums).
 const KL_SKIP: f32 = 40.0;
 
-/// The step table's entry past a sample's end: as a `Q` index and as a cell
-/// (`NO_STEP >> 2`) it is out of range, so both read as 0.
+/// The step table's entry past a sample's end (out of range of the tables).
 const NO_STEP: u16 = u16::MAX;
 
-/// A step in the step table: `s * 4 + a` (cells are below [`MAX_CELLS`]).
-fn step_code(s: usize, a: usize) -> u16 {
-    ((s % MAX_CELLS) * ACTIONS + (a & 3)) as u16
+/// `Q_t - V_t` tables (4 S lanes each) the likelihood pass buffers before it
+/// adds them to the samples: as many as fit in the value table's and the `Q`
+/// cache's lanes, `(T + 4) S`.
+fn step_slots(world: &World) -> usize {
+    ((world.horizon() + ACTIONS) / ACTIONS).max(1)
+}
+
+/// A step in the step table: its index in the buffered tables, `slot(t) 4 S
+/// + 4 s + a`, where time `t`'s table is slot `(T - 1 - t) mod slots` (the
+/// pass fills the slots from `T - 1` down). At most `(T + 4) S` lanes,
+/// below `u16::MAX` for `T <= 64`, `S <= 256`.
+fn step_code(world: &World, slots: usize, t: usize, s: usize, a: usize) -> u16 {
+    let slot = (world.horizon().saturating_sub(1 + t)) % slots.max(1);
+    (slot * ACTIONS * world.cells() + (s % MAX_CELLS) * ACTIONS + (a & 3)) as u16
 }
 
 /// Hypothesis blocks per chunk of the likelihood pass. Each chunk keeps its
@@ -1396,8 +1405,9 @@ type Visited = [[u64; MAX_CELLS / 64]; MAX_HORIZON];
 struct LikLanes<'l> {
     /// Planning workspace.
     ws: &'l mut [Lanes],
-    /// `Q_t` per cell and action (4 S).
-    cache: &'l mut [Lanes],
+    /// `Q_t - V_t` per cell and action (4 S each) for several consecutive
+    /// times (the sampling pass's value table and the `Q` cache).
+    bufs: &'l mut [Lanes],
     /// One block's landing rewards (S).
     rew: &'l mut [Lanes],
     /// `Y = r + V_{t+1}` (S).
@@ -1417,14 +1427,13 @@ fn likelihood_lanes<'l>(world: &World, lanes: &'l mut [Lanes]) -> Result<LikLane
         .get_mut(..needed)
         .ok_or(Error::BufferTooSmall { needed, got })?;
     let (ws, rest) = lanes.split_at_mut(w);
-    let (_, rest) = rest.split_at_mut(world.horizon() * s);
-    let (cache, rest) = rest.split_at_mut(ACTIONS * s);
+    let (bufs, rest) = rest.split_at_mut((world.horizon() + ACTIONS) * s);
     let (rew, rest) = rest.split_at_mut(s);
     let (y, rest) = rest.split_at_mut(s);
     let (v, w) = rest.split_at_mut(s);
     Ok(LikLanes {
         ws,
-        cache,
+        bufs,
         rew,
         y,
         v,
@@ -1526,7 +1535,7 @@ fn likelihood_chunk(
 ) -> Result<(), Error> {
     let LikLanes {
         ws,
-        cache,
+        bufs,
         rew,
         y,
         v: va,
@@ -1534,7 +1543,7 @@ fn likelihood_chunk(
     } = lanes;
     let horizon = world.horizon();
     let goal = world.goal();
-    let terms = StepTerms::new(world, samples.len(), steps, visited);
+    let mut terms = StepTerms::new(world, steps, visited);
     for smp in samples.iter_mut() {
         smp.chunk = Online::EMPTY;
     }
@@ -1567,13 +1576,13 @@ fn likelihood_chunk(
                 *v = view.next_value(n);
             }
             if t + 1 < horizon {
-                terms.add(t + 1, now, later, rew, y, cache, samples);
+                terms.add(t + 1, now, later, rew, y, bufs, samples);
             }
             core::mem::swap(&mut now, &mut later);
         })?;
         // After the swap `later` holds V_1; V_0 is in the workspace.
         let v0 = ws.get(..now.len()).unwrap_or_default();
-        terms.add(0, v0, later, rew, y, cache, samples);
+        terms.add(0, v0, later, rew, y, bufs, samples);
         // Scale by beta, then the online softmax over hypotheses.
         for smp in samples.iter_mut() {
             if smp.len == 0 {
@@ -1610,51 +1619,71 @@ fn likelihood_chunk(
     Ok(())
 }
 
-/// What [`likelihood_chunk`] needs to add one time step's terms.
+/// What [`likelihood_chunk`] needs to add the time steps' terms, and the
+/// times whose `Q_t - V_t` tables wait in the buffers to be added.
 struct StepTerms<'a> {
     moves: [[u16; ACTIONS]; MAX_CELLS],
     c1: f32,
     c2: f32,
-    k: usize,
+    horizon: usize,
+    /// Lanes of one time's table (`4 S`).
+    stride: usize,
+    /// Tables the buffers hold.
+    slots: usize,
     steps: &'a [u16],
     visited: &'a Visited,
+    /// Tables filled since the last flush, for times `t_hi, t_hi - 1, ...`.
+    pending: usize,
+    t_hi: usize,
 }
 
 impl<'a> StepTerms<'a> {
-    fn new(world: &World, k: usize, steps: &'a [u16], visited: &'a Visited) -> Self {
+    fn new(world: &World, steps: &'a [u16], visited: &'a Visited) -> Self {
         let eps = world.eps();
         let c2 = eps / 3.0;
+        let stride = ACTIONS * world.cells();
         StepTerms {
             moves: world.move_table(),
             c1: 1.0 - eps - c2,
             c2,
-            k,
+            horizon: world.horizon(),
+            stride,
+            slots: step_slots(world),
             steps,
             visited,
+            pending: 0,
+            t_hi: 0,
         }
     }
 
-    /// Add `Q_t(s_t, a_t) - V_t(s_t)` to every sample that has a step at
-    /// `t`, from `V_t` (`vt`) and `V_{t+1}` (`vn`): `Y(n) = r(n) + V_{t+1}(n)`
-    /// once per cell, then for the cells visited at `t` the table
-    /// `Q_t(s, a) - V_t(s)` with `Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b)` (the
-    /// unbiased planner of §4), then one gather-add per sample from the step
-    /// table, whose past-the-end code selects zero lanes.
+    /// Form time `t`'s table `Q_t(s, a) - V_t(s)` from `V_t` (`vt`) and
+    /// `V_{t+1}` (`vn`): `Y(n) = r(n) + V_{t+1}(n)` once per cell, then for the
+    /// cells visited at `t`, `Q_t(s, a) = c1 Y(m_a) + c2 sum_b Y(m_b)` (the
+    /// unbiased planner of §4). Times come in descending order, ending at 0;
+    /// when the buffers are full, or at `t = 0`, the waiting tables are
+    /// added to the samples (see [`StepTerms::flush`]).
     #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
     fn add(
-        &self,
+        &mut self,
         t: usize,
         vt: &[Lanes],
         vn: &[Lanes],
         rew: &[Lanes],
         y: &mut [Lanes],
-        cache: &mut [Lanes],
+        bufs: &mut [Lanes],
         samples: &mut [DemoSample],
     ) {
+        if self.pending == 0 {
+            self.t_hi = t;
+        }
         let (c1, c2) = (self.c1, self.c2);
         for ((yn, rn), v) in y.iter_mut().zip(rew).zip(vn) {
             *yn = per_lane!(l => rn[l] + v[l]);
         }
+        let stride = self.stride;
+        let at = self.pending * stride;
+        let cache = bufs.get_mut(at..at + stride).unwrap_or_default();
         let mask = self.visited.get(t).copied().unwrap_or_default();
         for (word, &bits) in mask.iter().enumerate() {
             let mut bits = bits;
@@ -1672,12 +1701,34 @@ impl<'a> StepTerms<'a> {
                 }
             }
         }
-        let cache = &*cache;
-        let k = self.k;
-        let cur = self.steps.get(t * k..(t + 1) * k).unwrap_or_default();
-        for (smp, &x) in samples.iter_mut().zip(cur) {
-            let q = cache.get(usize::from(x)).unwrap_or(&ZERO);
-            smp.ll = per_lane!(l => smp.ll[l] + q[l]);
+        self.pending += 1;
+        if self.pending >= self.slots || t == 0 {
+            self.flush(bufs, samples);
+        }
+    }
+
+    /// Add the waiting tables' terms to every sample, in descending time
+    /// (the order of one add per time, so the same sums bit for bit): each
+    /// sample's accumulator stays in registers over its steps `t_lo ..= t_hi`
+    /// below its length, one table read per step.
+    #[inline(never)]
+    fn flush(&mut self, bufs: &[Lanes], samples: &mut [DemoSample]) {
+        let t_end = self.t_hi + 1;
+        let t_lo = t_end.saturating_sub(self.pending);
+        self.pending = 0;
+        let horizon = self.horizon.max(1);
+        for (smp, row) in samples.iter_mut().zip(self.steps.chunks_exact(horizon)) {
+            let end = usize::from(smp.len).min(t_end);
+            if end <= t_lo {
+                continue;
+            }
+            let codes = row.get(t_lo..end).unwrap_or_default();
+            let mut ll = <Quads as Block>::load(&smp.ll);
+            for &x in codes.iter().rev() {
+                let q = bufs.get(usize::from(x)).unwrap_or(&ZERO);
+                ll = ll.add(<Quads as Block>::load(q));
+            }
+            ll.store(&mut smp.ll);
         }
     }
 }
