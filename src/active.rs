@@ -1584,39 +1584,67 @@ fn likelihood_chunk(
         let v0 = ws.get(..now.len()).unwrap_or_default();
         terms.add(0, v0, later, rew, y, bufs, samples);
         // Scale by beta, then the online softmax over hypotheses.
-        for smp in samples.iter_mut() {
-            if smp.len == 0 {
-                continue;
-            }
-            let len = f32::from(smp.len);
-            smp.ll = per_lane!(l => lane_beta[l] * smp.ll[l] + c0[l] * len);
-            // Padding lanes have log w = -inf: they never set the maximum
-            // and `valid` removes their clamped exponential.
-            let x = per_lane!(l => block.logw[l] + (smp.ll[l] - smp.reference));
-            let bm = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let st = &mut smp.chunk;
-            if bm == f32::NEG_INFINITY || bm < st.mx - KL_SKIP {
-                continue;
-            }
-            if bm > st.mx {
-                let scale = if st.mx == f32::NEG_INFINITY {
-                    0.0
-                } else {
-                    math::exp64(f64::from(st.mx - bm))
-                };
-                st.s *= scale;
-                st.u *= scale;
-                st.mx = bm;
-            }
-            let z = per_lane!(l => x[l] - st.mx);
-            let e = math::exp_lanes(&z);
-            let e = per_lane!(l => e[l] * valid[l]);
-            let eu = per_lane!(l => e[l] * (smp.ll[l] - smp.reference));
-            st.s += f64::from(hsum(&e));
-            st.u += f64::from(hsum(&eu));
-        }
+        take_block(samples, &lane_beta, &c0, &valid, &block.logw);
     }
     Ok(())
+}
+
+/// Each sample's log-likelihoods under one block (`beta ll + c0 len`) into
+/// its online softmax over hypotheses: the lane-wise steps on SIMD blocks,
+/// the horizontal sums in lane order (the same values as lane by lane).
+#[inline(never)]
+fn take_block(
+    samples: &mut [DemoSample],
+    lane_beta: &Lanes,
+    c0: &Lanes,
+    valid: &Lanes,
+    logw: &Lanes,
+) {
+    type B = Quads;
+    let (beta, c0, valid, logw) = (
+        B::load(lane_beta),
+        B::load(c0),
+        B::load(valid),
+        B::load(logw),
+    );
+    for smp in samples.iter_mut() {
+        if smp.len == 0 {
+            continue;
+        }
+        let len = B::splat(f32::from(smp.len));
+        let ll = beta.mul(B::load(&smp.ll)).add(c0.mul(len));
+        let d = ll.sub(B::splat(smp.reference));
+        // Padding lanes have log w = -inf: they never set the maximum
+        // and `valid` removes their clamped exponential.
+        let x = logw.add(d);
+        let bm = x[0].max(x[1]).max_element();
+        let st = &mut smp.chunk;
+        if bm == f32::NEG_INFINITY || bm < st.mx - KL_SKIP {
+            continue;
+        }
+        if bm > st.mx {
+            let scale = if st.mx == f32::NEG_INFINITY {
+                0.0
+            } else {
+                math::exp64(f64::from(st.mx - bm))
+            };
+            st.s *= scale;
+            st.u *= scale;
+            st.mx = bm;
+        }
+        let z = x.sub(B::splat(st.mx));
+        let e = z
+            .max(B::splat(-87.0))
+            .min(B::splat(88.0))
+            .exp_in_range()
+            .mul(valid);
+        let eu = e.mul(d);
+        let (mut ea, mut eua) = (ZERO, ZERO);
+        e.store(&mut ea);
+        eu.store(&mut eua);
+        st.s += f64::from(hsum(&ea));
+        st.u += f64::from(hsum(&eua));
+    }
 }
 
 /// What [`likelihood_chunk`] needs to add the time steps' terms, and the
