@@ -10,7 +10,7 @@
 
 use betafit::active::{
     blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
-    eig_estop, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
+    eig_estops, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
 };
 use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
@@ -266,6 +266,7 @@ fn main() {
         .copied()
         .collect();
     assert_eq!(full.len(), 50, "not enough trajectories of 25 steps");
+    let mut estop_eigs = vec![0.0f32; full.len()];
     let mut pairs = vec![[0u16; 2]; 100];
     consecutive_pairs(200, &mut pairs);
     let mut comp = vec![0.0f32; 100];
@@ -278,9 +279,8 @@ fn main() {
     results.push((
         "eig_estops_50_ms",
         median_ms(|| {
-            for t in &full {
-                std::hint::black_box(eig_estop(&world, &belief, 1.0, t).unwrap());
-            }
+            eig_estops(&world, &belief, 1.0, &full, &mut estop_eigs).unwrap();
+            std::hint::black_box(&estop_eigs);
         }),
     ));
     results.push((

@@ -9,7 +9,7 @@
 
 use betafit::active::{
     blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
-    eig_estop, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
+    eig_estops, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
 };
 use betafit::feedback::Observation;
 use betafit::fit::{fit_mle, BetaRange, CalibrationObservation};
@@ -131,6 +131,7 @@ fn main() {
         .take(50)
         .copied()
         .collect();
+    let mut estop_eigs = vec![0.0f32; full.len()];
     let mut pairs = vec![[0u16; 2]; 100];
     consecutive_pairs(200, &mut pairs);
     let mut comp = vec![0.0f32; 100];
@@ -195,9 +196,8 @@ fn main() {
             eig_comparisons(&world, &belief, 1.0, &pool, &pairs, &mut comp).unwrap()
         }
         "eig_estops" => {
-            for t in &full {
-                std::hint::black_box(eig_estop(&world, &belief, 1.0, t).unwrap());
-            }
+            eig_estops(&world, &belief, 1.0, &full, &mut estop_eigs).unwrap();
+            std::hint::black_box(&estop_eigs);
         }
         "eig_demos" => {
             eig_demonstrations(&world, &belief, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap()

@@ -1007,6 +1007,69 @@ pub fn eig_estop(
     Ok(estop_kernel(world, belief, beta, traj))
 }
 
+/// Exact EIG of an e-stop on each of `trajs`, into `out[j]`. Under `std`
+/// the designs are shared out over threads when the work pays (whole designs
+/// per thread: the same bits as [`eig_estop`] one at a time).
+pub fn eig_estops(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    trajs: &[Trajectory],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    check_beta(beta)?;
+    for t in trajs {
+        world.check(t)?;
+    }
+    let got = out.len();
+    let out = out.get_mut(..trajs.len()).ok_or(Error::BufferTooSmall {
+        needed: trajs.len(),
+        got,
+    })?;
+    #[cfg(feature = "std")]
+    {
+        let work = trajs.len().saturating_mul(belief.blocks.len());
+        let threads = crate::parallel::threads().min(work / MIN_ESTOP_BLOCKS_PER_THREAD);
+        if threads > 1 {
+            let per = trajs.len().div_ceil(threads);
+            std::thread::scope(|scope| {
+                let mut parts = out.chunks_mut(per).zip(trajs.chunks(per));
+                let first = parts.next();
+                for (o, t) in parts {
+                    scope.spawn(move || estops_serial(world, belief, beta, t, o));
+                }
+                // The calling thread takes the first share.
+                if let Some((o, t)) = first {
+                    estops_serial(world, belief, beta, t, o);
+                }
+            });
+            return Ok(());
+        }
+    }
+    estops_serial(world, belief, beta, trajs, out);
+    Ok(())
+}
+
+/// Design-block evaluations per thread below which [`eig_estops`] stays on
+/// one thread: one (an e-stop's terms for 8 hypotheses at L = 25) takes
+/// about 0.1 us on the AVX2 copy, so 2048 of them are ~200 us, several
+/// times a thread's start-up (50 e-stops over 1000 hypotheses: two threads).
+#[cfg(feature = "std")]
+const MIN_ESTOP_BLOCKS_PER_THREAD: usize = 2048;
+
+/// [`eig_estops`] of validated trajectories on the calling thread.
+fn estops_serial(
+    world: &World,
+    belief: &Belief<'_>,
+    beta: f32,
+    trajs: &[Trajectory],
+    out: &mut [f32],
+) {
+    for (o, t) in out.iter_mut().zip(trajs) {
+        *o = estop_kernel(world, belief, beta, t);
+    }
+}
+
 /// Exact EIG of a general choice among `options` with rationality `beta`.
 pub fn eig_choice(
     world: &World,

@@ -4,7 +4,7 @@
 //! of 25 and more, and a world whose goal carries a reward.
 
 use betafit::active::{
-    blocks_needed, eig_comparison, eig_comparisons, eig_estop, Belief, HypBlock,
+    blocks_needed, eig_comparison, eig_comparisons, eig_estop, eig_estops, Belief, HypBlock,
 };
 use betafit::feedback::add_log_likelihoods;
 use betafit::fit::{fit_mle, log_likelihood, BetaRange, CalibrationAnswer, CalibrationObservation};
@@ -322,6 +322,39 @@ fn batched_comparison_eig_is_the_same_for_any_thread_count() {
     }
     #[cfg(feature = "std")]
     betafit::parallel::set_threads(0);
+}
+
+#[test]
+fn batched_estop_eig_equals_one_design_at_a_time_for_any_thread_count() {
+    let world = goal_world();
+    let trajs = trajectories(&world);
+    // 200 blocks x 40 designs: enough work for three threads (the threshold
+    // counts design-block evaluations).
+    let th: Vec<Vec4> = thetas(5).into_iter().cycle().take(1600).collect();
+    let (logw, _) = belief_weights(th.len(), 6);
+    let mut storage = vec![HypBlock::EMPTY; blocks_needed(th.len())];
+    let belief = Belief::rewards(&th, &logw, &mut storage).unwrap();
+    let designs: Vec<Trajectory> = trajs.iter().cycle().take(40).cloned().collect();
+    let single: Vec<f32> = designs
+        .iter()
+        .map(|t| eig_estop(&world, &belief, 0.8, t).unwrap())
+        .collect();
+    for threads in [1, 2, 3] {
+        #[cfg(feature = "std")]
+        betafit::parallel::set_threads(threads);
+        let mut out = vec![0.0f32; designs.len()];
+        eig_estops(&world, &belief, 0.8, &designs, &mut out).unwrap();
+        for (a, b) in out.iter().zip(&single) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{threads} threads");
+        }
+    }
+    #[cfg(feature = "std")]
+    betafit::parallel::set_threads(0);
+    let mut short = vec![0.0f32; 3];
+    assert_eq!(
+        eig_estops(&world, &belief, 0.8, &designs, &mut short),
+        Err(betafit::Error::BufferTooSmall { needed: 40, got: 3 })
+    );
 }
 
 #[test]
