@@ -302,6 +302,18 @@ fn eval_block_with(
     let goal_reward = world.goal_reward();
     #[cfg(feature = "std")]
     let mut own: heapless::Vec<[f32; LANES], 64> = heapless::Vec::new();
+    #[cfg(feature = "std")]
+    if let Some((tx, _)) = helper.chan {
+        // Every other reward's pass goes to the helper thread, all of them
+        // before this thread starts its own (sent one at a time between its
+        // own passes, the helper would wait for each); the sums are added in
+        // reward order below.
+        for i in (0..calibration.len()).filter(|&i| is_first_demo_reward(calibration, i)) {
+            if demo_rank(calibration, i) % 2 == 1 {
+                let _ = tx.send((i, *betas));
+            }
+        }
+    }
     for (i, c) in calibration.iter().enumerate() {
         match &c.answer {
             CalibrationAnswer::Demonstration(_) => {
@@ -312,13 +324,9 @@ fn eval_block_with(
                     continue;
                 }
                 #[cfg(feature = "std")]
-                if let Some((tx, _)) = helper.chan {
-                    // Every other reward's pass goes to the helper thread;
-                    // its sums are added in reward order below.
-                    if demo_rank(calibration, i) % 2 == 1 {
-                        let _ = tx.send((i, *betas));
-                        continue;
-                    }
+                if helper.chan.is_some() && demo_rank(calibration, i) % 2 == 1 {
+                    // Sent to the helper above.
+                    continue;
                 }
                 let acc = demo_reward_pass(world, calibration, i, betas, ws);
                 #[cfg(feature = "std")]
