@@ -935,23 +935,38 @@ pub fn eig_comparisons(
         if threads > 1 {
             // Whole pairs per thread: every value is computed by the same code
             // as on one thread, so the results are identical bit for bit.
-            let per = pairs.len().div_ceil(threads);
-            std::thread::scope(|scope| {
-                let mut parts = out.chunks_mut(per).zip(pairs.chunks(per));
-                let first = parts.next();
-                for (o, p) in parts {
-                    scope.spawn(move || comparisons_serial(world, belief, beta, pool, p, o));
-                }
-                // The calling thread takes the first share.
-                if let Some((o, p)) = first {
-                    comparisons_serial(world, belief, beta, pool, p, o);
-                }
+            split_over_threads(threads, pairs, out, |p, o| {
+                comparisons_serial(world, belief, beta, pool, p, o)
             });
             return Ok(());
         }
     }
     comparisons_serial(world, belief, beta, pool, pairs, out);
     Ok(())
+}
+
+/// Run `f` on contiguous shares of `designs` and of their outputs `out`, one
+/// share per thread, the calling thread taking the first: each design's value
+/// comes from the same code as on one thread, so the same bits.
+#[cfg(feature = "std")]
+fn split_over_threads<D: Sync, O: Send>(
+    threads: usize,
+    designs: &[D],
+    out: &mut [O],
+    f: impl Fn(&[D], &mut [O]) + Sync,
+) {
+    let per = designs.len().div_ceil(threads.max(1)).max(1);
+    let f = &f;
+    std::thread::scope(|scope| {
+        let mut parts = out.chunks_mut(per).zip(designs.chunks(per));
+        let first = parts.next();
+        for (o, d) in parts {
+            scope.spawn(move || f(d, o));
+        }
+        if let Some((o, d)) = first {
+            f(d, o);
+        }
+    });
 }
 
 /// Pair-block evaluations per thread below which [`eig_comparisons`] stays
@@ -1031,17 +1046,8 @@ pub fn eig_estops(
         let work = trajs.len().saturating_mul(belief.blocks.len());
         let threads = crate::parallel::threads().min(work / MIN_ESTOP_BLOCKS_PER_THREAD);
         if threads > 1 {
-            let per = trajs.len().div_ceil(threads);
-            std::thread::scope(|scope| {
-                let mut parts = out.chunks_mut(per).zip(trajs.chunks(per));
-                let first = parts.next();
-                for (o, t) in parts {
-                    scope.spawn(move || estops_serial(world, belief, beta, t, o));
-                }
-                // The calling thread takes the first share.
-                if let Some((o, t)) = first {
-                    estops_serial(world, belief, beta, t, o);
-                }
+            split_over_threads(threads, trajs, out, |t, o| {
+                estops_serial(world, belief, beta, t, o)
             });
             return Ok(());
         }
