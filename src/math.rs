@@ -265,7 +265,7 @@ impl Block for Quads {
     fn exp_in_range(self) -> Self {
         #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
         {
-            map1(&self, sse::exp4_in_range)
+            map1(&self, exp4_in_range)
         }
         #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
         {
@@ -410,7 +410,7 @@ pub(crate) fn sigmoid_entropy_tail_block<B: KernelBlock>(x: B, e: B) -> (B, B) {
 fn ln_quad(x: glam::Vec4) -> glam::Vec4 {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     {
-        sse::ln4(x)
+        ln4(x)
     }
     #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
     {
@@ -462,7 +462,7 @@ pub(crate) const LN_POLY: [f32; 7] = [
 pub fn exp_lanes(x: &Lanes) -> Lanes {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     {
-        sse::map_quads(x, sse::exp4)
+        sse::map_quads(x, exp4)
     }
     #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
     {
@@ -494,7 +494,7 @@ fn exp_lanes_generic(x: &Lanes) -> Lanes {
 pub fn ln_lanes(x: &Lanes) -> Lanes {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     {
-        sse::map_quads(x, sse::ln4)
+        sse::map_quads(x, ln4)
     }
     #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
     {
@@ -532,7 +532,12 @@ fn ln_lanes_generic(x: &Lanes) -> Lanes {
 /// results bit for bit.
 #[inline(always)]
 pub fn exp4(x: Vec4) -> Vec4 {
-    let x = x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0));
+    exp4_in_range(x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0)))
+}
+
+/// [`exp4`] for inputs in `[-87, 88]` (the same bits there, without the clamp).
+#[inline(always)]
+pub(crate) fn exp4_in_range(x: Vec4) -> Vec4 {
     let shifted = x * LOG2E + Vec4::splat(ROUND_MAGIC);
     let n = shifted - Vec4::splat(ROUND_MAGIC);
     let r = x - n * LN2_HI - n * LN2_LO;
@@ -680,11 +685,10 @@ pub fn sigmoid_entropy_tail4(x: Vec4, e: Vec4) -> (Vec4, Vec4) {
     (p, h)
 }
 
-/// [`fast_exp`] and [`fast_ln`] four lanes at a time for the lane blocks
-/// (the same steps as the public [`exp4`] and [`ln4`], bit for bit).
+/// Lane blocks as SSE quads: [`exp4`] and [`ln4`] applied quad by quad.
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 mod sse {
-    use super::{Lanes, EXP_POLY, LN2_HI, LN2_LO, LN_POLY, LOG2E, ROUND_MAGIC};
+    use super::Lanes;
     use glam::Vec4;
 
     /// Apply a four-lane function to each quad of a block.
@@ -698,59 +702,6 @@ mod sse {
             *o = f(Vec4::from_array(*i)).to_array();
         }
         out
-    }
-
-    #[inline(always)]
-    fn bits(v: Vec4) -> [u32; 4] {
-        v.to_array().map(f32::to_bits)
-    }
-
-    #[inline(always)]
-    fn from_bits(b: [u32; 4]) -> Vec4 {
-        Vec4::from_array(b.map(f32::from_bits))
-    }
-
-    #[inline(always)]
-    pub(super) fn exp4(x: Vec4) -> Vec4 {
-        exp4_in_range(x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0)))
-    }
-
-    /// [`exp4`] for inputs in `[-87, 88]`.
-    #[inline(always)]
-    pub(super) fn exp4_in_range(x: Vec4) -> Vec4 {
-        let shifted = x * LOG2E + Vec4::splat(ROUND_MAGIC);
-        let n = shifted - Vec4::splat(ROUND_MAGIC);
-        let r = x - n * LN2_HI - n * LN2_LO;
-        let mut p = Vec4::splat(EXP_POLY[0]);
-        for &c in &EXP_POLY[1..] {
-            p = p * r + Vec4::splat(c);
-        }
-        let y = p * (r * r) + r + Vec4::ONE;
-        let sb = bits(shifted);
-        let scale: [u32; 4] = core::array::from_fn(|i| {
-            sb[i]
-                .wrapping_sub(ROUND_MAGIC.to_bits())
-                .wrapping_add(127)
-                .wrapping_shl(23)
-        });
-        y * from_bits(scale)
-    }
-
-    #[inline(always)]
-    pub(super) fn ln4(x: Vec4) -> Vec4 {
-        let xb = bits(x);
-        let shifted: [u32; 4] = core::array::from_fn(|i| xb[i].wrapping_sub(0x3f35_04f3));
-        let e = Vec4::from_array(shifted.map(|s| ((s as i32) >> 23) as f32));
-        let mant: [u32; 4] =
-            core::array::from_fn(|i| (shifted[i] & 0x007f_ffff).wrapping_add(0x3f35_04f3));
-        let m = from_bits(mant) - Vec4::ONE;
-        let z = m * m;
-        let mut p = Vec4::splat(LN_POLY[0]);
-        for &c in &LN_POLY[1..] {
-            p = p * m + Vec4::splat(c);
-        }
-        let y = p * m * z - 0.5 * z + m;
-        y + e * core::f32::consts::LN_2
     }
 }
 
