@@ -928,45 +928,48 @@ pub fn eig_comparisons(
         needed: pairs.len(),
         got,
     })?;
-    #[cfg(feature = "std")]
-    {
-        let work = pairs.len().saturating_mul(belief.blocks.len());
-        let threads = crate::parallel::threads().min(work / MIN_BLOCKS_PER_THREAD);
-        if threads > 1 {
-            // Whole pairs per thread: every value is computed by the same code
-            // as on one thread, so the results are identical bit for bit.
-            split_over_threads(threads, pairs, out, |p, o| {
-                comparisons_serial(world, belief, beta, pool, p, o)
-            });
-            return Ok(());
-        }
-    }
-    comparisons_serial(world, belief, beta, pool, pairs, out);
+    let blocks = belief.blocks.len();
+    over_designs(pairs, out, blocks, MIN_BLOCKS_PER_THREAD, |p, o| {
+        comparisons_serial(world, belief, beta, pool, p, o)
+    });
     Ok(())
 }
 
-/// Run `f` on contiguous shares of `designs` and of their outputs `out`, one
-/// share per thread, the calling thread taking the first: each design's value
-/// comes from the same code as on one thread, so the same bits.
-#[cfg(feature = "std")]
-fn split_over_threads<D: Sync, O: Send>(
-    threads: usize,
+/// Run `f` on `designs` and their outputs `out`: on the calling thread, or
+/// under `std`, when `designs x blocks` evaluations give each thread at least
+/// `min_per_thread`, on contiguous shares, one per thread (the calling thread
+/// takes the first). Each design's value comes from the same code either way,
+/// so the results are the same bits for any number of threads.
+fn over_designs<D: Sync, O: Send>(
     designs: &[D],
     out: &mut [O],
+    blocks: usize,
+    min_per_thread: usize,
     f: impl Fn(&[D], &mut [O]) + Sync,
 ) {
-    let per = designs.len().div_ceil(threads.max(1)).max(1);
-    let f = &f;
-    std::thread::scope(|scope| {
-        let mut parts = out.chunks_mut(per).zip(designs.chunks(per));
-        let first = parts.next();
-        for (o, d) in parts {
-            scope.spawn(move || f(d, o));
+    #[cfg(feature = "std")]
+    {
+        let work = designs.len().saturating_mul(blocks);
+        let threads = crate::parallel::threads().min(work / min_per_thread.max(1));
+        if threads > 1 {
+            let per = designs.len().div_ceil(threads).max(1);
+            let f = &f;
+            std::thread::scope(|scope| {
+                let mut parts = out.chunks_mut(per).zip(designs.chunks(per));
+                let first = parts.next();
+                for (o, d) in parts {
+                    scope.spawn(move || f(d, o));
+                }
+                if let Some((o, d)) = first {
+                    f(d, o);
+                }
+            });
+            return;
         }
-        if let Some((o, d)) = first {
-            f(d, o);
-        }
-    });
+    }
+    #[cfg(not(feature = "std"))]
+    let _ = (blocks, min_per_thread);
+    f(designs, out);
 }
 
 /// Pair-block evaluations per thread below which [`eig_comparisons`] stays
@@ -974,7 +977,6 @@ fn split_over_threads<D: Sync, O: Send>(
 /// about 35 ns on the AVX2 copy, a thread's start-up 20-50 us, so a thread
 /// needs ~150 us of work to pay (100 pairs over 1000 hypotheses: 12 500
 /// evaluations, two threads; 100 pairs over 64 hypotheses: one).
-#[cfg(feature = "std")]
 const MIN_BLOCKS_PER_THREAD: usize = 4096;
 
 /// [`eig_comparisons`] of validated pairs on the calling thread.
@@ -1041,18 +1043,10 @@ pub fn eig_estops(
         needed: trajs.len(),
         got,
     })?;
-    #[cfg(feature = "std")]
-    {
-        let work = trajs.len().saturating_mul(belief.blocks.len());
-        let threads = crate::parallel::threads().min(work / MIN_ESTOP_BLOCKS_PER_THREAD);
-        if threads > 1 {
-            split_over_threads(threads, trajs, out, |t, o| {
-                estops_serial(world, belief, beta, t, o)
-            });
-            return Ok(());
-        }
-    }
-    estops_serial(world, belief, beta, trajs, out);
+    let blocks = belief.blocks.len();
+    over_designs(trajs, out, blocks, MIN_ESTOP_BLOCKS_PER_THREAD, |t, o| {
+        estops_serial(world, belief, beta, t, o)
+    });
     Ok(())
 }
 
@@ -1060,7 +1054,6 @@ pub fn eig_estops(
 /// one thread: one (an e-stop's terms for 8 hypotheses at L = 25) takes
 /// about 0.1 us on the AVX2 copy, so 2048 of them are ~200 us, several
 /// times a thread's start-up (50 e-stops over 1000 hypotheses: two threads).
-#[cfg(feature = "std")]
 const MIN_ESTOP_BLOCKS_PER_THREAD: usize = 2048;
 
 /// [`eig_estops`] of validated trajectories on the calling thread.
