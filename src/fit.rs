@@ -783,8 +783,7 @@ impl Forecast {
     /// Probability that the comparison of `f(c)` with `f(d)` keeps the upper
     /// part: it does when the peak lies above their midpoint (an algebraic
     /// sigmoid standing in for the normal CDF of the forecast's error, 7/8 at
-    /// one spread above; over the fits of tests/recovery.rs it needs fewer
-    /// batches than a logistic curve, and costs no exponential).
+    /// one spread above, with no exponential to pay per node).
     fn keeps_upper(forecast: Option<Forecast>, g: &Golden) -> f64 {
         forecast.map_or(0.5, |fc| {
             let z = 3.0 * (fc.peak - 0.5 * (g.c + g.d)) / fc.spread;
