@@ -1291,7 +1291,7 @@ fn sampling_pass(
 ) -> Result<(), Error> {
     let s_cells = world.cells();
     let horizon = world.horizon();
-    let (ws, rest) = lanes.split_at_mut(plan::workspace_len(world));
+    let (ws, rest) = split_lanes(lanes, plan::workspace_len(world))?;
     let table = rest
         .get_mut(..horizon * s_cells)
         .ok_or(Error::BufferTooSmall {
@@ -1416,7 +1416,9 @@ impl SampleGroup {
             (*t, *b) = belief.hypothesis(h as usize);
             *b *= beta;
         }
-        let params = LaneParams::new(&thetas[..count], &betas[..count])?;
+        let given = thetas.get(..count).zip(betas.get(..count));
+        let (th, bs) = given.ok_or(Error::Parameter)?;
+        let params = LaneParams::new(th, bs)?;
         Ok(SampleGroup {
             k0,
             k1: k1.max(k0 + 1),
@@ -1690,6 +1692,15 @@ struct LikLanes<'l> {
     w: &'l mut [Lanes],
 }
 
+/// The first `n` lanes and the rest (checked: no panic path, which the C ABI
+/// must not reach).
+fn split_lanes(lanes: &mut [Lanes], n: usize) -> Result<(&mut [Lanes], &mut [Lanes]), Error> {
+    let got = lanes.len();
+    lanes
+        .split_at_mut_checked(n)
+        .ok_or(Error::BufferTooSmall { needed: n, got })
+}
+
 /// The likelihood pass's part of the lanes.
 fn likelihood_lanes<'l>(world: &World, lanes: &'l mut [Lanes]) -> Result<LikLanes<'l>, Error> {
     let s = world.cells();
@@ -1699,11 +1710,11 @@ fn likelihood_lanes<'l>(world: &World, lanes: &'l mut [Lanes]) -> Result<LikLane
     let lanes = lanes
         .get_mut(..needed)
         .ok_or(Error::BufferTooSmall { needed, got })?;
-    let (ws, rest) = lanes.split_at_mut(w);
-    let (bufs, rest) = rest.split_at_mut((world.horizon() + ACTIONS) * s);
-    let (rew, rest) = rest.split_at_mut(s);
-    let (y, rest) = rest.split_at_mut(s);
-    let (v, w) = rest.split_at_mut(s);
+    let (ws, rest) = split_lanes(lanes, w)?;
+    let (bufs, rest) = split_lanes(rest, (world.horizon() + ACTIONS) * s)?;
+    let (rew, rest) = split_lanes(rest, s)?;
+    let (y, rest) = split_lanes(rest, s)?;
+    let (v, w) = split_lanes(rest, s)?;
     Ok(LikLanes {
         ws,
         bufs,

@@ -131,11 +131,15 @@ impl LaneParams {
             beta: [0.0; LANES],
             inv_beta: [0.0; LANES],
         };
+        // get(): no panic path (the C ABI reaches this through demonstration EIG).
+        let (last_theta, last_beta) = (thetas.len() - 1, betas.len().saturating_sub(1));
         for l in 0..LANES {
-            let th = thetas[l.min(thetas.len() - 1)];
-            let b = betas[l.min(betas.len() - 1)];
-            for c in 0..COLOURS {
-                p.theta[c][l] = th[c];
+            let th = thetas.get(l.min(last_theta)).copied().unwrap_or(Vec4::ZERO);
+            let b = betas.get(l.min(last_beta)).copied().unwrap_or(0.0);
+            for (row, w) in p.theta.iter_mut().zip(th.to_array()) {
+                if let Some(x) = row.get_mut(l) {
+                    *x = w;
+                }
             }
             p.set_beta(l, b);
         }
@@ -161,8 +165,10 @@ impl LaneParams {
     }
 
     fn set_beta(&mut self, l: usize, b: f32) {
-        self.beta[l] = b;
-        self.inv_beta[l] = if b > 0.0 { 1.0 / b } else { 0.0 };
+        if let (Some(beta), Some(inv)) = (self.beta.get_mut(l), self.inv_beta.get_mut(l)) {
+            *beta = b;
+            *inv = if b > 0.0 { 1.0 / b } else { 0.0 };
+        }
     }
 
     /// The rationality of each lane.
