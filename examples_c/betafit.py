@@ -20,6 +20,7 @@ lib = ctypes.CDLL(_lib_path)
 MAX_HORIZON = 64
 FEEDBACK_DEMONSTRATION, FEEDBACK_COMPARISON, FEEDBACK_ESTOP, FEEDBACK_CHOICE = 0, 1, 2, 3
 PREFER_A, PREFER_B = 0, 1
+START_RANDOM = 0xFFFFFFFF  # BF_START_RANDOM: a random non-goal start per trajectory
 # Object sizes in u64 words (BF_*_WORDS in the header).
 WORLD_WORDS, LEARNER_WORDS, PERSON_WORDS = 40, 64, 48
 
@@ -35,6 +36,19 @@ class Trajectory(ctypes.Structure):
         ("actions", ctypes.POINTER(ctypes.c_uint8)),
         ("n_actions", ctypes.c_size_t),
     ]
+
+
+class Selection(ctypes.Structure):
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("index", ctypes.c_uint32),
+        ("eig", ctypes.c_float),
+        ("best_eig", ctypes.c_float * 4),
+    ]
+
+
+class DemoEig(ctypes.Structure):
+    _fields_ = [("eig", ctypes.c_float), ("std_error", ctypes.c_float)]
 
 
 class Summary(ctypes.Structure):
@@ -65,6 +79,20 @@ _sigs = {
     "bf_learner_summary": ([P, ctypes.POINTER(Summary)], ctypes.c_uint32),
     "bf_learner_log_weights": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
     "bf_learner_regret": ([P, Reward, ctypes.c_size_t, ctypes.POINTER(Regret)], ctypes.c_uint32),
+    "bf_learner_demo_selection_scratch_size": (
+        [P, ctypes.c_size_t, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
+    "bf_learner_select_demonstration": (
+        [P, P, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_uint64, P, ctypes.c_size_t, P,
+         ctypes.c_size_t, P],
+        ctypes.c_uint32,
+    ),
+    "bf_learner_generate_scratch_size": (
+        [P, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
+    "bf_learner_generate_trajectories": (
+        [P, ctypes.c_float, ctypes.c_uint32, ctypes.c_uint64, P, ctypes.c_size_t, P,
+         ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t],
+        ctypes.c_uint32,
+    ),
     "bf_person_init": ([P, P, Reward, P, ctypes.c_size_t, ctypes.c_uint64], ctypes.c_uint32),
     "bf_person_scratch_len": ([P, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
     "bf_person_demonstrate": (
@@ -125,6 +153,7 @@ class World:
         self.obj = _words(WORLD_WORDS)
         _check(lib.bf_world_init_paper(self.obj, buf, len(buf)))
         self.cells = 100
+        self.horizon = 25
 
 
 class Learner:
@@ -136,6 +165,7 @@ class Learner:
         self.storage = _words((need.value + 7) // 8)
         self.obj = _words(LEARNER_WORDS)  # never copied: ctypes arrays stay in place
         self.n = n
+        self.horizon = world.horizon
         _check(lib.bf_learner_init(self.obj, world.obj, n, self.storage, ctypes.sizeof(self.storage)))
 
     def set_beta(self, feedback, beta):
@@ -159,6 +189,37 @@ class Learner:
         out = (ctypes.c_float * self.n)()
         _check(lib.bf_learner_log_weights(self.obj, out, self.n))
         return list(out)
+
+    def select_demonstration(self, starts, samples=8, seed=0):
+        """The start whose demonstration has the largest estimated EIG:
+        (index into starts, its EIG, [(eig, std_error) per start])."""
+        need = ctypes.c_size_t()
+        _check(lib.bf_learner_demo_selection_scratch_size(self.obj, len(starts), samples,
+                                                          ctypes.byref(need)))
+        scratch = _words((need.value + 7) // 8)
+        cells = (ctypes.c_uint16 * len(starts))(*starts)
+        eigs = (DemoEig * len(starts))()
+        sel = Selection()
+        _check(lib.bf_learner_select_demonstration(self.obj, cells, len(starts), samples, seed,
+                                                   scratch, need.value, eigs, len(starts),
+                                                   ctypes.byref(sel)))
+        return sel.index, sel.eig, [(e.eig, e.std_error) for e in eigs]
+
+    def generate(self, k, beta_gen, start=None, seed=0):
+        """k candidate Paths sampled from the posterior's soft policies."""
+        need = ctypes.c_size_t()
+        _check(lib.bf_learner_generate_scratch_size(self.obj, k, ctypes.byref(need)))
+        scratch = _words((need.value + 7) // 8)
+        t = self.horizon
+        cells = (ctypes.c_uint16 * (k * (t + 1)))()
+        actions = (ctypes.c_uint8 * (k * t))()
+        lens = (ctypes.c_size_t * k)()
+        s = START_RANDOM if start is None else start
+        _check(lib.bf_learner_generate_trajectories(self.obj, beta_gen, s, seed, scratch,
+                                                    need.value, cells, len(cells), actions,
+                                                    len(actions), lens, k))
+        return [Path(list(cells[j * (t + 1): j * (t + 1) + n + 1]),
+                     list(actions[j * t: j * t + n])) for j, n in enumerate(lens)]
 
     def regret(self, theta_star, start=0):
         r = Regret()

@@ -118,14 +118,18 @@
 // Storage bytes per cell of the world (planning workspace).
 #define BF_LEARNER_STORAGE_PER_CELL 96
 
-// Scratch bytes per block of 8 hypotheses for query selection.
-#define BF_SELECTION_SCRATCH_PER_BLOCK 224
-
 // Words of a `bf_person`.
 #define BF_PERSON_WORDS 48
 
 // Words of a `bf_policy_cache`.
 #define BF_POLICY_CACHE_WORDS 48
+
+// Scratch bytes per block of 8 hypotheses for query selection.
+#define BF_SELECTION_SCRATCH_PER_BLOCK 224
+
+// `start` of `bf_learner_generate_trajectories`: a uniformly drawn non-goal
+// cell for each trajectory.
+#define BF_START_RANDOM UINT32_MAX
 
 // Words of a `bf_world`.
 #define BF_WORLD_WORDS 40
@@ -339,6 +343,19 @@ typedef struct bf_regret {
     float reward_mse;
 } bf_regret;
 
+// A simulated person, in caller memory. Plain data: it may be copied, and a
+// copy continues the same random stream independently.
+typedef struct bf_person {
+    uint64_t _opaque[BF_PERSON_WORDS];
+} bf_person;
+
+// A policy cache, in caller memory: what its table was built for. Do not
+// copy it (it remembers its own address, like a learner); rebuild it after
+// changing the learner's demonstration beta or re-initialising the learner.
+typedef struct bf_policy_cache {
+    uint64_t _opaque[BF_POLICY_CACHE_WORDS];
+} bf_policy_cache;
+
 // A comparison design: two trajectories to compare.
 typedef struct bf_comparison {
     // The first trajectory (answer `BF_PREFER_A`).
@@ -359,18 +376,13 @@ typedef struct bf_selection {
     float best_eig[4];
 } bf_selection;
 
-// A simulated person, in caller memory. Plain data: it may be copied, and a
-// copy continues the same random stream independently.
-typedef struct bf_person {
-    uint64_t _opaque[BF_PERSON_WORDS];
-} bf_person;
-
-// A policy cache, in caller memory: what its table was built for. Do not
-// copy it (it remembers its own address, like a learner); rebuild it after
-// changing the learner's demonstration beta or re-initialising the learner.
-typedef struct bf_policy_cache {
-    uint64_t _opaque[BF_POLICY_CACHE_WORDS];
-} bf_policy_cache;
+// The EIG estimate of a demonstration from one start state.
+typedef struct bf_demo_eig {
+    // Mean of the Monte Carlo KL terms, nats (MODEL.md §9).
+    float eig;
+    // Its standard error (`sd / sqrt(samples)`; infinite for one sample).
+    float std_error;
+} bf_demo_eig;
 
 // The configuration of a world.
 typedef struct bf_world_config {
@@ -622,31 +634,6 @@ bf_status bf_learner_load(struct bf_learner *learner, const uint8_t *image, size
 // Reward error `|a - b|^2`.
 bf_status bf_reward_mse(struct bf_reward a, struct bf_reward b, float *out);
 
-// Bytes of scratch `bf_learner_select_*` need for this learner
-// (`BF_SELECTION_SCRATCH_PER_BLOCK * ceil(N / 8)`; 8-aligned).
-bf_status bf_learner_selection_scratch_size(const struct bf_learner *learner, size_t *out_bytes);
-
-// Choose the comparison of largest expected information gain (exact, with
-// the learner's comparison beta) among `n_candidates` designs; ties go to
-// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
-// bytes) holds the prepared belief for the call. The posterior is unchanged.
-bf_status bf_learner_select_comparison(const struct bf_learner *learner,
-                                       const struct bf_comparison *candidates,
-                                       size_t n_candidates,
-                                       void *scratch,
-                                       size_t scratch_len,
-                                       struct bf_selection *out);
-
-// Choose the e-stop design (a robot trajectory to show) of largest expected
-// information gain (exact, with the learner's e-stop beta) among
-// `n_candidates`; ties go to the first. Scratch as `bf_learner_select_comparison`.
-bf_status bf_learner_select_estop(const struct bf_learner *learner,
-                                  const struct bf_trajectory *candidates,
-                                  size_t n_candidates,
-                                  void *scratch,
-                                  size_t scratch_len,
-                                  struct bf_selection *out);
-
 // Initialise a person on a copy of `world` with true reward `theta`, true
 // beta per feedback type (`betas[BF_FEEDBACK_*]`, `n_betas` = 4) and a seed.
 bf_status bf_person_init(struct bf_person *person,
@@ -719,6 +706,89 @@ bf_status bf_learner_observe_demonstrations_cached(struct bf_learner *learner,
                                                    const struct bf_policy_cache *cache,
                                                    const struct bf_trajectory *demonstrations,
                                                    size_t n_demonstrations);
+
+// Bytes of scratch `bf_learner_select_*` need for this learner
+// (`BF_SELECTION_SCRATCH_PER_BLOCK * ceil(N / 8)`; 8-aligned).
+bf_status bf_learner_selection_scratch_size(const struct bf_learner *learner, size_t *out_bytes);
+
+// Choose the comparison of largest expected information gain (exact, with
+// the learner's comparison beta) among `n_candidates` designs; ties go to
+// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
+// bytes) holds the prepared belief for the call. The posterior is unchanged.
+bf_status bf_learner_select_comparison(const struct bf_learner *learner,
+                                       const struct bf_comparison *candidates,
+                                       size_t n_candidates,
+                                       void *scratch,
+                                       size_t scratch_len,
+                                       struct bf_selection *out);
+
+// Choose the e-stop design (a robot trajectory to show) of largest expected
+// information gain (exact, with the learner's e-stop beta) among
+// `n_candidates`; ties go to the first. Scratch as `bf_learner_select_comparison`.
+bf_status bf_learner_select_estop(const struct bf_learner *learner,
+                                  const struct bf_trajectory *candidates,
+                                  size_t n_candidates,
+                                  void *scratch,
+                                  size_t scratch_len,
+                                  struct bf_selection *out);
+
+// Bytes of scratch `bf_learner_select_demonstration` needs for `n_starts`
+// start states with `samples` Monte Carlo samples each (8-aligned; about
+// 115 KB of sampler lanes on the paper's world plus `(48 + 2 T)` bytes per
+// sample, so a host's call rather than a small firmware's).
+bf_status bf_learner_demo_selection_scratch_size(const struct bf_learner *learner,
+                                                 size_t n_starts,
+                                                 size_t samples,
+                                                 size_t *out_bytes);
+
+// Choose the start state whose demonstration has the largest estimated
+// expected information gain (MODEL.md §9: the Rao-Blackwellised Monte Carlo
+// estimator with `samples` trajectories per start, `BF_DEFAULT_SAMPLES` in
+// the spec; the learner's demonstration beta); ties go to the first.
+// Deterministic for a `seed`: the same as the Rust `active::select` over the
+// same starts with `SplitMix64::new(seed)`. `scratch` (8-aligned,
+// `bf_learner_demo_selection_scratch_size` bytes) holds the belief and the
+// sampler. `eigs` receives every start's estimate when `eigs_len > 0`
+// (then `eigs_len >= n_starts`); NULL with 0 when not wanted.
+bf_status bf_learner_select_demonstration(const struct bf_learner *learner,
+                                          const uint16_t *starts,
+                                          size_t n_starts,
+                                          size_t samples,
+                                          uint64_t seed,
+                                          void *scratch,
+                                          size_t scratch_len,
+                                          struct bf_demo_eig *eigs,
+                                          size_t eigs_len,
+                                          struct bf_selection *out);
+
+// Bytes of scratch `bf_learner_generate_trajectories` needs for
+// `n_trajectories` trajectories (8-aligned).
+bf_status bf_learner_generate_scratch_size(const struct bf_learner *learner,
+                                           size_t n_trajectories,
+                                           size_t *out_bytes);
+
+// Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
+// from the soft policies, at rationality `beta_gen`, of hypotheses drawn
+// from the learner's posterior, each from `start` or, with
+// `BF_START_RANDOM`, from a uniformly drawn non-goal cell. Trajectory `j`
+// is written as `cells[j * (T + 1) ..]` (`L + 1` cells), `actions[j * T ..]`
+// (`L` actions) and `n_actions[j] = L`, so `cells_len >= n (T + 1)` and
+// `actions_len >= n T`; `T` is the world's horizon. Pair them into
+// `bf_comparison`s or show them as e-stop designs. Deterministic for a
+// `seed` (the Rust `active::generate_trajectories` with
+// `SplitMix64::new(seed)`); scratch as `bf_learner_generate_scratch_size`.
+bf_status bf_learner_generate_trajectories(const struct bf_learner *learner,
+                                           float beta_gen,
+                                           uint32_t start,
+                                           uint64_t seed,
+                                           void *scratch,
+                                           size_t scratch_len,
+                                           uint16_t *cells,
+                                           size_t cells_len,
+                                           uint8_t *actions,
+                                           size_t actions_len,
+                                           size_t *n_actions,
+                                           size_t n_trajectories);
 
 // Initialise a world from a configuration.
 bf_status bf_world_init(struct bf_world *world, const struct bf_world_config *config);

@@ -152,6 +152,116 @@ fn python_module_prints_the_same_posterior_as_the_c_quickstart() {
     assert_eq!(py, c, "Python and C quickstarts differ");
 }
 
+#[test]
+fn python_selects_the_demonstration_and_generates_the_trajectories_of_the_rust_api() {
+    let Some(dir) = built() else { return };
+    if !have("python3") {
+        eprintln!("SKIPPED: no python3 on this machine");
+        return;
+    }
+    let script = r#"
+import sys; sys.path.insert(0, sys.argv[1])
+import betafit as bf
+learner = bf.Learner(bf.World(seed=7), 1000)
+learner.set_beta(bf.FEEDBACK_DEMONSTRATION, 2.0)
+i, eig, eigs = learner.select_demonstration([0, 5, 50, 77], samples=4, seed=3)
+print(i, eig.hex(), " ".join(e.hex() for e, _ in eigs))
+for p in learner.generate(3, 0.7, start=None, seed=2):
+    print(" ".join(map(str, p.cells)), "|", " ".join(str(a) for a in p.actions[: len(p)]))
+"#;
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .arg(root().join("examples_c"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .output()
+        .expect("run python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py = String::from_utf8(out.stdout).unwrap();
+
+    // The same through the Rust API: the paper world of seed 7, the uniform
+    // posterior over 1000 super-Fibonacci hypotheses.
+    use betafit::active::{
+        self, Belief, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer,
+    };
+    let mut colours = [0u8; 100];
+    betafit::world::random_colours(7, &mut colours);
+    let world = World::paper(&colours);
+    let mut thetas = vec![betafit::Vec4::ZERO; 1000];
+    betafit::posterior::super_fibonacci(&mut thetas);
+    let mut logw = vec![0.0f32; 1000];
+    Posterior::uniform(&thetas, &mut logw).unwrap();
+    let mut blocks = vec![HypBlock::EMPTY; active::blocks_needed(1000)];
+    let belief = Belief::rewards(&thetas, &logw, &mut blocks).unwrap();
+    let mut lanes = vec![[0.0f32; betafit::LANES]; active::demo_lanes_len(&world)];
+    let mut samples = vec![DemoSample::EMPTY; 16];
+    let mut steps = vec![0u16; 16 * world.horizon()];
+    let mut results = vec![DemoEig::default(); 4];
+    let mut ds = DemoScratch {
+        lanes: &mut lanes,
+        samples: &mut samples,
+        steps: &mut steps,
+        results: &mut results,
+    };
+    let starts = [0u16, 5, 50, 77];
+    let offers = [Offer::new(Candidates::Demonstrations {
+        starts: &starts,
+        samples: 4,
+    })];
+    let betas = [2.0, 1.0, 1.0, 1.0];
+    let mut rng = betafit::rng::SplitMix64::new(3);
+    let sel = active::select(&world, &belief, &betas, &offers, Some(&mut ds), &mut rng).unwrap();
+    let mut want = format!(
+        "{} {} {}\n",
+        sel.index,
+        f64_hex(f64::from(sel.eig)),
+        ds.results
+            .iter()
+            .map(|r| f64_hex(f64::from(r.eig)))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    let mut trajs = vec![Trajectory::at(0); 3];
+    let mut ds = DemoScratch {
+        lanes: &mut lanes,
+        samples: &mut samples,
+        steps: &mut [],
+        results: &mut [],
+    };
+    let mut rng = betafit::rng::SplitMix64::new(2);
+    active::generate_trajectories(&world, &belief, 0.7, None, &mut ds, &mut rng, &mut trajs)
+        .unwrap();
+    for t in &trajs {
+        let cells: Vec<String> = t.states().iter().map(|c| c.to_string()).collect();
+        let acts: Vec<String> = t.actions().iter().map(|a| a.to_string()).collect();
+        want += &format!("{} | {}\n", cells.join(" "), acts.join(" "));
+    }
+    assert_eq!(py, want, "Python and Rust differ");
+}
+
+/// `float.hex()` of Python: `0x1.<13 hex digits>p<exp>` for normal values.
+fn f64_hex(x: f64) -> String {
+    if x == 0.0 {
+        return if x.is_sign_negative() {
+            "-0x0.0p+0".into()
+        } else {
+            "0x0.0p+0".into()
+        };
+    }
+    let bits = x.to_bits();
+    let sign = if bits >> 63 == 1 { "-" } else { "" };
+    let exp = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let m = bits & ((1u64 << 52) - 1);
+    format!(
+        "{sign}0x1.{m:013x}p{}{exp}",
+        if exp >= 0 { "+" } else { "" }
+    )
+}
+
 // ---------------------------------------------------------------------------
 // The firmware loop.
 

@@ -22,6 +22,10 @@ enum Op {
     LoadBytes(Vec<u8>),
     Flip(usize, u8),
     Reset,
+    /// Start cells, samples per start, seed, scratch bytes short of the need.
+    SelectDemo(Vec<u16>, usize, u64, usize),
+    /// beta_gen, start, count, seed.
+    Generate(f32, u32, usize, u64),
 }
 
 fn value() -> impl Strategy<Value = f32> {
@@ -66,6 +70,20 @@ fn op() -> impl Strategy<Value = Op> {
         prop::collection::vec(any::<u8>(), 0..120).prop_map(Op::LoadBytes),
         (0usize..100, 1u8..=255).prop_map(|(i, x)| Op::Flip(i, x)),
         Just(Op::Reset),
+        (
+            prop::collection::vec(prop_oneof![9 => 0u16..9, 1 => any::<u16>()], 0..5),
+            0usize..4,
+            any::<u64>(),
+            prop_oneof![8 => Just(0usize), 1 => 1usize..64]
+        )
+            .prop_map(|(st, m, seed, short)| Op::SelectDemo(st, m, seed, short)),
+        (
+            value(),
+            prop_oneof![4 => 0u32..9, 1 => Just(BF_START_RANDOM), 1 => any::<u32>()],
+            0usize..5,
+            any::<u64>()
+        )
+            .prop_map(|(b, st, k, seed)| Op::Generate(b, st, k, seed)),
     ]
 }
 
@@ -143,6 +161,43 @@ proptest! {
                         s
                     }
                     Op::Reset => bf_learner_reset(l),
+                    Op::SelectDemo(starts, m, seed, short) => {
+                        let mut need = 0;
+                        let _ = bf_learner_demo_selection_scratch_size(l, starts.len(), *m, &mut need);
+                        let mut scratch = vec![0u64; need.div_ceil(8) + 1];
+                        let mut eigs = vec![bf_demo_eig::default(); starts.len()];
+                        let mut sel = bf_selection::default();
+                        let s = bf_learner_select_demonstration(
+                            l, starts.as_ptr(), starts.len(), *m, *seed,
+                            scratch.as_mut_ptr().cast(), need.saturating_sub(*short),
+                            eigs.as_mut_ptr(), eigs.len(), &mut sel,
+                        );
+                        if s == bf_status::Ok {
+                            prop_assert!(eigs.iter().all(|e| e.eig.is_finite() && e.eig > -1e-4));
+                            prop_assert!((sel.index as usize) < starts.len());
+                        }
+                        prop_assert_eq!(&snapshot(&*l, &storage), &before, "selection changed the learner");
+                        s
+                    }
+                    Op::Generate(beta, start, k, seed) => {
+                        let mut need = 0;
+                        let _ = bf_learner_generate_scratch_size(l, *k, &mut need);
+                        let mut scratch = vec![0u64; need.div_ceil(8) + 1];
+                        let (mut cells, mut acts, mut lens) = (vec![0u16; 11 * k], vec![0u8; 10 * k], vec![0usize; *k]);
+                        let s = bf_learner_generate_trajectories(
+                            l, *beta, *start, *seed, scratch.as_mut_ptr().cast(), need,
+                            cells.as_mut_ptr(), cells.len(), acts.as_mut_ptr(), acts.len(),
+                            lens.as_mut_ptr(), *k,
+                        );
+                        if s == bf_status::Ok {
+                            for (j, &n) in lens.iter().enumerate() {
+                                let t = traj(&cells[11 * j..][..n + 1], &acts[10 * j..][..n]);
+                                prop_assert_eq!(bf_world_check(&*world, &t), bf_status::Ok);
+                            }
+                        }
+                        prop_assert_eq!(&snapshot(&*l, &storage), &before, "generation changed the learner");
+                        s
+                    }
                 }
             };
             if status != bf_status::Ok {

@@ -61,7 +61,7 @@ fuzz_target!(|data: &[u8]| {
         let l: *mut bf_learner = &mut *rig.learner;
         // SAFETY: every pointer is to a live local or box, valid for its length.
         let status = unsafe {
-            match b.u8() % 10 {
+            match b.u8() % 11 {
                 0 => bf_learner_set_beta(l, b.u32() % 5, b.f32()),
                 1 => bf_learner_observe_demonstration(l, &walk(&mut b, &mut c1, &mut a1)),
                 2 => {
@@ -102,6 +102,59 @@ fuzz_target!(|data: &[u8]| {
                     s
                 }
                 8 => bf_learner_reset(l),
+                9 => {
+                    // Selection and candidate generation never change the learner.
+                    let starts: Vec<u16> =
+                        (0..b.u8() % 5).map(|_| u16::from(b.u8() % 20)).collect();
+                    let (m, seed, short) = (
+                        (b.u8() % 4) as usize,
+                        u64::from(b.u32()),
+                        (b.u8() % 3) as usize,
+                    );
+                    let mut need = 0;
+                    let _ = bf_learner_demo_selection_scratch_size(l, starts.len(), m, &mut need);
+                    let mut scratch = vec![0u64; need.div_ceil(8) + 1];
+                    let mut eigs = vec![bf_demo_eig::default(); starts.len()];
+                    let mut sel = bf_selection::default();
+                    let s = bf_learner_select_demonstration(
+                        l,
+                        starts.as_ptr(),
+                        starts.len(),
+                        m,
+                        seed,
+                        scratch.as_mut_ptr().cast(),
+                        need.saturating_sub(8 * short),
+                        eigs.as_mut_ptr(),
+                        eigs.len(),
+                        &mut sel,
+                    );
+                    if s == bf_status::Ok {
+                        assert!(eigs.iter().all(|e| e.eig.is_finite() && e.eig > -1e-4));
+                    }
+                    assert_eq!(rig.snapshot(), before, "selection changed the learner");
+                    let k = (b.u8() % 4) as usize;
+                    let (beta, start) = (b.f32(), b.u32() % 20);
+                    let _ = bf_learner_generate_scratch_size(l, k, &mut need);
+                    let mut scratch = vec![0u64; need.div_ceil(8) + 1];
+                    let (mut cells, mut acts, mut lens) =
+                        (vec![0u16; 65 * k], vec![0u8; 64 * k], vec![0usize; k]);
+                    let _ = bf_learner_generate_trajectories(
+                        l,
+                        beta,
+                        start,
+                        seed,
+                        scratch.as_mut_ptr().cast(),
+                        need,
+                        cells.as_mut_ptr(),
+                        cells.len(),
+                        acts.as_mut_ptr(),
+                        acts.len(),
+                        lens.as_mut_ptr(),
+                        k,
+                    );
+                    assert_eq!(rig.snapshot(), before, "generation changed the learner");
+                    s
+                }
                 _ => {
                     let mut r = bf_regret::default();
                     let star = bf_reward {

@@ -30,6 +30,7 @@ pub(crate) mod image;
 pub mod learner;
 pub mod person;
 pub mod policy_cache;
+pub mod selection;
 pub mod world;
 
 pub use calibration::*;
@@ -37,6 +38,7 @@ pub use crc32::bf_crc32;
 pub use learner::*;
 pub use person::*;
 pub use policy_cache::*;
+pub use selection::*;
 pub use world::*;
 
 use crate::error::Error;

@@ -1,0 +1,588 @@
+//! Choosing the next question (MODEL.md §9) for a learner: the exact EIG of
+//! comparisons and e-stops, the Monte Carlo EIG of demonstrations from
+//! start states, and candidate trajectories sampled from the posterior.
+//!
+//! Every call borrows a caller scratch buffer (8-aligned, disjoint from the
+//! learner's storage and from the call's other buffers) for the prepared
+//! belief and, for demonstrations, the sampler; its `*_scratch_size`
+//! function says how many bytes. The learner is never changed.
+
+use super::learner::{bf_learner, bind_ref, Bound};
+use super::{
+    bf_status, bf_trajectory, check_ptr, put, slice, slice_mut, status, trajectory, FfiResult,
+};
+use crate::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
+use crate::math::Lanes;
+use crate::rng::SplitMix64;
+use crate::world::Trajectory;
+use core::ffi::c_void;
+use core::mem::{align_of, size_of};
+
+/// Bytes of scratch `bf_learner_select_*` need for this learner
+/// (`BF_SELECTION_SCRATCH_PER_BLOCK * ceil(N / 8)`; 8-aligned).
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_selection_scratch_size(
+    learner: *const bf_learner,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let bytes = BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len());
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Scratch bytes per block of 8 hypotheses for query selection.
+pub const BF_SELECTION_SCRATCH_PER_BLOCK: usize = 224;
+
+const _: () = {
+    assert!(BF_SELECTION_SCRATCH_PER_BLOCK == size_of::<active::HypBlock>());
+    assert!(core::mem::align_of::<active::HypBlock>() <= 8);
+};
+
+/// A comparison design: two trajectories to compare.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct bf_comparison {
+    /// The first trajectory (answer `BF_PREFER_A`).
+    pub a: bf_trajectory,
+    /// The second trajectory (answer `BF_PREFER_B`).
+    pub b: bf_trajectory,
+}
+
+/// The design chosen by a `bf_learner_select_*` call.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct bf_selection {
+    /// Feedback type of the chosen design (`BF_FEEDBACK_*`).
+    pub kind: u32,
+    /// Index of the chosen design among the candidates.
+    pub index: u32,
+    /// Its expected information gain, nats (MODEL.md §9).
+    pub eig: f32,
+    /// Each type's best EIG among the candidates offered; -1 for types not offered.
+    pub best_eig: [f32; 4],
+}
+
+/// Two byte ranges share a byte.
+fn overlaps(a: usize, a_len: usize, b: usize, b_len: usize) -> bool {
+    a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
+}
+
+/// Bytes of an 8-aligned region of `n` values of `T`.
+fn region_bytes<T>(n: usize) -> FfiResult<usize> {
+    n.checked_mul(size_of::<T>())
+        .and_then(|b| b.checked_next_multiple_of(8))
+        .ok_or(bf_status::Capacity)
+}
+
+/// Bytes of the prepared belief of `n` hypotheses.
+fn belief_bytes(n: usize) -> FfiResult<usize> {
+    region_bytes::<HypBlock>(active::blocks_needed(n))
+}
+
+/// A sum of region sizes (`Capacity` on overflow).
+fn total(parts: &[FfiResult<usize>]) -> FfiResult<usize> {
+    let mut sum = 0usize;
+    for p in parts {
+        sum = sum.checked_add((*p)?).ok_or(bf_status::Capacity)?;
+    }
+    Ok(sum)
+}
+
+/// A caller's scratch buffer, handed out front to back in 8-aligned regions,
+/// each initialised before it is lent as a slice.
+struct Scratch {
+    at: *mut u8,
+    end: usize,
+    start: usize,
+}
+
+impl Scratch {
+    /// Check `scratch` (non-null, 8-aligned, at least `needed` bytes, disjoint
+    /// from the learner's storage).
+    ///
+    /// # Safety
+    /// `scratch` is valid for `len` bytes that nothing else accesses during the call.
+    unsafe fn new(
+        b: &Bound<'_>,
+        scratch: *mut c_void,
+        len: usize,
+        needed: usize,
+    ) -> FfiResult<Self> {
+        if len < needed {
+            return Err(bf_status::BufferTooSmall);
+        }
+        let at = scratch.cast::<u8>();
+        check_ptr(at.cast::<u64>())?;
+        if overlaps(at as usize, len, b.h.storage as usize, b.h.storage_len) {
+            return Err(bf_status::Parameter);
+        }
+        Ok(Scratch {
+            at,
+            start: at as usize,
+            end: (at as usize).saturating_add(len),
+        })
+    }
+
+    /// Refuse a caller buffer of the call that shares bytes with the scratch.
+    fn disjoint_from<T>(&self, p: *const T, len: usize) -> FfiResult<()> {
+        let bytes = len.saturating_mul(size_of::<T>());
+        if len > 0 && overlaps(self.start, self.end - self.start, p as usize, bytes) {
+            Err(bf_status::Parameter)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// The next `n` values of `T`, each set to `fill`.
+    fn take<'a, T: Copy>(&mut self, n: usize, fill: T) -> FfiResult<&'a mut [T]> {
+        const { assert!(align_of::<T>() <= 8) };
+        let bytes = region_bytes::<T>(n)?;
+        if bytes > self.end - self.at as usize {
+            return Err(bf_status::BufferTooSmall);
+        }
+        let p = self.at.cast::<T>();
+        // SAFETY: `p` is 8-aligned (the buffer was, and every region is a
+        // multiple of 8 bytes), `n` values fit before `end` (checked), the
+        // caller lends the bytes for the call, and no earlier region overlaps.
+        // Every value is written before the slice is formed.
+        let s = unsafe {
+            for i in 0..n {
+                p.add(i).write(fill);
+            }
+            self.at = self.at.add(bytes);
+            core::slice::from_raw_parts_mut(p, n)
+        };
+        Ok(s)
+    }
+
+    /// The learner's belief, prepared in the next region.
+    fn belief<'a>(&mut self, b: &Bound<'_>) -> FfiResult<active::Belief<'a>> {
+        let blocks = active::blocks_needed(b.thetas.len());
+        let storage = self.take(blocks, HypBlock::EMPTY)?;
+        Ok(active::Belief::rewards(b.thetas, b.logw, storage)?)
+    }
+}
+
+/// The belief of a bound learner, prepared in caller scratch.
+///
+/// # Safety
+/// `scratch` is valid for `scratch_len` bytes that nothing else accesses
+/// during the call.
+unsafe fn belief<'a>(
+    b: &Bound<'_>,
+    scratch: *mut c_void,
+    scratch_len: usize,
+) -> FfiResult<active::Belief<'a>> {
+    let needed = belief_bytes(b.thetas.len())?;
+    // SAFETY: forwarded.
+    unsafe { Scratch::new(b, scratch, scratch_len, needed) }?.belief(b)
+}
+
+/// Keep the best of designs `(index, eig)` in order: the first of equal EIGs wins.
+fn choose(
+    kind: crate::feedback::FeedbackType,
+    eigs: impl Iterator<Item = f32>,
+) -> FfiResult<bf_selection> {
+    let mut best: Option<(usize, f32)> = None;
+    for (j, e) in eigs.enumerate() {
+        if best.is_none_or(|(_, b)| e > b) {
+            best = Some((j, e));
+        }
+    }
+    let (index, eig) = best.ok_or(bf_status::NoCandidates)?;
+    let mut best_eig = [-1.0; 4];
+    if let Some(slot) = best_eig.get_mut(kind.index()) {
+        *slot = eig;
+    }
+    Ok(bf_selection {
+        kind: kind.index() as u32,
+        index: index as u32,
+        eig,
+        best_eig,
+    })
+}
+
+/// Choose the comparison of largest expected information gain (exact, with
+/// the learner's comparison beta) among `n_candidates` designs; ties go to
+/// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
+/// bytes) holds the prepared belief for the call. The posterior is unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_comparison(
+    learner: *const bf_learner,
+    candidates: *const bf_comparison,
+    n_candidates: usize,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        if n_candidates == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        if n_candidates > u32::MAX as usize {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: the caller guarantees `n_candidates` designs.
+        let designs = unsafe { slice(candidates, n_candidates) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        // Validate every design before any work: a status, never a partial answer.
+        for d in designs {
+            // SAFETY: the caller guarantees each design's arrays.
+            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+            b.world.check(&ta)?;
+            b.world.check(&tb)?;
+        }
+        let kind = crate::feedback::FeedbackType::Comparison;
+        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
+        let mut err = Ok(());
+        let eigs = designs.iter().map(|d| {
+            // SAFETY: as above (validated in the first pass).
+            let pair = unsafe { (trajectory(&d.a), trajectory(&d.b)) };
+            match pair {
+                (Ok(ta), Ok(tb)) => active::eig_comparison(&b.world, &belief, beta, &ta, &tb)
+                    .unwrap_or_else(|e| {
+                        err = Err(e.into());
+                        f32::NEG_INFINITY
+                    }),
+                (Err(e), _) | (_, Err(e)) => {
+                    err = Err(e);
+                    f32::NEG_INFINITY
+                }
+            }
+        });
+        let sel = choose(kind, eigs);
+        err?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel?) }
+    })())
+}
+
+/// Choose the e-stop design (a robot trajectory to show) of largest expected
+/// information gain (exact, with the learner's e-stop beta) among
+/// `n_candidates`; ties go to the first. Scratch as `bf_learner_select_comparison`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_estop(
+    learner: *const bf_learner,
+    candidates: *const bf_trajectory,
+    n_candidates: usize,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        if n_candidates == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        if n_candidates > u32::MAX as usize {
+            return Err(bf_status::Capacity);
+        }
+        // SAFETY: the caller guarantees `n_candidates` trajectories.
+        let designs = unsafe { slice(candidates, n_candidates) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        for d in designs {
+            // SAFETY: the caller guarantees each trajectory's arrays.
+            b.world.check(&unsafe { trajectory(d) }?)?;
+        }
+        let kind = crate::feedback::FeedbackType::EStop;
+        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
+        let mut err = Ok(());
+        let eigs = designs.iter().map(|d| {
+            // SAFETY: as above (validated in the first pass).
+            match unsafe { trajectory(d) } {
+                Ok(t) => active::eig_estop(&b.world, &belief, beta, &t).unwrap_or_else(|e| {
+                    err = Err(e.into());
+                    f32::NEG_INFINITY
+                }),
+                Err(e) => {
+                    err = Err(e);
+                    f32::NEG_INFINITY
+                }
+            }
+        });
+        let sel = choose(kind, eigs);
+        err?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel?) }
+    })())
+}
+
+// ---------------------------------------------------------------------------
+// Demonstrations
+
+/// The EIG estimate of a demonstration from one start state.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct bf_demo_eig {
+    /// Mean of the Monte Carlo KL terms, nats (MODEL.md §9).
+    pub eig: f32,
+    /// Its standard error (`sd / sqrt(samples)`; infinite for one sample).
+    pub std_error: f32,
+}
+
+/// `starts * samples`, the estimator's trajectories (`Parameter` for none).
+fn demo_samples(n_starts: usize, samples: usize) -> FfiResult<usize> {
+    if samples == 0 || n_starts == 0 {
+        return Err(bf_status::Parameter);
+    }
+    if n_starts > u16::MAX as usize {
+        return Err(bf_status::Capacity);
+    }
+    n_starts.checked_mul(samples).ok_or(bf_status::Capacity)
+}
+
+/// Scratch bytes of a demonstration selection: the belief, the sampler's
+/// lanes, `k` samples with `T` steps each, one estimate per start.
+fn demo_selection_bytes(b: &Bound<'_>, n_starts: usize, samples: usize) -> FfiResult<usize> {
+    let k = demo_samples(n_starts, samples)?;
+    let steps = k
+        .checked_mul(b.world.horizon())
+        .ok_or(bf_status::Capacity)?;
+    total(&[
+        belief_bytes(b.thetas.len()),
+        region_bytes::<Lanes>(active::demo_lanes_len(&b.world)),
+        region_bytes::<DemoSample>(k),
+        region_bytes::<u16>(steps),
+        region_bytes::<DemoEig>(n_starts),
+    ])
+}
+
+/// Bytes of scratch `bf_learner_select_demonstration` needs for `n_starts`
+/// start states with `samples` Monte Carlo samples each (8-aligned; about
+/// 115 KB of sampler lanes on the paper's world plus `(48 + 2 T)` bytes per
+/// sample, so a host's call rather than a small firmware's).
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
+    learner: *const bf_learner,
+    n_starts: usize,
+    samples: usize,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let bytes = demo_selection_bytes(&b, n_starts, samples)?;
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Choose the start state whose demonstration has the largest estimated
+/// expected information gain (MODEL.md §9: the Rao-Blackwellised Monte Carlo
+/// estimator with `samples` trajectories per start, `BF_DEFAULT_SAMPLES` in
+/// the spec; the learner's demonstration beta); ties go to the first.
+/// Deterministic for a `seed`: the same as the Rust `active::select` over the
+/// same starts with `SplitMix64::new(seed)`. `scratch` (8-aligned,
+/// `bf_learner_demo_selection_scratch_size` bytes) holds the belief and the
+/// sampler. `eigs` receives every start's estimate when `eigs_len > 0`
+/// (then `eigs_len >= n_starts`); NULL with 0 when not wanted.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_demonstration(
+    learner: *const bf_learner,
+    starts: *const u16,
+    n_starts: usize,
+    samples: usize,
+    seed: u64,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    eigs: *mut bf_demo_eig,
+    eigs_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        if n_starts == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        // SAFETY: the caller guarantees `n_starts` cells.
+        let starts_in = unsafe { slice(starts, n_starts) }?;
+        // SAFETY: the caller guarantees `eigs_len` writable estimates.
+        let eigs_out = unsafe { slice_mut(eigs, eigs_len) }?;
+        if eigs_len != 0 && eigs_len < n_starts {
+            return Err(bf_status::BufferTooSmall);
+        }
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        if starts_in.iter().any(|&s| s as usize >= b.world.cells()) {
+            return Err(bf_status::StartOutOfRange);
+        }
+        let k = demo_samples(n_starts, samples)?;
+        let needed = demo_selection_bytes(&b, n_starts, samples)?;
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        sc.disjoint_from(starts, n_starts)?;
+        sc.disjoint_from(eigs, eigs_len)?;
+        let belief = sc.belief(&b)?;
+        let mut ds = DemoScratch {
+            lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
+            samples: sc.take(k, DemoSample::EMPTY)?,
+            steps: sc.take(k * b.world.horizon(), 0u16)?,
+            results: sc.take(n_starts, DemoEig::default())?,
+        };
+        let offers = [Offer::new(Candidates::Demonstrations {
+            starts: starts_in,
+            samples,
+        })];
+        let mut rng = SplitMix64::new(seed);
+        let sel = active::select(
+            &b.world,
+            &belief,
+            &b.h.betas,
+            &offers,
+            Some(&mut ds),
+            &mut rng,
+        )?;
+        for (o, r) in eigs_out.iter_mut().zip(ds.results.iter()) {
+            *o = bf_demo_eig {
+                eig: r.eig,
+                std_error: r.std_error,
+            };
+        }
+        let mut best_eig = [-1.0; 4];
+        for (slot, b) in best_eig.iter_mut().zip(sel.best.iter()) {
+            if let Some(b) = b {
+                *slot = b.eig;
+            }
+        }
+        let chosen = bf_selection {
+            kind: sel.kind.index() as u32,
+            index: sel.index as u32,
+            eig: sel.eig,
+            best_eig,
+        };
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, chosen) }
+    })())
+}
+
+// ---------------------------------------------------------------------------
+// Candidate trajectories
+
+/// `start` of `bf_learner_generate_trajectories`: a uniformly drawn non-goal
+/// cell for each trajectory.
+pub const BF_START_RANDOM: u32 = u32::MAX;
+
+/// Scratch bytes of generating `k` trajectories.
+fn generate_bytes(b: &Bound<'_>, k: usize) -> FfiResult<usize> {
+    if k == 0 {
+        return Err(bf_status::Parameter);
+    }
+    if k > u16::MAX as usize {
+        return Err(bf_status::Capacity);
+    }
+    total(&[
+        belief_bytes(b.thetas.len()),
+        region_bytes::<Lanes>(active::demo_lanes_len(&b.world)),
+        region_bytes::<DemoSample>(k),
+        region_bytes::<Trajectory>(k),
+    ])
+}
+
+/// Bytes of scratch `bf_learner_generate_trajectories` needs for
+/// `n_trajectories` trajectories (8-aligned).
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_generate_scratch_size(
+    learner: *const bf_learner,
+    n_trajectories: usize,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let bytes = generate_bytes(&b, n_trajectories)?;
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
+/// from the soft policies, at rationality `beta_gen`, of hypotheses drawn
+/// from the learner's posterior, each from `start` or, with
+/// `BF_START_RANDOM`, from a uniformly drawn non-goal cell. Trajectory `j`
+/// is written as `cells[j * (T + 1) ..]` (`L + 1` cells), `actions[j * T ..]`
+/// (`L` actions) and `n_actions[j] = L`, so `cells_len >= n (T + 1)` and
+/// `actions_len >= n T`; `T` is the world's horizon. Pair them into
+/// `bf_comparison`s or show them as e-stop designs. Deterministic for a
+/// `seed` (the Rust `active::generate_trajectories` with
+/// `SplitMix64::new(seed)`); scratch as `bf_learner_generate_scratch_size`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_generate_trajectories(
+    learner: *const bf_learner,
+    beta_gen: f32,
+    start: u32,
+    seed: u64,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    cells: *mut u16,
+    cells_len: usize,
+    actions: *mut u8,
+    actions_len: usize,
+    n_actions: *mut usize,
+    n_trajectories: usize,
+) -> bf_status {
+    status((|| {
+        super::check_beta(beta_gen)?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let needed = generate_bytes(&b, n_trajectories)?;
+        let horizon = b.world.horizon();
+        let start = match start {
+            BF_START_RANDOM => None,
+            s if (s as usize) < b.world.cells() => Some(s as usize),
+            _ => return Err(bf_status::StartOutOfRange),
+        };
+        if cells_len < n_trajectories * (horizon + 1) || actions_len < n_trajectories * horizon {
+            return Err(bf_status::BufferTooSmall);
+        }
+        // SAFETY: the caller guarantees `cells_len` writable cells.
+        let cells_out = unsafe { slice_mut(cells, cells_len) }?;
+        // SAFETY: the caller guarantees `actions_len` writable actions.
+        let actions_out = unsafe { slice_mut(actions, actions_len) }?;
+        // SAFETY: the caller guarantees `n_trajectories` writable lengths.
+        let lens_out = unsafe { slice_mut(n_actions, n_trajectories) }?;
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        sc.disjoint_from(cells, cells_len)?;
+        sc.disjoint_from(actions, actions_len)?;
+        sc.disjoint_from(n_actions, n_trajectories)?;
+        let belief = sc.belief(&b)?;
+        let mut ds = DemoScratch {
+            lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
+            samples: sc.take(n_trajectories, DemoSample::EMPTY)?,
+            steps: &mut [],
+            results: &mut [],
+        };
+        let trajs = sc.take(n_trajectories, Trajectory::at(0))?;
+        let mut rng = SplitMix64::new(seed);
+        active::generate_trajectories(
+            &b.world, &belief, beta_gen, start, &mut ds, &mut rng, trajs,
+        )?;
+        for (j, (t, n)) in trajs.iter().zip(lens_out).enumerate() {
+            // In range: the lengths were checked above (get_mut: no panic path).
+            let c = cells_out.get_mut(j * (horizon + 1)..).unwrap_or(&mut []);
+            for (d, s) in c.iter_mut().zip(t.states()) {
+                *d = *s;
+            }
+            let a = actions_out.get_mut(j * horizon..).unwrap_or(&mut []);
+            for (d, s) in a.iter_mut().zip(t.actions()) {
+                *d = *s;
+            }
+            *n = t.len();
+        }
+        Ok(())
+    })())
+}
