@@ -384,6 +384,47 @@ typedef struct bf_demo_eig {
     float std_error;
 } bf_demo_eig;
 
+// A general-choice design: the options' features (1 to `BF_MAX_OPTIONS`).
+typedef struct bf_choice_set {
+    // The options.
+    const struct bf_features *options;
+    // Their number.
+    size_t n_options;
+} bf_choice_set;
+
+// The designs offered to `bf_learner_select`, per feedback type, with the
+// cost of asking one (seconds of the person's time or any unit; EIG per
+// unit cost is maximised). A type with no designs is not offered and its
+// other fields are ignored, so a zeroed struct offers nothing.
+typedef struct bf_offers {
+    // Demonstration start cells.
+    const uint16_t *starts;
+    // Their number.
+    size_t n_starts;
+    // Monte Carlo samples per start (`>= 1` when starts are offered).
+    size_t samples;
+    // Cost of a demonstration (`> 0` when offered).
+    float demonstration_cost;
+    // Comparison designs.
+    const struct bf_comparison *comparisons;
+    // Their number.
+    size_t n_comparisons;
+    // Cost of a comparison.
+    float comparison_cost;
+    // E-stop designs (robot trajectories to show).
+    const struct bf_trajectory *estops;
+    // Their number.
+    size_t n_estops;
+    // Cost of an e-stop question.
+    float estop_cost;
+    // General-choice designs.
+    const struct bf_choice_set *choices;
+    // Their number.
+    size_t n_choices;
+    // Cost of a choice question.
+    float choice_cost;
+} bf_offers;
+
 // The configuration of a world.
 typedef struct bf_world_config {
     // Columns, 1..=16.
@@ -789,6 +830,28 @@ bf_status bf_learner_generate_trajectories(const struct bf_learner *learner,
                                            size_t actions_len,
                                            size_t *n_actions,
                                            size_t n_trajectories);
+
+// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned).
+bf_status bf_learner_select_scratch_size(const struct bf_learner *learner,
+                                         const struct bf_offers *offers,
+                                         size_t *out_bytes);
+
+// Choose the question of largest EIG per unit cost among every offered
+// design of every type (MODEL.md §9), each type scored with the learner's
+// beta for it: demonstrations by the Monte Carlo estimator (seeded by
+// `seed`), the others exactly. Ties go to the earlier type (demonstration,
+// comparison, e-stop, choice) and the earlier design. `out->kind` and
+// `out->index` name the chosen design (an index into that type's array),
+// `out->eig` is its EIG and `out->best_eig` each offered type's best EIG
+// (-1 for types not offered), so a study can log why it asked what it
+// asked. The same choice as the Rust `active::select` over the same offers.
+// Every design is validated before any work; the learner is unchanged.
+bf_status bf_learner_select(const struct bf_learner *learner,
+                            const struct bf_offers *offers,
+                            uint64_t seed,
+                            void *scratch,
+                            size_t scratch_len,
+                            struct bf_selection *out);
 
 // Initialise a world from a configuration.
 bf_status bf_world_init(struct bf_world *world, const struct bf_world_config *config);

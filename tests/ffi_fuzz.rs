@@ -26,6 +26,14 @@ enum Op {
     SelectDemo(Vec<u16>, usize, u64, usize),
     /// beta_gen, start, count, seed.
     Generate(f32, u32, usize, u64),
+    /// Every type at once: starts, a comparison, an e-stop, a choice set, costs.
+    SelectAll(
+        Vec<u16>,
+        (Vec<u16>, Vec<u8>),
+        (Vec<u16>, Vec<u8>),
+        Vec<[f32; 5]>,
+        [f32; 4],
+    ),
 }
 
 fn value() -> impl Strategy<Value = f32> {
@@ -84,6 +92,17 @@ fn op() -> impl Strategy<Value = Op> {
             any::<u64>()
         )
             .prop_map(|(b, st, k, seed)| Op::Generate(b, st, k, seed)),
+        (
+            prop::collection::vec(0u16..10, 0..3),
+            prop_oneof![3 => (0u16..10).prop_map(|c| (vec![c], vec![])), 1 => walk()],
+            prop_oneof![3 => (0u16..10).prop_map(|c| (vec![c], vec![])), 1 => walk()],
+            prop::collection::vec(
+                prop::array::uniform5(prop_oneof![6 => -3.0f32..3.0, 1 => value()]),
+                0..4
+            ),
+            prop::array::uniform4(prop_oneof![3 => 0.1f32..5.0, 1 => value()])
+        )
+            .prop_map(|(st, a, e, c, costs)| Op::SelectAll(st, a, e, c, costs)),
     ]
 }
 
@@ -196,6 +215,28 @@ proptest! {
                             }
                         }
                         prop_assert_eq!(&snapshot(&*l, &storage), &before, "generation changed the learner");
+                        s
+                    }
+                    Op::SelectAll(starts, (c, a), (ec, ea), opts, costs) => {
+                        let designs = [bf_comparison { a: traj(c, a), b: traj(ec, ea) }];
+                        let estops = [traj(ec, ea)];
+                        let feats: Vec<bf_features> = opts.iter().map(|v| bf_features { phi: [v[0], v[1], v[2], v[3]], goal: v[4] }).collect();
+                        let sets = [bf_choice_set { options: feats.as_ptr(), n_options: feats.len() }];
+                        let offers = bf_offers {
+                            starts: starts.as_ptr(), n_starts: starts.len(), samples: 2, demonstration_cost: costs[0],
+                            comparisons: designs.as_ptr(), n_comparisons: 1, comparison_cost: costs[1],
+                            estops: estops.as_ptr(), n_estops: 1, estop_cost: costs[2],
+                            choices: sets.as_ptr(), n_choices: 1, choice_cost: costs[3],
+                        };
+                        let mut need = 0;
+                        let _ = bf_learner_select_scratch_size(l, &offers, &mut need);
+                        let mut scratch = vec![0u64; need.div_ceil(8) + 1];
+                        let mut sel = bf_selection::default();
+                        let s = bf_learner_select(l, &offers, 3, scratch.as_mut_ptr().cast(), need, &mut sel);
+                        if s == bf_status::Ok {
+                            prop_assert!(sel.kind < 4 && sel.eig.is_finite() && sel.eig > -1e-4);
+                        }
+                        prop_assert_eq!(&snapshot(&*l, &storage), &before, "selection changed the learner");
                         s
                     }
                 }

@@ -702,3 +702,348 @@ fn demonstration_scratch_is_the_belief_plus_the_rust_estimators_storage() {
     assert_eq!(bytes, belief + estimator);
     assert_eq!(bytes, 267_200);
 }
+
+/// Trajectories the 4 x 3 world's dynamics produce (intended moves).
+const ROUTES: [(&[u16], &[u8]); 5] = [
+    (&[0, 1, 2, 3, 7, 11], &[3, 3, 3, 1, 1]),
+    (&[0, 4, 8, 9, 10, 11], &[1, 1, 3, 3, 3]),
+    (&[0, 1, 5, 9, 10, 11], &[3, 1, 1, 3, 3]),
+    (&[4, 5, 6, 7, 11], &[3, 3, 3, 1]),
+    (&[0, 4, 5, 6, 10, 11], &[1, 3, 3, 1, 3]),
+];
+
+/// Option features of two choice sets (three and two options).
+fn choice_features() -> Vec<Vec<bf_features>> {
+    let f = |a: f32, b: f32, c: f32, d: f32, g: f32| bf_features {
+        phi: [a, b, c, d],
+        goal: g,
+    };
+    vec![
+        vec![
+            f(2.0, 0.0, 1.0, 0.0, 1.0),
+            f(0.0, 3.0, 0.0, 0.0, 0.0),
+            f(1.0, 1.0, 1.0, 1.0, 1.0),
+        ],
+        vec![f(0.0, 0.0, 4.0, 0.0, 1.0), f(1.0, 0.0, 0.0, 2.0, 0.0)],
+    ]
+}
+
+#[test]
+fn selection_over_every_type_matches_the_rust_selector_with_costs() {
+    use betafit::active::{select, Candidates, Offer};
+    use betafit::world::Features;
+    let mut f = Fixture::new();
+    let l: *mut bf_learner = &mut *f.learner;
+    let betas = [1.3f32, 0.8, 2.0, 1.5];
+    for (k, &b) in betas.iter().enumerate() {
+        assert_eq!(
+            unsafe { bf_learner_set_beta(l, k as u32, b) },
+            bf_status::Ok
+        );
+    }
+    let world = core_world();
+    let (thetas, logw) = f.posterior();
+    let mut blocks = vec![HypBlock::EMPTY; blocks_needed(N)];
+    let belief = Belief::rewards(&thetas, &logw, &mut blocks).unwrap();
+
+    let starts = [0u16, 5, 9];
+    let pool: Vec<Trajectory> = ROUTES
+        .iter()
+        .map(|(c, a)| Trajectory::new(c, a).unwrap())
+        .collect();
+    let pairs = [[0u16, 1], [2, 3], [1, 4]];
+    let designs: Vec<bf_comparison> = pairs
+        .iter()
+        .map(|p| bf_comparison {
+            a: traj(ROUTES[p[0] as usize].0, ROUTES[p[0] as usize].1),
+            b: traj(ROUTES[p[1] as usize].0, ROUTES[p[1] as usize].1),
+        })
+        .collect();
+    let estops: Vec<bf_trajectory> = ROUTES[2..].iter().map(|(c, a)| traj(c, a)).collect();
+    let feats = choice_features();
+    let sets: Vec<bf_choice_set> = feats
+        .iter()
+        .map(|o| bf_choice_set {
+            options: o.as_ptr(),
+            n_options: o.len(),
+        })
+        .collect();
+    let core_sets: Vec<Vec<Features>> = feats
+        .iter()
+        .map(|o| {
+            o.iter()
+                .map(|x| Features {
+                    phi: Vec4::from_array(x.phi),
+                    goal: x.goal,
+                })
+                .collect()
+        })
+        .collect();
+    let set_refs: Vec<&[Features]> = core_sets.iter().map(|s| s.as_slice()).collect();
+
+    // Unit costs, then each type made cheap in turn: every type gets chosen.
+    let mut kinds_chosen = std::collections::BTreeSet::new();
+    for (costs, seed) in [
+        ([1.0f32, 1.0, 1.0, 1.0], 5u64),
+        ([1e-3, 1.0, 1.0, 1.0], 6),
+        ([1.0, 1e-3, 1.0, 1.0], 7),
+        ([1.0, 1.0, 1e-3, 1.0], 8),
+        ([1.0, 1.0, 1.0, 1e-3], 9),
+    ] {
+        let offers = bf_offers {
+            starts: starts.as_ptr(),
+            n_starts: starts.len(),
+            samples: 4,
+            demonstration_cost: costs[0],
+            comparisons: designs.as_ptr(),
+            n_comparisons: designs.len(),
+            comparison_cost: costs[1],
+            estops: estops.as_ptr(),
+            n_estops: estops.len(),
+            estop_cost: costs[2],
+            choices: sets.as_ptr(),
+            n_choices: sets.len(),
+            choice_cost: costs[3],
+        };
+        let mut bytes = 0;
+        assert_eq!(
+            unsafe { bf_learner_select_scratch_size(f.l(), &offers, &mut bytes) },
+            bf_status::Ok
+        );
+        let mut scratch = vec![0u64; bytes / 8];
+        let mut sel = bf_selection::default();
+        let before = f.snapshot();
+        let s = unsafe {
+            bf_learner_select(
+                f.l(),
+                &offers,
+                seed,
+                scratch.as_mut_ptr().cast(),
+                bytes,
+                &mut sel,
+            )
+        };
+        assert_eq!(s, bf_status::Ok);
+        assert_eq!(f.snapshot(), before, "selection changed the learner");
+
+        let rust_offers = [
+            Offer {
+                candidates: Candidates::Demonstrations {
+                    starts: &starts,
+                    samples: 4,
+                },
+                cost: costs[0],
+            },
+            Offer {
+                candidates: Candidates::Comparisons {
+                    pool: &pool,
+                    pairs: &pairs,
+                },
+                cost: costs[1],
+            },
+            Offer {
+                candidates: Candidates::EStops { trajs: &pool[2..] },
+                cost: costs[2],
+            },
+            Offer {
+                candidates: Candidates::Choices { sets: &set_refs },
+                cost: costs[3],
+            },
+        ];
+        let k = starts.len() * 4;
+        let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+        let mut samples = vec![DemoSample::EMPTY; k];
+        let mut steps = vec![0u16; k * world.horizon()];
+        let mut results = vec![DemoEig::default(); starts.len()];
+        let mut ds = DemoScratch {
+            lanes: &mut lanes,
+            samples: &mut samples,
+            steps: &mut steps,
+            results: &mut results,
+        };
+        let mut rng = SplitMix64::new(seed);
+        let want = select(
+            &world,
+            &belief,
+            &betas,
+            &rust_offers,
+            Some(&mut ds),
+            &mut rng,
+        )
+        .unwrap();
+        assert_eq!(sel.kind as usize, want.kind.index(), "costs {costs:?}");
+        assert_eq!(sel.index as usize, want.index);
+        assert_eq!(sel.eig.to_bits(), want.eig.to_bits());
+        for (got, w) in sel.best_eig.iter().zip(want.best.iter()) {
+            assert_eq!(got.to_bits(), w.unwrap().eig.to_bits());
+        }
+        kinds_chosen.insert(sel.kind);
+    }
+    assert_eq!(kinds_chosen.len(), 4, "every type chosen once cheap");
+}
+
+#[test]
+fn selection_over_every_type_refuses_bad_offers_and_changes_nothing() {
+    let f = Fixture::new();
+    let starts = [0u16, 5];
+    let designs = [bf_comparison {
+        a: traj(ROUTES[0].0, ROUTES[0].1),
+        b: traj(ROUTES[1].0, ROUTES[1].1),
+    }];
+    let jump = [0u16, 5];
+    let bad_estop = [traj(&jump, &[3])];
+    let feats = choice_features();
+    let mut nan = feats[1].clone();
+    nan[0].phi[2] = f32::NAN;
+    let good = bf_choice_set {
+        options: feats[0].as_ptr(),
+        n_options: feats[0].len(),
+    };
+    let empty_set = [bf_choice_set {
+        options: feats[0].as_ptr(),
+        n_options: 0,
+    }];
+    let nan_set = [bf_choice_set {
+        options: nan.as_ptr(),
+        n_options: nan.len(),
+    }];
+    let base = bf_offers {
+        starts: starts.as_ptr(),
+        n_starts: starts.len(),
+        samples: 2,
+        demonstration_cost: 1.0,
+        comparisons: designs.as_ptr(),
+        n_comparisons: 1,
+        comparison_cost: 2.0,
+        estops: ptr::null(),
+        n_estops: 0,
+        estop_cost: 0.0,
+        choices: &good,
+        n_choices: 1,
+        choice_cost: 1.0,
+    };
+    let mut bytes = 0;
+    assert_eq!(
+        unsafe { bf_learner_select_scratch_size(f.l(), &base, &mut bytes) },
+        bf_status::Ok
+    );
+    let mut scratch = vec![0u64; bytes / 8];
+    let s = scratch.as_mut_ptr().cast::<core::ffi::c_void>();
+    let nothing = bf_offers {
+        n_starts: 0,
+        n_comparisons: 0,
+        n_choices: 0,
+        ..base
+    };
+    let cases = [
+        (nothing, bf_status::NoCandidates),
+        (
+            bf_offers {
+                comparison_cost: 0.0,
+                ..base
+            },
+            bf_status::Parameter,
+        ),
+        (
+            bf_offers {
+                choice_cost: f32::NAN,
+                ..base
+            },
+            bf_status::Parameter,
+        ),
+        (
+            bf_offers {
+                demonstration_cost: f32::INFINITY,
+                ..base
+            },
+            bf_status::Parameter,
+        ),
+        (bf_offers { samples: 0, ..base }, bf_status::Parameter),
+        (
+            bf_offers {
+                estops: bad_estop.as_ptr(),
+                n_estops: 1,
+                estop_cost: 1.0,
+                ..base
+            },
+            bf_status::ImpossibleTransition,
+        ),
+        (
+            bf_offers {
+                choices: empty_set.as_ptr(),
+                ..base
+            },
+            bf_status::OptionCount,
+        ),
+        (
+            bf_offers {
+                choices: nan_set.as_ptr(),
+                ..base
+            },
+            bf_status::NotFinite,
+        ),
+        (
+            bf_offers {
+                starts: ptr::null(),
+                ..base
+            },
+            bf_status::NullPointer,
+        ),
+    ];
+    let untouched = bf_selection {
+        index: 77,
+        ..Default::default()
+    };
+    let before = f.snapshot();
+    for (i, (offers, want)) in cases.iter().enumerate() {
+        let mut sel = untouched;
+        let got = unsafe { bf_learner_select(f.l(), offers, 1, s, bytes, &mut sel) };
+        assert_eq!(got, *want, "case {i}");
+        assert_eq!(sel, untouched);
+    }
+    let mut sel = untouched;
+    unsafe {
+        assert_eq!(
+            bf_learner_select(f.l(), &base, 1, s, bytes - 8, &mut sel),
+            bf_status::BufferTooSmall
+        );
+        assert_eq!(
+            bf_learner_select(f.l(), ptr::null(), 1, s, bytes, &mut sel),
+            bf_status::NullPointer
+        );
+        assert_eq!(
+            bf_learner_select(f.l(), &base, 1, s, bytes, ptr::null_mut()),
+            bf_status::NullPointer
+        );
+        // Without starts only the belief is needed.
+        let mut small = 0;
+        assert_eq!(
+            bf_learner_select_scratch_size(
+                f.l(),
+                &bf_offers {
+                    n_starts: 0,
+                    ..base
+                },
+                &mut small
+            ),
+            bf_status::Ok
+        );
+        assert_eq!(small, blocks_needed(N) * std::mem::size_of::<HypBlock>());
+        assert_eq!(
+            bf_learner_select(
+                f.l(),
+                &bf_offers {
+                    n_starts: 0,
+                    ..base
+                },
+                1,
+                s,
+                small,
+                &mut sel
+            ),
+            bf_status::Ok
+        );
+    }
+    assert_eq!(f.snapshot(), before);
+    assert_ne!(sel, untouched);
+}

@@ -586,3 +586,261 @@ pub unsafe extern "C" fn bf_learner_generate_trajectories(
         Ok(())
     })())
 }
+
+// ---------------------------------------------------------------------------
+// Every feedback type at once
+
+/// A general-choice design: the options' features (1 to `BF_MAX_OPTIONS`).
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct bf_choice_set {
+    /// The options.
+    pub options: *const super::bf_features,
+    /// Their number.
+    pub n_options: usize,
+}
+
+/// The designs offered to `bf_learner_select`, per feedback type, with the
+/// cost of asking one (seconds of the person's time or any unit; EIG per
+/// unit cost is maximised). A type with no designs is not offered and its
+/// other fields are ignored, so a zeroed struct offers nothing.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct bf_offers {
+    /// Demonstration start cells.
+    pub starts: *const u16,
+    /// Their number.
+    pub n_starts: usize,
+    /// Monte Carlo samples per start (`>= 1` when starts are offered).
+    pub samples: usize,
+    /// Cost of a demonstration (`> 0` when offered).
+    pub demonstration_cost: f32,
+    /// Comparison designs.
+    pub comparisons: *const bf_comparison,
+    /// Their number.
+    pub n_comparisons: usize,
+    /// Cost of a comparison.
+    pub comparison_cost: f32,
+    /// E-stop designs (robot trajectories to show).
+    pub estops: *const bf_trajectory,
+    /// Their number.
+    pub n_estops: usize,
+    /// Cost of an e-stop question.
+    pub estop_cost: f32,
+    /// General-choice designs.
+    pub choices: *const bf_choice_set,
+    /// Their number.
+    pub n_choices: usize,
+    /// Cost of a choice question.
+    pub choice_cost: f32,
+}
+
+/// A cost that can divide an EIG: finite and positive.
+fn check_cost(cost: f32) -> FfiResult<()> {
+    if cost.is_finite() && cost > 0.0 {
+        Ok(())
+    } else {
+        Err(bf_status::Parameter)
+    }
+}
+
+/// Copy a choice set's options into `out` (validated); their number.
+///
+/// # Safety
+/// `set`'s pointer is valid for its length.
+unsafe fn choice_options(
+    set: &bf_choice_set,
+    out: &mut [crate::world::Features; super::BF_MAX_OPTIONS],
+) -> FfiResult<usize> {
+    if set.n_options == 0 || set.n_options > super::BF_MAX_OPTIONS {
+        return Err(bf_status::OptionCount);
+    }
+    // SAFETY: the caller guarantees the set's options.
+    let given = unsafe { slice(set.options, set.n_options) }?;
+    for (o, g) in out.iter_mut().zip(given) {
+        *o = super::features(g)?;
+    }
+    Ok(given.len())
+}
+
+/// Bytes of scratch `bf_learner_select` needs for `offers`: the belief, and
+/// the demonstration sampler when starts are offered (then as
+/// `bf_learner_demo_selection_scratch_size`).
+fn select_bytes(b: &Bound<'_>, offers: &bf_offers) -> FfiResult<usize> {
+    if offers.n_starts == 0 {
+        belief_bytes(b.thetas.len())
+    } else {
+        demo_selection_bytes(b, offers.n_starts, offers.samples)
+    }
+}
+
+/// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned).
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select_scratch_size(
+    learner: *const bf_learner,
+    offers: *const bf_offers,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `offers`.
+        let o = unsafe { super::read(offers) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        let bytes = select_bytes(&b, o)?;
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Choose the question of largest EIG per unit cost among every offered
+/// design of every type (MODEL.md §9), each type scored with the learner's
+/// beta for it: demonstrations by the Monte Carlo estimator (seeded by
+/// `seed`), the others exactly. Ties go to the earlier type (demonstration,
+/// comparison, e-stop, choice) and the earlier design. `out->kind` and
+/// `out->index` name the chosen design (an index into that type's array),
+/// `out->eig` is its EIG and `out->best_eig` each offered type's best EIG
+/// (-1 for types not offered), so a study can log why it asked what it
+/// asked. The same choice as the Rust `active::select` over the same offers.
+/// Every design is validated before any work; the learner is unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_learner_select(
+    learner: *const bf_learner,
+    offers: *const bf_offers,
+    seed: u64,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> bf_status {
+    status((|| {
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `offers`.
+        let o = unsafe { super::read(offers) }?;
+        // SAFETY: the caller guarantees `learner`.
+        let b = unsafe { bind_ref(learner) }?;
+        // SAFETY: the caller guarantees each offered array.
+        let (starts, comparisons, estops, choices) = unsafe {
+            (
+                slice(o.starts, o.n_starts)?,
+                slice(o.comparisons, o.n_comparisons)?,
+                slice(o.estops, o.n_estops)?,
+                slice(o.choices, o.n_choices)?,
+            )
+        };
+        if starts.len() + comparisons.len() + estops.len() + choices.len() == 0 {
+            return Err(bf_status::NoCandidates);
+        }
+        // Validate everything before any work.
+        let costs = [
+            (starts.len(), o.demonstration_cost),
+            (comparisons.len(), o.comparison_cost),
+            (estops.len(), o.estop_cost),
+            (choices.len(), o.choice_cost),
+        ];
+        for (n, cost) in costs {
+            if n > 0 {
+                check_cost(cost)?;
+            }
+            if n > u32::MAX as usize {
+                return Err(bf_status::Capacity);
+            }
+        }
+        if starts.iter().any(|&s| s as usize >= b.world.cells()) {
+            return Err(bf_status::StartOutOfRange);
+        }
+        for d in comparisons {
+            // SAFETY: the caller guarantees each design's arrays.
+            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+            b.world.check(&ta)?;
+            b.world.check(&tb)?;
+        }
+        for t in estops {
+            // SAFETY: the caller guarantees each trajectory's arrays.
+            b.world.check(&unsafe { trajectory(t) }?)?;
+        }
+        let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+        for set in choices {
+            // SAFETY: the caller guarantees each set's options.
+            unsafe { choice_options(set, &mut opts) }?;
+        }
+        let needed = select_bytes(&b, o)?;
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        sc.disjoint_from(o.starts, starts.len())?;
+        let belief = sc.belief(&b)?;
+
+        // Score every design; keep each type's best and the best per cost.
+        let mut best: [Option<f32>; 4] = [None; 4];
+        let mut chosen: Option<(usize, usize, f32, f32)> = None;
+        let mut consider = |kind: usize, index: usize, eig: f32| {
+            let cost = costs.get(kind).map_or(1.0, |c| c.1);
+            if let Some(slot) = best.get_mut(kind) {
+                if slot.is_none_or(|b| eig > b) {
+                    *slot = Some(eig);
+                }
+            }
+            let score = eig / cost;
+            if chosen.is_none_or(|c| score > c.3) {
+                chosen = Some((kind, index, eig, score));
+            }
+        };
+        let betas = b.h.betas;
+        if !starts.is_empty() {
+            let k = demo_samples(starts.len(), o.samples)?;
+            let mut ds = DemoScratch {
+                lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
+                samples: sc.take(k, DemoSample::EMPTY)?,
+                steps: sc.take(k * b.world.horizon(), 0u16)?,
+                results: sc.take(starts.len(), DemoEig::default())?,
+            };
+            let mut rng = SplitMix64::new(seed);
+            let beta = betas.first().copied().unwrap_or(1.0);
+            active::eig_demonstrations(
+                &b.world, &belief, beta, starts, o.samples, &mut ds, &mut rng,
+            )?;
+            for (j, r) in ds.results.iter().enumerate() {
+                consider(0, j, r.eig);
+            }
+        }
+        let beta =
+            |kind: crate::feedback::FeedbackType| betas.get(kind.index()).copied().unwrap_or(1.0);
+        for (j, d) in comparisons.iter().enumerate() {
+            // SAFETY: as above (validated).
+            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+            let kind = crate::feedback::FeedbackType::Comparison;
+            consider(
+                1,
+                j,
+                active::eig_comparison(&b.world, &belief, beta(kind), &ta, &tb)?,
+            );
+        }
+        for (j, t) in estops.iter().enumerate() {
+            // SAFETY: as above (validated).
+            let t = unsafe { trajectory(t) }?;
+            let kind = crate::feedback::FeedbackType::EStop;
+            consider(2, j, active::eig_estop(&b.world, &belief, beta(kind), &t)?);
+        }
+        for (j, set) in choices.iter().enumerate() {
+            // SAFETY: as above (validated).
+            let n = unsafe { choice_options(set, &mut opts) }?;
+            let options = opts.get(..n).unwrap_or(&[]);
+            let kind = crate::feedback::FeedbackType::Choice;
+            consider(
+                3,
+                j,
+                active::eig_choice(&b.world, &belief, beta(kind), options)?,
+            );
+        }
+        let (kind, index, eig, _) = chosen.ok_or(bf_status::NoCandidates)?;
+        let best_eig = best.map(|b| b.unwrap_or(-1.0));
+        let sel = bf_selection {
+            kind: kind as u32,
+            index: index as u32,
+            eig,
+            best_eig,
+        };
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel) }
+    })())
+}
