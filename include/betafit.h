@@ -309,6 +309,67 @@ typedef struct bf_beta_bayes {
 // A feedback type: one of `BF_FEEDBACK_*`.
 typedef uint32_t bf_feedback;
 
+// A comparison design: two trajectories to compare.
+typedef struct bf_comparison {
+    // The first trajectory (answer `BF_PREFER_A`).
+    struct bf_trajectory a;
+    // The second trajectory (answer `BF_PREFER_B`).
+    struct bf_trajectory b;
+} bf_comparison;
+
+// A general-choice design: the options' features (1 to `BF_MAX_OPTIONS`).
+typedef struct bf_choice_set {
+    // The options.
+    const struct bf_features *options;
+    // Their number.
+    size_t n_options;
+} bf_choice_set;
+
+// The designs offered to `bf_learner_select`, per feedback type, with the
+// cost of asking one (seconds of the person's time or any unit; EIG per
+// unit cost is maximised). A type with no designs is not offered and its
+// other fields are ignored, so a zeroed struct offers nothing.
+typedef struct bf_offers {
+    // Demonstration start cells.
+    const uint16_t *starts;
+    // Their number.
+    size_t n_starts;
+    // Monte Carlo samples per start (`>= 1` when starts are offered).
+    size_t samples;
+    // Cost of a demonstration (`> 0` when offered).
+    float demonstration_cost;
+    // Comparison designs.
+    const struct bf_comparison *comparisons;
+    // Their number.
+    size_t n_comparisons;
+    // Cost of a comparison.
+    float comparison_cost;
+    // E-stop designs (robot trajectories to show).
+    const struct bf_trajectory *estops;
+    // Their number.
+    size_t n_estops;
+    // Cost of an e-stop question.
+    float estop_cost;
+    // General-choice designs.
+    const struct bf_choice_set *choices;
+    // Their number.
+    size_t n_choices;
+    // Cost of a choice question.
+    float choice_cost;
+} bf_offers;
+
+// The design chosen by a `bf_learner_select_*` call.
+typedef struct bf_selection {
+    // Feedback type of the chosen design (`BF_FEEDBACK_*`).
+    uint32_t kind;
+    // Index of the chosen design among the candidates.
+    uint32_t index;
+    // Its expected information gain, nats (MODEL.md §9).
+    float eig;
+    // Each type's best EIG among the candidates offered; -1 for types not offered.
+    float best_eig[4];
+} bf_selection;
+
 // A learner, in caller memory. Do not copy it: it remembers its own address
 // and refuses to work (`BF_STATUS_MOVED`) at another; to move a posterior,
 // save an image and load it into another learner. A zeroed learner is
@@ -356,26 +417,6 @@ typedef struct bf_policy_cache {
     uint64_t _opaque[BF_POLICY_CACHE_WORDS];
 } bf_policy_cache;
 
-// A comparison design: two trajectories to compare.
-typedef struct bf_comparison {
-    // The first trajectory (answer `BF_PREFER_A`).
-    struct bf_trajectory a;
-    // The second trajectory (answer `BF_PREFER_B`).
-    struct bf_trajectory b;
-} bf_comparison;
-
-// The design chosen by a `bf_learner_select_*` call.
-typedef struct bf_selection {
-    // Feedback type of the chosen design (`BF_FEEDBACK_*`).
-    uint32_t kind;
-    // Index of the chosen design among the candidates.
-    uint32_t index;
-    // Its expected information gain, nats (MODEL.md §9).
-    float eig;
-    // Each type's best EIG among the candidates offered; -1 for types not offered.
-    float best_eig[4];
-} bf_selection;
-
 // The EIG estimate of a demonstration from one start state.
 typedef struct bf_demo_eig {
     // Mean of the Monte Carlo KL terms, nats (MODEL.md §9).
@@ -383,47 +424,6 @@ typedef struct bf_demo_eig {
     // Its standard error (`sd / sqrt(samples)`; infinite for one sample).
     float std_error;
 } bf_demo_eig;
-
-// A general-choice design: the options' features (1 to `BF_MAX_OPTIONS`).
-typedef struct bf_choice_set {
-    // The options.
-    const struct bf_features *options;
-    // Their number.
-    size_t n_options;
-} bf_choice_set;
-
-// The designs offered to `bf_learner_select`, per feedback type, with the
-// cost of asking one (seconds of the person's time or any unit; EIG per
-// unit cost is maximised). A type with no designs is not offered and its
-// other fields are ignored, so a zeroed struct offers nothing.
-typedef struct bf_offers {
-    // Demonstration start cells.
-    const uint16_t *starts;
-    // Their number.
-    size_t n_starts;
-    // Monte Carlo samples per start (`>= 1` when starts are offered).
-    size_t samples;
-    // Cost of a demonstration (`> 0` when offered).
-    float demonstration_cost;
-    // Comparison designs.
-    const struct bf_comparison *comparisons;
-    // Their number.
-    size_t n_comparisons;
-    // Cost of a comparison.
-    float comparison_cost;
-    // E-stop designs (robot trajectories to show).
-    const struct bf_trajectory *estops;
-    // Their number.
-    size_t n_estops;
-    // Cost of an e-stop question.
-    float estop_cost;
-    // General-choice designs.
-    const struct bf_choice_set *choices;
-    // Their number.
-    size_t n_choices;
-    // Cost of a choice question.
-    float choice_cost;
-} bf_offers;
 
 // The configuration of a world.
 typedef struct bf_world_config {
@@ -551,6 +551,31 @@ bf_status bf_calibration_fit_bayes(struct bf_calibration *cal, float q, struct b
 // The feedback type of a calibration set's records (`BF_FEEDBACK_*`);
 // `BF_STATUS_EMPTY_CALIBRATION` when it has none.
 bf_status bf_calibration_feedback(const struct bf_calibration *cal, bf_feedback *out);
+
+// Bytes of scratch `bf_calibration_select` needs for these offers
+// (8-aligned): the prepared grid belief, and the demonstration sampler when
+// starts are offered.
+bf_status bf_calibration_select_scratch_size(const struct bf_calibration *cal,
+                                             const struct bf_offers *offers,
+                                             size_t *out_bytes);
+
+// Active calibration (MODEL.md §9b): choose the calibration question, to be
+// asked under the known reward `theta`, that tells most about this set's
+// beta: the largest EIG per unit cost over the offered designs, scored
+// against the set's beta posterior on the default grid
+// (`bf_calibration_fit_bayes`'s; the prior while the set is empty). Only
+// one feedback type may be offered, the set's own once it has records
+// (`BF_STATUS_MIXED_FEEDBACK` otherwise). Ties, `out` and the seed as
+// `bf_learner_select`; the same choice as the Rust `active::select` over a
+// `Belief::betas` of that posterior. Uses the set's workspace (scratch);
+// the records are unchanged.
+bf_status bf_calibration_select(struct bf_calibration *cal,
+                                struct bf_reward theta,
+                                const struct bf_offers *offers,
+                                uint64_t seed,
+                                void *scratch,
+                                size_t scratch_len,
+                                struct bf_selection *out);
 
 // CRC-32 of `data[..len]`, for firmware that checks its own flash records.
 bf_status bf_crc32(const uint8_t *data, size_t len, uint32_t *out);
@@ -831,7 +856,9 @@ bf_status bf_learner_generate_trajectories(const struct bf_learner *learner,
                                            size_t *n_actions,
                                            size_t n_trajectories);
 
-// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned).
+// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned):
+// the prepared belief, and the demonstration sampler when starts are
+// offered (then as `bf_learner_demo_selection_scratch_size`).
 bf_status bf_learner_select_scratch_size(const struct bf_learner *learner,
                                          const struct bf_offers *offers,
                                          size_t *out_bytes);

@@ -1047,3 +1047,232 @@ fn selection_over_every_type_refuses_bad_offers_and_changes_nothing() {
     assert_eq!(f.snapshot(), before);
     assert_ne!(sel, untouched);
 }
+
+/// A calibration set on the fixture's world (heap-pinned, never moved).
+struct Cal {
+    _world: Box<bf_world>,
+    cal: Box<bf_calibration>,
+    _storage: Vec<u64>,
+}
+
+impl Cal {
+    fn new(f: &Fixture) -> Self {
+        let world: Box<bf_world> = Box::new(*f._world);
+        let mut bytes = 0;
+        assert_eq!(
+            unsafe { bf_calibration_storage_size(&*world, 8, &mut bytes) },
+            bf_status::Ok
+        );
+        let mut storage = vec![0u64; bytes.div_ceil(8)];
+        let mut cal: Box<bf_calibration> = Box::new(unsafe { std::mem::zeroed() });
+        let s = unsafe {
+            bf_calibration_init(&mut *cal, &*world, 8, storage.as_mut_ptr().cast(), bytes)
+        };
+        assert_eq!(s, bf_status::Ok);
+        Cal {
+            _world: world,
+            cal,
+            _storage: storage,
+        }
+    }
+
+    fn c(&mut self) -> *mut bf_calibration {
+        &mut *self.cal
+    }
+}
+
+#[test]
+fn calibration_selection_matches_the_rust_selector_on_the_beta_posterior() {
+    use betafit::active::{select, Candidates, Offer, UNIT_BETAS};
+    use betafit::feedback::Preference;
+    use betafit::fit::{fit_bayes, BetaGrid, CalibrationAnswer, CalibrationObservation};
+    let f = Fixture::new();
+    let mut cal = Cal::new(&f);
+    let world = core_world();
+    let theta = Vec4::new(0.6, -0.4, 0.2, 0.5).normalize();
+    let reward = bf_reward {
+        w: theta.to_array(),
+    };
+    let pool: Vec<Trajectory> = ROUTES
+        .iter()
+        .map(|(c, a)| Trajectory::new(c, a).unwrap())
+        .collect();
+    let pairs = [[0u16, 1], [2, 3], [1, 4], [0, 4]];
+    let designs: Vec<bf_comparison> = pairs
+        .iter()
+        .map(|p| bf_comparison {
+            a: traj(ROUTES[p[0] as usize].0, ROUTES[p[0] as usize].1),
+            b: traj(ROUTES[p[1] as usize].0, ROUTES[p[1] as usize].1),
+        })
+        .collect();
+    let starts = [0u16, 4];
+    let comparisons = bf_offers {
+        starts: ptr::null(),
+        n_starts: 0,
+        samples: 0,
+        demonstration_cost: 0.0,
+        comparisons: designs.as_ptr(),
+        n_comparisons: designs.len(),
+        comparison_cost: 1.0,
+        estops: ptr::null(),
+        n_estops: 0,
+        estop_cost: 0.0,
+        choices: ptr::null(),
+        n_choices: 0,
+        choice_cost: 0.0,
+    };
+    let demos = bf_offers {
+        starts: starts.as_ptr(),
+        n_starts: 2,
+        samples: 3,
+        demonstration_cost: 1.0,
+        n_comparisons: 0,
+        ..comparisons
+    };
+    let grid = BetaGrid::DEFAULT;
+    let betas: Vec<f32> = (0..grid.len()).map(|b| grid.beta(b)).collect();
+    let mut records: Vec<CalibrationObservation> = Vec::new();
+    // Empty set (the prior) for both types, then after each of three answers.
+    for round in 0..4 {
+        let mut logp: Vec<f32> = (0..grid.len()).map(|b| grid.log_prior(b)).collect();
+        if !records.is_empty() {
+            let mut ws = Box::new(betafit::plan::workspace());
+            fit_bayes(&world, &records, &grid, &mut ws[..], &mut logp).unwrap();
+        }
+        let cases: &[(&bf_offers, u64)] = if round == 0 {
+            &[(&comparisons, 1), (&demos, 2)]
+        } else {
+            &[(&comparisons, 3)]
+        };
+        for &(offers, seed) in cases {
+            let mut bytes = 0;
+            assert_eq!(
+                unsafe { bf_calibration_select_scratch_size(cal.c(), offers, &mut bytes) },
+                bf_status::Ok
+            );
+            let mut scratch = vec![0u64; bytes / 8];
+            let mut sel = bf_selection::default();
+            let s = unsafe {
+                bf_calibration_select(
+                    cal.c(),
+                    reward,
+                    offers,
+                    seed,
+                    scratch.as_mut_ptr().cast(),
+                    bytes,
+                    &mut sel,
+                )
+            };
+            assert_eq!(s, bf_status::Ok, "round {round}");
+
+            let mut blocks = vec![HypBlock::EMPTY; blocks_needed(grid.len())];
+            let belief = Belief::betas(theta, &betas, &logp, &mut blocks).unwrap();
+            let offer = if offers.n_starts > 0 {
+                Offer::new(Candidates::Demonstrations {
+                    starts: &starts,
+                    samples: 3,
+                })
+            } else {
+                Offer::new(Candidates::Comparisons {
+                    pool: &pool,
+                    pairs: &pairs,
+                })
+            };
+            let k = starts.len() * 3;
+            let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+            let mut samples = vec![DemoSample::EMPTY; k];
+            let mut steps = vec![0u16; k * world.horizon()];
+            let mut results = vec![DemoEig::default(); starts.len()];
+            let mut ds = DemoScratch {
+                lanes: &mut lanes,
+                samples: &mut samples,
+                steps: &mut steps,
+                results: &mut results,
+            };
+            let mut rng = SplitMix64::new(seed);
+            let want = select(
+                &world,
+                &belief,
+                &UNIT_BETAS,
+                &[offer],
+                Some(&mut ds),
+                &mut rng,
+            )
+            .unwrap();
+            assert_eq!(sel.kind as usize, want.kind.index());
+            assert_eq!(sel.index as usize, want.index, "round {round}");
+            assert_eq!(sel.eig.to_bits(), want.eig.to_bits());
+            assert!(sel.eig > 0.0);
+        }
+        // The person (beta 2 on theta) answers the chosen-or-not pair `round`.
+        if round < 3 {
+            let p = pairs[round];
+            let (a, b) = (&pool[p[0] as usize], &pool[p[1] as usize]);
+            let g = world.goal_reward();
+            let (ra, rb) = (
+                world.features(a, 1.0).ret(theta, g),
+                world.features(b, 1.0).ret(theta, g),
+            );
+            let preferred = if ra >= rb {
+                Preference::A
+            } else {
+                Preference::B
+            };
+            let code = if preferred == Preference::A {
+                BF_PREFER_A
+            } else {
+                BF_PREFER_B
+            };
+            let d = &designs[round];
+            assert_eq!(
+                unsafe { bf_calibration_add_comparison(cal.c(), reward, &d.a, &d.b, code) },
+                bf_status::Ok
+            );
+            records.push(CalibrationObservation {
+                reward: theta,
+                answer: CalibrationAnswer::Comparison {
+                    a: *a,
+                    b: *b,
+                    preferred,
+                },
+            });
+        }
+    }
+
+    // A set of comparisons refuses other types, and mixed offers are refused.
+    let mut scratch = vec![0u64; 1 << 16];
+    let bytes = 8 << 16;
+    let untouched = bf_selection {
+        index: 77,
+        ..Default::default()
+    };
+    let mut sel = untouched;
+    let both = bf_offers {
+        n_comparisons: designs.len(),
+        comparison_cost: 1.0,
+        ..demos
+    };
+    let s = scratch.as_mut_ptr().cast();
+    let bad_theta = bf_reward {
+        w: [f32::NAN, 0.0, 0.0, 0.0],
+    };
+    unsafe {
+        assert_eq!(
+            bf_calibration_select(cal.c(), reward, &demos, 1, s, bytes, &mut sel),
+            bf_status::MixedFeedback
+        );
+        assert_eq!(
+            bf_calibration_select(cal.c(), reward, &both, 1, s, bytes, &mut sel),
+            bf_status::MixedFeedback
+        );
+        assert_eq!(
+            bf_calibration_select(cal.c(), bad_theta, &comparisons, 1, s, bytes, &mut sel),
+            bf_status::NotFinite
+        );
+        assert_eq!(
+            bf_calibration_select(cal.c(), reward, &comparisons, 1, s, 64, &mut sel),
+            bf_status::BufferTooSmall
+        );
+    }
+    assert_eq!(sel, untouched);
+}

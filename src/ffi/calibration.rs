@@ -482,6 +482,98 @@ pub unsafe extern "C" fn bf_calibration_feedback(
     })())
 }
 
+/// The default grid's betas and the set's §7b log-posterior over them
+/// (the prior while the set is empty).
+fn grid_posterior(
+    world: &World,
+    set: &[CalibrationObservation],
+    ws: &mut [Lanes],
+) -> FfiResult<([f32; BF_BETA_GRID_POINTS], [f32; BF_BETA_GRID_POINTS])> {
+    let grid = BetaGrid::DEFAULT;
+    let betas: [f32; BF_BETA_GRID_POINTS] = core::array::from_fn(|b| grid.beta(b));
+    let mut logp: [f32; BF_BETA_GRID_POINTS] = core::array::from_fn(|b| grid.log_prior(b));
+    if !set.is_empty() {
+        fit::fit_bayes(world, set, &grid, ws, &mut logp)?;
+    }
+    Ok((betas, logp))
+}
+
+/// Bytes of scratch `bf_calibration_select` needs for these offers
+/// (8-aligned): the prepared grid belief, and the demonstration sampler when
+/// starts are offered.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_select_scratch_size(
+    cal: *const bf_calibration,
+    offers: *const super::bf_offers,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `offers`.
+        let o = unsafe { read(offers) }?;
+        // SAFETY: the caller guarantees `cal`; nothing is written through it.
+        let b = unsafe { bind(cal.cast_mut()) }?;
+        // SAFETY: the caller guarantees the offered arrays.
+        let off = unsafe { super::selection::offered(o, &b.world) }?;
+        let bytes = off.bytes(BF_BETA_GRID_POINTS, &b.world)?;
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Active calibration (MODEL.md §9b): choose the calibration question, to be
+/// asked under the known reward `theta`, that tells most about this set's
+/// beta: the largest EIG per unit cost over the offered designs, scored
+/// against the set's beta posterior on the default grid
+/// (`bf_calibration_fit_bayes`'s; the prior while the set is empty). Only
+/// one feedback type may be offered, the set's own once it has records
+/// (`BF_STATUS_MIXED_FEEDBACK` otherwise). Ties, `out` and the seed as
+/// `bf_learner_select`; the same choice as the Rust `active::select` over a
+/// `Belief::betas` of that posterior. Uses the set's workspace (scratch);
+/// the records are unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_calibration_select(
+    cal: *mut bf_calibration,
+    theta: bf_reward,
+    offers: *const super::bf_offers,
+    seed: u64,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut super::bf_selection,
+) -> bf_status {
+    use super::selection::{belief_bytes, choose_among, offered, Scratch};
+    status((|| {
+        check_ptr(out)?;
+        let theta = reward(&theta)?;
+        // SAFETY: the caller guarantees `offers`.
+        let o = unsafe { read(offers) }?;
+        // SAFETY: the caller guarantees `cal`.
+        let b = unsafe { bind(cal) }?;
+        let owner = (b.h.storage as usize, b.h.storage_len);
+        let (count, kind) = (b.h.count, b.h.kind);
+        let (world, set, ws) = b.split();
+        // SAFETY: the caller guarantees the offered arrays.
+        let off = unsafe { offered(o, &world) }?;
+        let mut kinds = off.kinds();
+        let first = kinds.next();
+        if kinds.next().is_some() || (count > 0 && first != Some(kind as usize)) {
+            return Err(bf_status::MixedFeedback);
+        }
+        let needed = off.bytes(BF_BETA_GRID_POINTS, &world)?;
+        // SAFETY: the caller lends `scratch_len` bytes of scratch.
+        let mut sc = unsafe { Scratch::beside(owner, scratch, scratch_len, needed) }?;
+        sc.disjoint_from(o.starts, o.n_starts)?;
+        let (betas, logp) = grid_posterior(&world, set, ws)?;
+        let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<crate::active::HypBlock>();
+        let storage = sc.take(blocks, crate::active::HypBlock::EMPTY)?;
+        let belief = crate::active::Belief::betas(theta, &betas, &logp, storage)?;
+        let unit = crate::active::UNIT_BETAS;
+        // SAFETY: validated by `offered` above.
+        let sel = unsafe { choose_among(&world, &belief, &unit, &off, seed, &mut sc) }?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, sel) }
+    })())
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

@@ -14,7 +14,7 @@ use super::{
 use crate::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
 use crate::math::Lanes;
 use crate::rng::SplitMix64;
-use crate::world::Trajectory;
+use crate::world::{Trajectory, World};
 use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 
@@ -81,7 +81,7 @@ fn region_bytes<T>(n: usize) -> FfiResult<usize> {
 }
 
 /// Bytes of the prepared belief of `n` hypotheses.
-fn belief_bytes(n: usize) -> FfiResult<usize> {
+pub(crate) fn belief_bytes(n: usize) -> FfiResult<usize> {
     region_bytes::<HypBlock>(active::blocks_needed(n))
 }
 
@@ -96,7 +96,7 @@ fn total(parts: &[FfiResult<usize>]) -> FfiResult<usize> {
 
 /// A caller's scratch buffer, handed out front to back in 8-aligned regions,
 /// each initialised before it is lent as a slice.
-struct Scratch {
+pub(crate) struct Scratch {
     at: *mut u8,
     end: usize,
     start: usize,
@@ -114,12 +114,27 @@ impl Scratch {
         len: usize,
         needed: usize,
     ) -> FfiResult<Self> {
+        let owner = (b.h.storage as usize, b.h.storage_len);
+        // SAFETY: forwarded.
+        unsafe { Self::beside(owner, scratch, len, needed) }
+    }
+
+    /// [`Scratch::new`] for an object whose storage is `owner` (address, bytes).
+    ///
+    /// # Safety
+    /// As [`Scratch::new`].
+    pub(crate) unsafe fn beside(
+        owner: (usize, usize),
+        scratch: *mut c_void,
+        len: usize,
+        needed: usize,
+    ) -> FfiResult<Self> {
         if len < needed {
             return Err(bf_status::BufferTooSmall);
         }
         let at = scratch.cast::<u8>();
         check_ptr(at.cast::<u64>())?;
-        if overlaps(at as usize, len, b.h.storage as usize, b.h.storage_len) {
+        if overlaps(at as usize, len, owner.0, owner.1) {
             return Err(bf_status::Parameter);
         }
         Ok(Scratch {
@@ -130,7 +145,7 @@ impl Scratch {
     }
 
     /// Refuse a caller buffer of the call that shares bytes with the scratch.
-    fn disjoint_from<T>(&self, p: *const T, len: usize) -> FfiResult<()> {
+    pub(crate) fn disjoint_from<T>(&self, p: *const T, len: usize) -> FfiResult<()> {
         let bytes = len.saturating_mul(size_of::<T>());
         if len > 0 && overlaps(self.start, self.end - self.start, p as usize, bytes) {
             Err(bf_status::Parameter)
@@ -140,7 +155,7 @@ impl Scratch {
     }
 
     /// The next `n` values of `T`, each set to `fill`.
-    fn take<'a, T: Copy>(&mut self, n: usize, fill: T) -> FfiResult<&'a mut [T]> {
+    pub(crate) fn take<'a, T: Copy>(&mut self, n: usize, fill: T) -> FfiResult<&'a mut [T]> {
         const { assert!(align_of::<T>() <= 8) };
         let bytes = region_bytes::<T>(n)?;
         if bytes > self.end - self.at as usize {
@@ -348,13 +363,16 @@ fn demo_samples(n_starts: usize, samples: usize) -> FfiResult<usize> {
 /// Scratch bytes of a demonstration selection: the belief, the sampler's
 /// lanes, `k` samples with `T` steps each, one estimate per start.
 fn demo_selection_bytes(b: &Bound<'_>, n_starts: usize, samples: usize) -> FfiResult<usize> {
+    sampler_bytes(b.thetas.len(), &b.world, n_starts, samples)
+}
+
+/// [`demo_selection_bytes`] for a belief of `n` hypotheses on `world`.
+fn sampler_bytes(n: usize, world: &World, n_starts: usize, samples: usize) -> FfiResult<usize> {
     let k = demo_samples(n_starts, samples)?;
-    let steps = k
-        .checked_mul(b.world.horizon())
-        .ok_or(bf_status::Capacity)?;
+    let steps = k.checked_mul(world.horizon()).ok_or(bf_status::Capacity)?;
     total(&[
-        belief_bytes(b.thetas.len()),
-        region_bytes::<Lanes>(active::demo_lanes_len(&b.world)),
+        belief_bytes(n),
+        region_bytes::<Lanes>(active::demo_lanes_len(world)),
         region_bytes::<DemoSample>(k),
         region_bytes::<u16>(steps),
         region_bytes::<DemoEig>(n_starts),
@@ -665,18 +683,173 @@ unsafe fn choice_options(
     Ok(given.len())
 }
 
-/// Bytes of scratch `bf_learner_select` needs for `offers`: the belief, and
-/// the demonstration sampler when starts are offered (then as
-/// `bf_learner_demo_selection_scratch_size`).
-fn select_bytes(b: &Bound<'_>, offers: &bf_offers) -> FfiResult<usize> {
-    if offers.n_starts == 0 {
-        belief_bytes(b.thetas.len())
-    } else {
-        demo_selection_bytes(b, offers.n_starts, offers.samples)
+/// The designs of a `bf_offers`, read and validated.
+pub(crate) struct Offered<'o> {
+    starts: &'o [u16],
+    samples: usize,
+    comparisons: &'o [bf_comparison],
+    estops: &'o [bf_trajectory],
+    choices: &'o [bf_choice_set],
+    /// Per type (demonstration, comparison, e-stop, choice): designs and cost.
+    costs: [(usize, f32); 4],
+}
+
+impl Offered<'_> {
+    /// The offered feedback types (those with designs), as `BF_FEEDBACK_*`.
+    pub(crate) fn kinds(&self) -> impl Iterator<Item = usize> + '_ {
+        self.costs
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.0 > 0)
+            .map(|(k, _)| k)
+    }
+
+    /// Scratch bytes for a belief of `n` hypotheses: the belief, and the
+    /// demonstration sampler when starts are offered.
+    pub(crate) fn bytes(&self, n: usize, world: &World) -> FfiResult<usize> {
+        if self.starts.is_empty() {
+            belief_bytes(n)
+        } else {
+            sampler_bytes(n, world, self.starts.len(), self.samples)
+        }
     }
 }
 
-/// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned).
+/// Read `offers` and validate every design on `world` (costs, starts,
+/// trajectories, options), before any work.
+///
+/// # Safety
+/// The offered arrays are valid for their lengths, with their trajectories'
+/// and option sets' arrays.
+pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<Offered<'o>> {
+    // SAFETY: the caller guarantees each offered array.
+    let off = unsafe {
+        Offered {
+            starts: slice(o.starts, o.n_starts)?,
+            samples: o.samples,
+            comparisons: slice(o.comparisons, o.n_comparisons)?,
+            estops: slice(o.estops, o.n_estops)?,
+            choices: slice(o.choices, o.n_choices)?,
+            costs: [
+                (o.n_starts, o.demonstration_cost),
+                (o.n_comparisons, o.comparison_cost),
+                (o.n_estops, o.estop_cost),
+                (o.n_choices, o.choice_cost),
+            ],
+        }
+    };
+    if off.kinds().next().is_none() {
+        return Err(bf_status::NoCandidates);
+    }
+    for (n, cost) in off.costs {
+        if n > 0 {
+            check_cost(cost)?;
+        }
+        if n > u32::MAX as usize {
+            return Err(bf_status::Capacity);
+        }
+    }
+    if !off.starts.is_empty() {
+        demo_samples(off.starts.len(), off.samples)?;
+    }
+    if off.starts.iter().any(|&s| s as usize >= world.cells()) {
+        return Err(bf_status::StartOutOfRange);
+    }
+    for d in off.comparisons {
+        // SAFETY: the caller guarantees each design's arrays.
+        let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+        world.check(&ta)?;
+        world.check(&tb)?;
+    }
+    for t in off.estops {
+        // SAFETY: the caller guarantees each trajectory's arrays.
+        world.check(&unsafe { trajectory(t) }?)?;
+    }
+    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+    for set in off.choices {
+        // SAFETY: the caller guarantees each set's options.
+        unsafe { choice_options(set, &mut opts) }?;
+    }
+    Ok(off)
+}
+
+/// Score every validated design against `belief` with rationality
+/// `betas[type]` and choose the best EIG per unit cost (ties: earlier type,
+/// earlier design); the demonstration sampler comes from `sc`.
+///
+/// # Safety
+/// As [`offered`], which validated `off`.
+pub(crate) unsafe fn choose_among(
+    world: &World,
+    belief: &active::Belief<'_>,
+    betas: &[f32; 4],
+    off: &Offered<'_>,
+    seed: u64,
+    sc: &mut Scratch,
+) -> FfiResult<bf_selection> {
+    let mut best: [Option<f32>; 4] = [None; 4];
+    let mut chosen: Option<(usize, usize, f32, f32)> = None;
+    let mut consider = |kind: usize, index: usize, eig: f32| {
+        let cost = off.costs.get(kind).map_or(1.0, |c| c.1);
+        if let Some(slot) = best.get_mut(kind) {
+            if slot.is_none_or(|b| eig > b) {
+                *slot = Some(eig);
+            }
+        }
+        let score = eig / cost;
+        if chosen.is_none_or(|c| score > c.3) {
+            chosen = Some((kind, index, eig, score));
+        }
+    };
+    let beta = |k: usize| betas.get(k).copied().unwrap_or(1.0);
+    if !off.starts.is_empty() {
+        let k = demo_samples(off.starts.len(), off.samples)?;
+        let mut ds = DemoScratch {
+            lanes: sc.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
+            samples: sc.take(k, DemoSample::EMPTY)?,
+            steps: sc.take(k * world.horizon(), 0u16)?,
+            results: sc.take(off.starts.len(), DemoEig::default())?,
+        };
+        let mut rng = SplitMix64::new(seed);
+        let (starts, m) = (off.starts, off.samples);
+        active::eig_demonstrations(world, belief, beta(0), starts, m, &mut ds, &mut rng)?;
+        for (j, r) in ds.results.iter().enumerate() {
+            consider(0, j, r.eig);
+        }
+    }
+    for (j, d) in off.comparisons.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+        consider(
+            1,
+            j,
+            active::eig_comparison(world, belief, beta(1), &ta, &tb)?,
+        );
+    }
+    for (j, t) in off.estops.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let t = unsafe { trajectory(t) }?;
+        consider(2, j, active::eig_estop(world, belief, beta(2), &t)?);
+    }
+    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+    for (j, set) in off.choices.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let n = unsafe { choice_options(set, &mut opts) }?;
+        let options = opts.get(..n).unwrap_or(&[]);
+        consider(3, j, active::eig_choice(world, belief, beta(3), options)?);
+    }
+    let (kind, index, eig, _) = chosen.ok_or(bf_status::NoCandidates)?;
+    Ok(bf_selection {
+        kind: kind as u32,
+        index: index as u32,
+        eig,
+        best_eig: best.map(|b| b.unwrap_or(-1.0)),
+    })
+}
+
+/// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned):
+/// the prepared belief, and the demonstration sampler when starts are
+/// offered (then as `bf_learner_demo_selection_scratch_size`).
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_select_scratch_size(
     learner: *const bf_learner,
@@ -688,7 +861,8 @@ pub unsafe extern "C" fn bf_learner_select_scratch_size(
         let o = unsafe { super::read(offers) }?;
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        let bytes = select_bytes(&b, o)?;
+        // SAFETY: the caller guarantees the offered arrays.
+        let bytes = unsafe { offered(o, &b.world) }?.bytes(b.thetas.len(), &b.world)?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -719,127 +893,15 @@ pub unsafe extern "C" fn bf_learner_select(
         let o = unsafe { super::read(offers) }?;
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        // SAFETY: the caller guarantees each offered array.
-        let (starts, comparisons, estops, choices) = unsafe {
-            (
-                slice(o.starts, o.n_starts)?,
-                slice(o.comparisons, o.n_comparisons)?,
-                slice(o.estops, o.n_estops)?,
-                slice(o.choices, o.n_choices)?,
-            )
-        };
-        if starts.len() + comparisons.len() + estops.len() + choices.len() == 0 {
-            return Err(bf_status::NoCandidates);
-        }
-        // Validate everything before any work.
-        let costs = [
-            (starts.len(), o.demonstration_cost),
-            (comparisons.len(), o.comparison_cost),
-            (estops.len(), o.estop_cost),
-            (choices.len(), o.choice_cost),
-        ];
-        for (n, cost) in costs {
-            if n > 0 {
-                check_cost(cost)?;
-            }
-            if n > u32::MAX as usize {
-                return Err(bf_status::Capacity);
-            }
-        }
-        if starts.iter().any(|&s| s as usize >= b.world.cells()) {
-            return Err(bf_status::StartOutOfRange);
-        }
-        for d in comparisons {
-            // SAFETY: the caller guarantees each design's arrays.
-            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
-            b.world.check(&ta)?;
-            b.world.check(&tb)?;
-        }
-        for t in estops {
-            // SAFETY: the caller guarantees each trajectory's arrays.
-            b.world.check(&unsafe { trajectory(t) }?)?;
-        }
-        let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
-        for set in choices {
-            // SAFETY: the caller guarantees each set's options.
-            unsafe { choice_options(set, &mut opts) }?;
-        }
-        let needed = select_bytes(&b, o)?;
+        // SAFETY: the caller guarantees the offered arrays.
+        let off = unsafe { offered(o, &b.world) }?;
+        let needed = off.bytes(b.thetas.len(), &b.world)?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
         let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
-        sc.disjoint_from(o.starts, starts.len())?;
+        sc.disjoint_from(o.starts, off.starts.len())?;
         let belief = sc.belief(&b)?;
-
-        // Score every design; keep each type's best and the best per cost.
-        let mut best: [Option<f32>; 4] = [None; 4];
-        let mut chosen: Option<(usize, usize, f32, f32)> = None;
-        let mut consider = |kind: usize, index: usize, eig: f32| {
-            let cost = costs.get(kind).map_or(1.0, |c| c.1);
-            if let Some(slot) = best.get_mut(kind) {
-                if slot.is_none_or(|b| eig > b) {
-                    *slot = Some(eig);
-                }
-            }
-            let score = eig / cost;
-            if chosen.is_none_or(|c| score > c.3) {
-                chosen = Some((kind, index, eig, score));
-            }
-        };
-        let betas = b.h.betas;
-        if !starts.is_empty() {
-            let k = demo_samples(starts.len(), o.samples)?;
-            let mut ds = DemoScratch {
-                lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
-                samples: sc.take(k, DemoSample::EMPTY)?,
-                steps: sc.take(k * b.world.horizon(), 0u16)?,
-                results: sc.take(starts.len(), DemoEig::default())?,
-            };
-            let mut rng = SplitMix64::new(seed);
-            let beta = betas.first().copied().unwrap_or(1.0);
-            active::eig_demonstrations(
-                &b.world, &belief, beta, starts, o.samples, &mut ds, &mut rng,
-            )?;
-            for (j, r) in ds.results.iter().enumerate() {
-                consider(0, j, r.eig);
-            }
-        }
-        let beta =
-            |kind: crate::feedback::FeedbackType| betas.get(kind.index()).copied().unwrap_or(1.0);
-        for (j, d) in comparisons.iter().enumerate() {
-            // SAFETY: as above (validated).
-            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
-            let kind = crate::feedback::FeedbackType::Comparison;
-            consider(
-                1,
-                j,
-                active::eig_comparison(&b.world, &belief, beta(kind), &ta, &tb)?,
-            );
-        }
-        for (j, t) in estops.iter().enumerate() {
-            // SAFETY: as above (validated).
-            let t = unsafe { trajectory(t) }?;
-            let kind = crate::feedback::FeedbackType::EStop;
-            consider(2, j, active::eig_estop(&b.world, &belief, beta(kind), &t)?);
-        }
-        for (j, set) in choices.iter().enumerate() {
-            // SAFETY: as above (validated).
-            let n = unsafe { choice_options(set, &mut opts) }?;
-            let options = opts.get(..n).unwrap_or(&[]);
-            let kind = crate::feedback::FeedbackType::Choice;
-            consider(
-                3,
-                j,
-                active::eig_choice(&b.world, &belief, beta(kind), options)?,
-            );
-        }
-        let (kind, index, eig, _) = chosen.ok_or(bf_status::NoCandidates)?;
-        let best_eig = best.map(|b| b.unwrap_or(-1.0));
-        let sel = bf_selection {
-            kind: kind as u32,
-            index: index as u32,
-            eig,
-            best_eig,
-        };
+        // SAFETY: validated by `offered` above.
+        let sel = unsafe { choose_among(&b.world, &belief, &b.h.betas, &off, seed, &mut sc) }?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, sel) }
     })())
