@@ -781,6 +781,7 @@ bf_status bf_learner_selection_scratch_size(const struct bf_learner *learner, si
 // the learner's comparison beta) among `n_candidates` designs; ties go to
 // the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
 // bytes) holds the prepared belief for the call. The posterior is unchanged.
+// (`bf_learner_select` with only these comparisons, at unit cost.)
 bf_status bf_learner_select_comparison(const struct bf_learner *learner,
                                        const struct bf_comparison *candidates,
                                        size_t n_candidates,

@@ -568,7 +568,7 @@ pub unsafe extern "C" fn bf_calibration_select(
         let belief = crate::active::Belief::betas(theta, &betas, &logp, storage)?;
         let unit = crate::active::UNIT_BETAS;
         // SAFETY: validated by `offered` above.
-        let sel = unsafe { choose_among(&world, &belief, &unit, &off, seed, &mut sc) }?;
+        let sel = unsafe { choose_among::<true>(&world, &belief, &unit, &off, seed, &mut sc) }?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, sel) }
     })())

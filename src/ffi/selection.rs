@@ -184,49 +184,28 @@ impl Scratch {
     }
 }
 
-/// The belief of a bound learner, prepared in caller scratch.
-///
-/// # Safety
-/// `scratch` is valid for `scratch_len` bytes that nothing else accesses
-/// during the call.
-unsafe fn belief<'a>(
-    b: &Bound<'_>,
-    scratch: *mut c_void,
-    scratch_len: usize,
-) -> FfiResult<active::Belief<'a>> {
-    let needed = belief_bytes(b.thetas.len())?;
-    // SAFETY: forwarded.
-    unsafe { Scratch::new(b, scratch, scratch_len, needed) }?.belief(b)
-}
-
-/// Keep the best of designs `(index, eig)` in order: the first of equal EIGs wins.
-fn choose(
-    kind: crate::feedback::FeedbackType,
-    eigs: impl Iterator<Item = f32>,
-) -> FfiResult<bf_selection> {
-    let mut best: Option<(usize, f32)> = None;
-    for (j, e) in eigs.enumerate() {
-        if best.is_none_or(|(_, b)| e > b) {
-            best = Some((j, e));
-        }
-    }
-    let (index, eig) = best.ok_or(bf_status::NoCandidates)?;
-    let mut best_eig = [-1.0; 4];
-    if let Some(slot) = best_eig.get_mut(kind.index()) {
-        *slot = eig;
-    }
-    Ok(bf_selection {
-        kind: kind.index() as u32,
-        index: index as u32,
-        eig,
-        best_eig,
-    })
-}
+/// Offers of nothing (every pointer NULL, every count 0).
+const NO_OFFERS: bf_offers = bf_offers {
+    starts: core::ptr::null(),
+    n_starts: 0,
+    samples: 0,
+    demonstration_cost: 0.0,
+    comparisons: core::ptr::null(),
+    n_comparisons: 0,
+    comparison_cost: 0.0,
+    estops: core::ptr::null(),
+    n_estops: 0,
+    estop_cost: 0.0,
+    choices: core::ptr::null(),
+    n_choices: 0,
+    choice_cost: 0.0,
+};
 
 /// Choose the comparison of largest expected information gain (exact, with
 /// the learner's comparison beta) among `n_candidates` designs; ties go to
 /// the first. `scratch` (8-aligned, `bf_learner_selection_scratch_size`
 /// bytes) holds the prepared belief for the call. The posterior is unchanged.
+/// (`bf_learner_select` with only these comparisons, at unit cost.)
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_select_comparison(
     learner: *const bf_learner,
@@ -236,50 +215,14 @@ pub unsafe extern "C" fn bf_learner_select_comparison(
     scratch_len: usize,
     out: *mut bf_selection,
 ) -> bf_status {
-    status((|| {
-        check_ptr(out)?;
-        if n_candidates == 0 {
-            return Err(bf_status::NoCandidates);
-        }
-        if n_candidates > u32::MAX as usize {
-            return Err(bf_status::Capacity);
-        }
-        // SAFETY: the caller guarantees `n_candidates` designs.
-        let designs = unsafe { slice(candidates, n_candidates) }?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        // Validate every design before any work: a status, never a partial answer.
-        for d in designs {
-            // SAFETY: the caller guarantees each design's arrays.
-            let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
-            b.world.check(&ta)?;
-            b.world.check(&tb)?;
-        }
-        let kind = crate::feedback::FeedbackType::Comparison;
-        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
-        let mut err = Ok(());
-        let eigs = designs.iter().map(|d| {
-            // SAFETY: as above (validated in the first pass).
-            let pair = unsafe { (trajectory(&d.a), trajectory(&d.b)) };
-            match pair {
-                (Ok(ta), Ok(tb)) => active::eig_comparison(&b.world, &belief, beta, &ta, &tb)
-                    .unwrap_or_else(|e| {
-                        err = Err(e.into());
-                        f32::NEG_INFINITY
-                    }),
-                (Err(e), _) | (_, Err(e)) => {
-                    err = Err(e);
-                    f32::NEG_INFINITY
-                }
-            }
-        });
-        let sel = choose(kind, eigs);
-        err?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, sel?) }
-    })())
+    let offers = bf_offers {
+        comparisons: candidates,
+        n_comparisons: n_candidates,
+        comparison_cost: 1.0,
+        ..NO_OFFERS
+    };
+    // SAFETY: the caller's guarantees, forwarded (no starts offered).
+    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_len, out) })
 }
 
 /// Choose the e-stop design (a robot trajectory to show) of largest expected
@@ -294,45 +237,14 @@ pub unsafe extern "C" fn bf_learner_select_estop(
     scratch_len: usize,
     out: *mut bf_selection,
 ) -> bf_status {
-    status((|| {
-        check_ptr(out)?;
-        if n_candidates == 0 {
-            return Err(bf_status::NoCandidates);
-        }
-        if n_candidates > u32::MAX as usize {
-            return Err(bf_status::Capacity);
-        }
-        // SAFETY: the caller guarantees `n_candidates` trajectories.
-        let designs = unsafe { slice(candidates, n_candidates) }?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        for d in designs {
-            // SAFETY: the caller guarantees each trajectory's arrays.
-            b.world.check(&unsafe { trajectory(d) }?)?;
-        }
-        let kind = crate::feedback::FeedbackType::EStop;
-        let beta = b.h.betas.get(kind.index()).copied().unwrap_or(1.0);
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let belief = unsafe { belief(&b, scratch, scratch_len) }?;
-        let mut err = Ok(());
-        let eigs = designs.iter().map(|d| {
-            // SAFETY: as above (validated in the first pass).
-            match unsafe { trajectory(d) } {
-                Ok(t) => active::eig_estop(&b.world, &belief, beta, &t).unwrap_or_else(|e| {
-                    err = Err(e.into());
-                    f32::NEG_INFINITY
-                }),
-                Err(e) => {
-                    err = Err(e);
-                    f32::NEG_INFINITY
-                }
-            }
-        });
-        let sel = choose(kind, eigs);
-        err?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, sel?) }
-    })())
+    let offers = bf_offers {
+        estops: candidates,
+        n_estops: n_candidates,
+        estop_cost: 1.0,
+        ..NO_OFFERS
+    };
+    // SAFETY: the caller's guarantees, forwarded (no starts offered).
+    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_len, out) })
 }
 
 // ---------------------------------------------------------------------------
@@ -773,13 +685,122 @@ pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<O
     Ok(off)
 }
 
-/// Score every validated design against `belief` with rationality
-/// `betas[type]` and choose the best EIG per unit cost (ties: earlier type,
-/// earlier design); the demonstration sampler comes from `sc`.
+/// The running choice of a selection: each type's best EIG and the best EIG
+/// per unit cost (ties: the first considered).
+struct Chooser {
+    costs: [(usize, f32); 4],
+    best: [Option<f32>; 4],
+    chosen: Option<(usize, usize, f32, f32)>,
+}
+
+impl Chooser {
+    fn new(off: &Offered<'_>) -> Self {
+        Chooser {
+            costs: off.costs,
+            best: [None; 4],
+            chosen: None,
+        }
+    }
+
+    fn consider(&mut self, kind: usize, index: usize, eig: f32) {
+        let cost = self.costs.get(kind).map_or(1.0, |c| c.1);
+        if let Some(slot) = self.best.get_mut(kind) {
+            if slot.is_none_or(|b| eig > b) {
+                *slot = Some(eig);
+            }
+        }
+        let score = eig / cost;
+        if self.chosen.is_none_or(|c| score > c.3) {
+            self.chosen = Some((kind, index, eig, score));
+        }
+    }
+
+    fn finish(self) -> FfiResult<bf_selection> {
+        let (kind, index, eig, _) = self.chosen.ok_or(bf_status::NoCandidates)?;
+        Ok(bf_selection {
+            kind: kind as u32,
+            index: index as u32,
+            eig,
+            best_eig: self.best.map(|b| b.unwrap_or(-1.0)),
+        })
+    }
+}
+
+/// Score the offered demonstration starts by the Monte Carlo estimator with
+/// rationality `betas[0]`, the sampler in the next regions of `sc`.
+fn score_demonstrations(
+    world: &World,
+    belief: &active::Belief<'_>,
+    betas: &[f32; 4],
+    off: &Offered<'_>,
+    seed: u64,
+    sc: &mut Scratch,
+    ch: &mut Chooser,
+) -> FfiResult<()> {
+    if off.starts.is_empty() {
+        return Ok(());
+    }
+    let k = demo_samples(off.starts.len(), off.samples)?;
+    let mut ds = DemoScratch {
+        lanes: sc.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
+        samples: sc.take(k, DemoSample::EMPTY)?,
+        steps: sc.take(k * world.horizon(), 0u16)?,
+        results: sc.take(off.starts.len(), DemoEig::default())?,
+    };
+    let mut rng = SplitMix64::new(seed);
+    let (starts, m, beta) = (off.starts, off.samples, betas[0]);
+    active::eig_demonstrations(world, belief, beta, starts, m, &mut ds, &mut rng)?;
+    for (j, r) in ds.results.iter().enumerate() {
+        ch.consider(0, j, r.eig);
+    }
+    Ok(())
+}
+
+/// Score the offered comparisons, e-stops and choices exactly with
+/// rationality `betas[type]`.
 ///
 /// # Safety
 /// As [`offered`], which validated `off`.
-pub(crate) unsafe fn choose_among(
+unsafe fn score_exact(
+    world: &World,
+    belief: &active::Belief<'_>,
+    betas: &[f32; 4],
+    off: &Offered<'_>,
+    ch: &mut Chooser,
+) -> FfiResult<()> {
+    for (j, d) in off.comparisons.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
+        ch.consider(
+            1,
+            j,
+            active::eig_comparison(world, belief, betas[1], &ta, &tb)?,
+        );
+    }
+    for (j, t) in off.estops.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let t = unsafe { trajectory(t) }?;
+        ch.consider(2, j, active::eig_estop(world, belief, betas[2], &t)?);
+    }
+    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+    for (j, set) in off.choices.iter().enumerate() {
+        // SAFETY: forwarded (validated by `offered`).
+        let n = unsafe { choice_options(set, &mut opts) }?;
+        let options = opts.get(..n).unwrap_or(&[]);
+        ch.consider(3, j, active::eig_choice(world, belief, betas[3], options)?);
+    }
+    Ok(())
+}
+
+/// Score every validated design against `belief` with rationality
+/// `betas[type]` and choose the best EIG per unit cost (ties: earlier type,
+/// earlier design); the demonstration sampler comes from `sc`. With
+/// `DEMOS = false` starts are not scored and the estimator is not linked
+/// (the comparison and e-stop selections, which firmware uses).
+///
+/// # Safety
+/// As [`offered`], which validated `off`.
+pub(crate) unsafe fn choose_among<const DEMOS: bool>(
     world: &World,
     belief: &active::Belief<'_>,
     betas: &[f32; 4],
@@ -787,64 +808,13 @@ pub(crate) unsafe fn choose_among(
     seed: u64,
     sc: &mut Scratch,
 ) -> FfiResult<bf_selection> {
-    let mut best: [Option<f32>; 4] = [None; 4];
-    let mut chosen: Option<(usize, usize, f32, f32)> = None;
-    let mut consider = |kind: usize, index: usize, eig: f32| {
-        let cost = off.costs.get(kind).map_or(1.0, |c| c.1);
-        if let Some(slot) = best.get_mut(kind) {
-            if slot.is_none_or(|b| eig > b) {
-                *slot = Some(eig);
-            }
-        }
-        let score = eig / cost;
-        if chosen.is_none_or(|c| score > c.3) {
-            chosen = Some((kind, index, eig, score));
-        }
-    };
-    let beta = |k: usize| betas.get(k).copied().unwrap_or(1.0);
-    if !off.starts.is_empty() {
-        let k = demo_samples(off.starts.len(), off.samples)?;
-        let mut ds = DemoScratch {
-            lanes: sc.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
-            samples: sc.take(k, DemoSample::EMPTY)?,
-            steps: sc.take(k * world.horizon(), 0u16)?,
-            results: sc.take(off.starts.len(), DemoEig::default())?,
-        };
-        let mut rng = SplitMix64::new(seed);
-        let (starts, m) = (off.starts, off.samples);
-        active::eig_demonstrations(world, belief, beta(0), starts, m, &mut ds, &mut rng)?;
-        for (j, r) in ds.results.iter().enumerate() {
-            consider(0, j, r.eig);
-        }
+    let mut ch = Chooser::new(off);
+    if DEMOS {
+        score_demonstrations(world, belief, betas, off, seed, sc, &mut ch)?;
     }
-    for (j, d) in off.comparisons.iter().enumerate() {
-        // SAFETY: forwarded (validated by `offered`).
-        let (ta, tb) = unsafe { (trajectory(&d.a)?, trajectory(&d.b)?) };
-        consider(
-            1,
-            j,
-            active::eig_comparison(world, belief, beta(1), &ta, &tb)?,
-        );
-    }
-    for (j, t) in off.estops.iter().enumerate() {
-        // SAFETY: forwarded (validated by `offered`).
-        let t = unsafe { trajectory(t) }?;
-        consider(2, j, active::eig_estop(world, belief, beta(2), &t)?);
-    }
-    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
-    for (j, set) in off.choices.iter().enumerate() {
-        // SAFETY: forwarded (validated by `offered`).
-        let n = unsafe { choice_options(set, &mut opts) }?;
-        let options = opts.get(..n).unwrap_or(&[]);
-        consider(3, j, active::eig_choice(world, belief, beta(3), options)?);
-    }
-    let (kind, index, eig, _) = chosen.ok_or(bf_status::NoCandidates)?;
-    Ok(bf_selection {
-        kind: kind as u32,
-        index: index as u32,
-        eig,
-        best_eig: best.map(|b| b.unwrap_or(-1.0)),
-    })
+    // SAFETY: forwarded.
+    unsafe { score_exact(world, belief, betas, off, &mut ch) }?;
+    ch.finish()
 }
 
 /// Bytes of scratch `bf_learner_select` needs for these offers (8-aligned):
@@ -887,22 +857,37 @@ pub unsafe extern "C" fn bf_learner_select(
     scratch_len: usize,
     out: *mut bf_selection,
 ) -> bf_status {
-    status((|| {
-        check_ptr(out)?;
-        // SAFETY: the caller guarantees `offers`.
-        let o = unsafe { super::read(offers) }?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        // SAFETY: the caller guarantees the offered arrays.
-        let off = unsafe { offered(o, &b.world) }?;
-        let needed = off.bytes(b.thetas.len(), &b.world)?;
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
-        sc.disjoint_from(o.starts, off.starts.len())?;
-        let belief = sc.belief(&b)?;
-        // SAFETY: validated by `offered` above.
-        let sel = unsafe { choose_among(&b.world, &belief, &b.h.betas, &off, seed, &mut sc) }?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, sel) }
-    })())
+    // SAFETY: the caller's guarantees, forwarded.
+    status(unsafe { select_with::<true>(learner, offers, seed, scratch, scratch_len, out) })
+}
+
+/// [`bf_learner_select`]; with `DEMOS = false` for offers without starts.
+///
+/// # Safety
+/// As [`bf_learner_select`].
+unsafe fn select_with<const DEMOS: bool>(
+    learner: *const bf_learner,
+    offers: *const bf_offers,
+    seed: u64,
+    scratch: *mut c_void,
+    scratch_len: usize,
+    out: *mut bf_selection,
+) -> FfiResult<()> {
+    check_ptr(out)?;
+    // SAFETY: the caller guarantees `offers`.
+    let o = unsafe { super::read(offers) }?;
+    // SAFETY: the caller guarantees `learner`.
+    let b = unsafe { bind_ref(learner) }?;
+    // SAFETY: the caller guarantees the offered arrays.
+    let off = unsafe { offered(o, &b.world) }?;
+    let needed = off.bytes(b.thetas.len(), &b.world)?;
+    // SAFETY: the caller lends `scratch_len` bytes of scratch.
+    let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+    sc.disjoint_from(o.starts, off.starts.len())?;
+    let belief = sc.belief(&b)?;
+    let betas = &b.h.betas;
+    // SAFETY: validated by `offered` above.
+    let sel = unsafe { choose_among::<DEMOS>(&b.world, &belief, betas, &off, seed, &mut sc) }?;
+    // SAFETY: the caller guarantees `out`.
+    unsafe { put(out, sel) }
 }
