@@ -22,7 +22,7 @@ CFLAGS   += -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-r
 LDFLAGS  += -fsanitize=address,undefined
 endif
 
-PROGRAMS := $(BUILD)/quickstart $(BUILD)/firmware_loop
+PROGRAMS := $(BUILD)/quickstart $(BUILD)/firmware_loop $(BUILD)/active_study
 LIB      := $(LIBDIR)/libbetafit.a
 
 .PHONY: all lib programs run clean
@@ -44,6 +44,7 @@ $(LIB):
 run: lib programs
 	$(BUILD)/quickstart 7
 	$(BUILD)/firmware_loop
+	$(BUILD)/active_study 7
 	BETAFIT_LIB=$(LIBDIR)/libbetafit.so $(PYTHON) $(ROOT)/examples_c/betafit.py 7
 
 clean:

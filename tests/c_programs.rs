@@ -110,6 +110,9 @@ fn assert_same_output(got: &str, want: &str, tol: f64) {
 #[path = "../examples/shared/c_study.rs"]
 mod c_study;
 use c_study::quickstart_through_rust;
+#[path = "../examples/shared/active_study.rs"]
+mod active_study;
+use active_study::active_study_through_rust;
 
 #[test]
 fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
@@ -126,6 +129,27 @@ fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
             .parse()
             .unwrap();
         assert!(entropy < 6.0, "entropy {entropy}");
+    }
+}
+
+#[test]
+fn active_study_c_asks_and_learns_as_the_same_study_through_the_rust_api() {
+    let Some(dir) = built() else { return };
+    for seed in ["7", "11"] {
+        let c = run(&dir.join("sanitized/active_study"), &[seed]);
+        let rust = active_study_through_rust(seed.parse().unwrap());
+        assert_same_output(&c, &rust, 2e-6);
+        // Six questions, each answered, and the posterior moved (ln 1000 = 6.9).
+        assert_eq!(c.lines().filter(|l| l.starts_with("answer:")).count(), 6);
+        let entropy: f64 = c
+            .lines()
+            .filter_map(|l| l.strip_prefix("entropy "))
+            .next_back()
+            .and_then(|l| l.split(' ').next())
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(entropy < 5.0, "entropy {entropy}");
     }
 }
 
