@@ -21,6 +21,7 @@ MAX_HORIZON = 64
 FEEDBACK_DEMONSTRATION, FEEDBACK_COMPARISON, FEEDBACK_ESTOP, FEEDBACK_CHOICE = 0, 1, 2, 3
 PREFER_A, PREFER_B = 0, 1
 START_RANDOM = 0xFFFFFFFF  # BF_START_RANDOM: a random non-goal start per trajectory
+BIAS_NONE, BIAS_EXTREMAL, BIAS_OPTIMISM = 0, 1, 2
 # Object sizes in u64 words (BF_*_WORDS in the header).
 WORLD_WORDS, LEARNER_WORDS, PERSON_WORDS = 40, 64, 48
 
@@ -94,6 +95,7 @@ _sigs = {
         ctypes.c_uint32,
     ),
     "bf_person_init": ([P, P, Reward, P, ctypes.c_size_t, ctypes.c_uint64], ctypes.c_uint32),
+    "bf_person_set_bias": ([P, ctypes.c_float, ctypes.c_uint32, ctypes.c_float], ctypes.c_uint32),
     "bf_person_scratch_len": ([P, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
     "bf_person_demonstrate": (
         [P, ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t,
@@ -228,7 +230,7 @@ class Learner:
 
 
 class Person:
-    """A simulated Boltzmann-rational person (true reward, beta per type, seed)."""
+    """A simulated person (true reward, beta per type, seed; unbiased until set_bias)."""
 
     def __init__(self, world, theta, betas, seed):
         self.obj = _words(PERSON_WORDS)
@@ -237,6 +239,10 @@ class Person:
         n = ctypes.c_size_t()
         _check(lib.bf_person_scratch_len(world.obj, ctypes.byref(n)))
         self.scratch = (ctypes.c_float * n.value)()
+
+    def set_bias(self, gamma_h=1.0, kind=BIAS_NONE, param=0.0):
+        """Myopia gamma_h and a BIAS_* with its alpha or tau (MODEL.md section 8)."""
+        _check(lib.bf_person_set_bias(self.obj, gamma_h, kind, param))
 
     def demonstrate(self, start=0):
         cells = (ctypes.c_uint16 * (MAX_HORIZON + 1))()

@@ -349,6 +349,9 @@ typedef struct bf_person {
     uint64_t _opaque[BF_PERSON_WORDS];
 } bf_person;
 
+// A person's bias (MODEL.md §8): one of `BF_BIAS_*`.
+typedef uint32_t bf_bias_kind;
+
 // A policy cache, in caller memory: what its table was built for. Do not
 // copy it (it remembers its own address, like a learner); rebuild it after
 // changing the learner's demonstration beta or re-initialising the learner.
@@ -474,6 +477,17 @@ typedef struct bf_world_info {
 
 // General choices among options.
 #define BF_FEEDBACK_CHOICE 3
+
+// No bias: the soft-optimal planner of §4 (with discount `gamma_h`).
+#define BF_BIAS_NONE 0
+
+// Extremal, `param` = `alpha` in [0, 1]: backs up
+// `max(r, (1 - alpha) r + alpha gamma_h V')`.
+#define BF_BIAS_EXTREMAL 1
+
+// Optimism (`param` = `tau` > 0) or pessimism (`tau` < 0): transition
+// probabilities tilted by `exp(tau (r + gamma_h V'))`.
+#define BF_BIAS_OPTIMISM 2
 
 #ifdef __cplusplus
 extern "C" {
@@ -684,12 +698,28 @@ bf_status bf_person_init(struct bf_person *person,
                          size_t n_betas,
                          uint64_t seed);
 
+// Give the person a bias (MODEL.md §8), replacing any earlier one; a new
+// person has none (`gamma_h` = 1, `BF_BIAS_NONE`). `gamma_h` in [0, 1] is
+// myopia: demonstrations are planned with it and comparisons and e-stops
+// weigh the landing at step `t` by `gamma_h^t`. `kind` is a `BF_BIAS_*`
+// with its `param` (`alpha` in [0, 1] for extremal, `tau` with
+// `|tau| <= BF_MAX_MAGNITUDE` for optimism, not read for none); extremal and
+// optimism change demonstrations only. General choices are given by
+// features, so no bias applies to them. The random stream is kept.
+// `gamma_h` or `alpha` outside [0, 1] or a non-finite `tau` give
+// `BF_STATUS_BAD_DISCOUNT`, `|tau| > BF_MAX_MAGNITUDE` `BF_STATUS_MAGNITUDE`
+// and an unknown `kind` `BF_STATUS_PARAMETER`, with the person unchanged.
+bf_status bf_person_set_bias(struct bf_person *person,
+                             float gamma_h,
+                             bf_bias_kind kind,
+                             float param);
+
 // Floats of scratch `bf_person_demonstrate` needs on `world`:
 // `3 * 8 * S` (planning) + `(T + 1) * S` (the value table).
 bf_status bf_person_scratch_len(const struct bf_world *world, size_t *out_floats);
 
 // Demonstrate from `start`: a trajectory sampled step by step from the soft
-// policy of the true reward and beta through the noisy dynamics, ending at
+// policy of the true reward, beta and bias through the noisy dynamics, ending at
 // the goal or the horizon. Writes `L + 1` cells and `L` actions and sets
 // `*n_actions = L`; needs `cells_len >= L + 1`, `actions_len >= L`
 // (`T + 1` and `T` always suffice) and `bf_person_scratch_len` floats of scratch.
@@ -704,20 +734,22 @@ bf_status bf_person_demonstrate(struct bf_person *person,
                                 size_t *n_actions);
 
 // Compare trajectories `a` and `b`: `*preferred` = `BF_PREFER_A` with
-// probability `sigma(beta (r(a) - r(b)))`, else `BF_PREFER_B`.
+// probability `sigma(beta (r(a) - r(b)))`, else `BF_PREFER_B`; the returns
+// are discounted by the person's `gamma_h`.
 bf_status bf_person_compare(struct bf_person *person,
                             const struct bf_trajectory *a,
                             const struct bf_trajectory *b,
                             uint32_t *preferred);
 
 // Watch the robot's `trajectory` and stop it: `*stop` = `t` in `0..=L`
-// with probability `softmax(beta r(xi_{0:t}))`.
+// with probability `softmax(beta r(xi_{0:t}))`, the prefix returns
+// discounted by the person's `gamma_h`.
 bf_status bf_person_estop(struct bf_person *person,
                           const struct bf_trajectory *trajectory,
                           size_t *stop);
 
 // Choose among `n_options` options: `*chosen` = `j` with probability
-// `softmax(beta r_j)`.
+// `softmax(beta r_j)` (no bias applies: the options are given by features).
 bf_status bf_person_choose(struct bf_person *person,
                            const struct bf_features *options,
                            size_t n_options,

@@ -1,22 +1,24 @@
-//! A simulated Boltzmann-rational person (MODEL.md §8, unbiased): a true
-//! reward, a true beta per feedback type and a seeded random stream, answering
-//! any design by sampling from the core's choice models.
+//! A simulated person (MODEL.md §8): a true reward, a true beta per feedback
+//! type, an optional bias and a seeded random stream, answering any design
+//! through [`SimulatedHuman`] (so the C person and the Rust one are the same
+//! model, not two copies of it).
 //!
-//! TODO(sim): when `sim.rs` lands, hold its simulated human (biases: myopia,
-//! extremal, optimism) instead of the plain agent; the entry points stay.
+//! The handle stores plain numbers (reward, betas, `gamma_h`, bias kind and
+//! parameter); every call rebuilds and re-validates the `SimulatedHuman` from
+//! them, so a handle changed outside the library is refused, not trusted.
 
 use super::world::{world_of, WorldRaw};
 use super::{
-    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, features, put, read,
-    reward, slice, slice_mut, status, tag, trajectory, write, FfiResult, BF_MAX_OPTIONS,
+    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
+    features, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
+    BF_MAX_OPTIONS,
 };
 use crate::feedback::Preference;
 use crate::math::LANES;
-use crate::plan::{self, Agent};
+use crate::plan::{self, Bias, PlanSpec};
 use crate::rng::SplitMix64;
-use crate::sample;
+use crate::sim::SimulatedHuman;
 use crate::world::{Features, World};
-use glam::Vec4;
 
 /// Words of a `bf_person`.
 pub const BF_PERSON_WORDS: usize = 48;
@@ -30,12 +32,30 @@ pub struct bf_person {
     _opaque: [u64; BF_PERSON_WORDS],
 }
 
+/// A person's bias (MODEL.md §8): one of `BF_BIAS_*`.
+#[allow(non_camel_case_types)]
+pub type bf_bias_kind = u32;
+/// No bias: the soft-optimal planner of §4 (with discount `gamma_h`).
+pub const BF_BIAS_NONE: bf_bias_kind = 0;
+/// Extremal, `param` = `alpha` in [0, 1]: backs up
+/// `max(r, (1 - alpha) r + alpha gamma_h V')`.
+pub const BF_BIAS_EXTREMAL: bf_bias_kind = 1;
+/// Optimism (`param` = `tau` > 0) or pessimism (`tau` < 0): transition
+/// probabilities tilted by `exp(tau (r + gamma_h V'))`.
+pub const BF_BIAS_OPTIMISM: bf_bias_kind = 2;
+
 #[repr(C)]
 struct PersonHandle {
     magic: u64,
     rng: SplitMix64,
     theta: [f32; 4],
     betas: [f32; 4],
+    /// Myopia: the person's discount `gamma_h` (1 = none).
+    gamma_h: f32,
+    /// `BF_BIAS_*`.
+    bias_kind: bf_bias_kind,
+    /// `alpha` or `tau`; 0 for `BF_BIAS_NONE`.
+    bias_param: f32,
     world: WorldRaw,
 }
 
@@ -49,7 +69,27 @@ const _: () = {
 struct Bound<'a> {
     h: &'a mut PersonHandle,
     world: World,
-    theta: Vec4,
+    human: SimulatedHuman,
+}
+
+/// The planner of a bias given as C numbers, checked: `gamma_h` and `alpha` in
+/// [0, 1] and `tau` finite (`BF_STATUS_BAD_DISCOUNT`, as the core's
+/// `PlanSpec::new`), `|tau| <= BF_MAX_MAGNITUDE` (`BF_STATUS_MAGNITUDE`: the
+/// tilt `tau (r + gamma_h V')` then stays finite for any reward the ABI
+/// accepts), a known kind (`BF_STATUS_PARAMETER`). `param` is not read for
+/// `BF_BIAS_NONE`.
+fn plan_spec(gamma_h: f32, kind: bf_bias_kind, param: f32) -> FfiResult<PlanSpec> {
+    let bias = match kind {
+        BF_BIAS_NONE => Bias::None,
+        BF_BIAS_EXTREMAL => Bias::Extremal(param),
+        BF_BIAS_OPTIMISM => Bias::Optimism(param),
+        _ => return Err(bf_status::Parameter),
+    };
+    let spec = PlanSpec::new(gamma_h, bias)?;
+    if let Bias::Optimism(tau) = bias {
+        check_magnitude(tau)?;
+    }
+    Ok(spec)
 }
 
 /// # Safety
@@ -63,14 +103,12 @@ unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
     for &b in &h.betas {
         check_beta(b)?;
     }
-    Ok(Bound { h, world, theta })
+    let spec = plan_spec(h.gamma_h, h.bias_kind, h.bias_param)?;
+    let human = SimulatedHuman::new(theta, h.betas, spec)?;
+    Ok(Bound { h, world, human })
 }
 
 impl Bound<'_> {
-    fn beta(&self, k: crate::feedback::FeedbackType) -> f32 {
-        self.h.betas.get(k.index()).copied().unwrap_or(0.0)
-    }
-
     /// Run a sampler on a copy of the random stream; keep the advanced
     /// stream only if the sampler succeeded.
     fn sample<T>(&mut self, f: impl FnOnce(&mut SplitMix64) -> FfiResult<T>) -> FfiResult<T> {
@@ -114,7 +152,43 @@ pub unsafe extern "C" fn bf_person_init(
             rng: SplitMix64::new(seed),
             theta: theta.w,
             betas: bs,
+            gamma_h: 1.0,
+            bias_kind: BF_BIAS_NONE,
+            bias_param: 0.0,
             world: WorldRaw::from_world(&w),
+        };
+        Ok(())
+    })())
+}
+
+/// Give the person a bias (MODEL.md §8), replacing any earlier one; a new
+/// person has none (`gamma_h` = 1, `BF_BIAS_NONE`). `gamma_h` in [0, 1] is
+/// myopia: demonstrations are planned with it and comparisons and e-stops
+/// weigh the landing at step `t` by `gamma_h^t`. `kind` is a `BF_BIAS_*`
+/// with its `param` (`alpha` in [0, 1] for extremal, `tau` with
+/// `|tau| <= BF_MAX_MAGNITUDE` for optimism, not read for none); extremal and
+/// optimism change demonstrations only. General choices are given by
+/// features, so no bias applies to them. The random stream is kept.
+/// `gamma_h` or `alpha` outside [0, 1] or a non-finite `tau` give
+/// `BF_STATUS_BAD_DISCOUNT`, `|tau| > BF_MAX_MAGNITUDE` `BF_STATUS_MAGNITUDE`
+/// and an unknown `kind` `BF_STATUS_PARAMETER`, with the person unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn bf_person_set_bias(
+    person: *mut bf_person,
+    gamma_h: f32,
+    kind: bf_bias_kind,
+    param: f32,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `person`.
+        let p = unsafe { bind(person) }?;
+        let spec = plan_spec(gamma_h, kind, param)?;
+        let human = SimulatedHuman::new(p.human.theta(), p.h.betas, spec)?;
+        p.h.gamma_h = human.spec().gamma();
+        (p.h.bias_kind, p.h.bias_param) = match human.spec().bias() {
+            Bias::None => (BF_BIAS_NONE, 0.0),
+            Bias::Extremal(alpha) => (BF_BIAS_EXTREMAL, alpha),
+            Bias::Optimism(tau) => (BF_BIAS_OPTIMISM, tau),
         };
         Ok(())
     })())
@@ -140,7 +214,7 @@ fn scratch_len(w: &World) -> usize {
 }
 
 /// Demonstrate from `start`: a trajectory sampled step by step from the soft
-/// policy of the true reward and beta through the noisy dynamics, ending at
+/// policy of the true reward, beta and bias through the noisy dynamics, ending at
 /// the goal or the horizon. Writes `L + 1` cells and `L` actions and sets
 /// `*n_actions = L`; needs `cells_len >= L + 1`, `actions_len >= L`
 /// (`T + 1` and `T` always suffice) and `bf_person_scratch_len` floats of scratch.
@@ -174,12 +248,8 @@ pub unsafe extern "C" fn bf_person_demonstrate(
             .split_at_mut_checked(plan::workspace_len(&world) * LANES)
             .ok_or(bf_status::BufferTooSmall)?;
         let (ws, _) = ws.as_chunks_mut::<LANES>();
-        let agent = Agent::new(
-            p.theta,
-            p.beta(crate::feedback::FeedbackType::Demonstration),
-        );
         let mut rng = p.h.rng;
-        let t = sample::demonstration(&world, &agent, start, ws, table, &mut rng)?;
+        let t = p.human.demonstration(&world, start, ws, table, &mut rng)?;
         if cells_len < t.states().len() || actions_len < t.actions().len() {
             return Err(bf_status::BufferTooSmall);
         }
@@ -200,7 +270,8 @@ pub unsafe extern "C" fn bf_person_demonstrate(
 }
 
 /// Compare trajectories `a` and `b`: `*preferred` = `BF_PREFER_A` with
-/// probability `sigma(beta (r(a) - r(b)))`, else `BF_PREFER_B`.
+/// probability `sigma(beta (r(a) - r(b)))`, else `BF_PREFER_B`; the returns
+/// are discounted by the person's `gamma_h`.
 #[no_mangle]
 pub unsafe extern "C" fn bf_person_compare(
     person: *mut bf_person,
@@ -214,13 +285,8 @@ pub unsafe extern "C" fn bf_person_compare(
         let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
-        p.world.check(&ta)?;
-        p.world.check(&tb)?;
-        let g = p.world.goal_reward();
-        let ra = p.world.features(&ta, 1.0).ret(p.theta, g);
-        let rb = p.world.features(&tb, 1.0).ret(p.theta, g);
-        let beta = p.beta(crate::feedback::FeedbackType::Comparison);
-        let pref = p.sample(|rng| Ok(sample::comparison(beta, ra, rb, rng)?))?;
+        let (world, human) = (p.world, p.human);
+        let pref = p.sample(|rng| Ok(human.comparison(&world, &ta, &tb, rng)?))?;
         let v = match pref {
             Preference::A => super::BF_PREFER_A,
             Preference::B => super::BF_PREFER_B,
@@ -231,7 +297,8 @@ pub unsafe extern "C" fn bf_person_compare(
 }
 
 /// Watch the robot's `trajectory` and stop it: `*stop` = `t` in `0..=L`
-/// with probability `softmax(beta r(xi_{0:t}))`.
+/// with probability `softmax(beta r(xi_{0:t}))`, the prefix returns
+/// discounted by the person's `gamma_h`.
 #[no_mangle]
 pub unsafe extern "C" fn bf_person_estop(
     person: *mut bf_person,
@@ -244,16 +311,15 @@ pub unsafe extern "C" fn bf_person_estop(
         let t = unsafe { super::trajectory(read(trajectory)?) }?;
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
-        let (world, theta) = (p.world, p.theta);
-        let beta = p.beta(crate::feedback::FeedbackType::EStop);
-        let s = p.sample(|rng| Ok(sample::estop(&world, &t, theta, beta, 1.0, rng)?))?;
+        let (world, human) = (p.world, p.human);
+        let s = p.sample(|rng| Ok(human.estop(&world, &t, rng)?))?;
         // SAFETY: checked non-null; the caller guarantees it is writable.
         unsafe { put(stop, s) }
     })())
 }
 
 /// Choose among `n_options` options: `*chosen` = `j` with probability
-/// `softmax(beta r_j)`.
+/// `softmax(beta r_j)` (no bias applies: the options are given by features).
 #[no_mangle]
 pub unsafe extern "C" fn bf_person_choose(
     person: *mut bf_person,
@@ -275,10 +341,73 @@ pub unsafe extern "C" fn bf_person_choose(
         let opts = opts.get(..given.len()).unwrap_or(&[]);
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
-        let (theta, g) = (p.theta, p.world.goal_reward());
-        let beta = p.beta(crate::feedback::FeedbackType::Choice);
-        let j = p.sample(|rng| Ok(sample::choice(beta, opts, theta, g, rng)?))?;
+        let (world, human) = (p.world, p.human);
+        let j = p.sample(|rng| Ok(human.choice(&world, opts, rng)?))?;
         // SAFETY: checked non-null; the caller guarantees it is writable.
         unsafe { put(chosen, j) }
     })())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ffi::{bf_world, bf_world_init_paper, BF_PREFER_A};
+
+    /// A person on the paper world whose handle the test can edit.
+    fn person() -> (bf_world, bf_person) {
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(3, &mut colours);
+        // SAFETY: all-zero words are a valid (uninitialised) object.
+        let (mut w, mut p): (bf_world, bf_person) = unsafe { core::mem::zeroed() };
+        // SAFETY: valid pointers and lengths.
+        let s = unsafe { bf_world_init_paper(&mut w, colours.as_ptr(), colours.len()) };
+        assert_eq!(s, bf_status::Ok);
+        let theta = bf_reward {
+            w: [1.0, -1.0, 0.5, 0.0],
+        };
+        // SAFETY: as above.
+        let s = unsafe { bf_person_init(&mut p, &w, theta, [1.0f32; 4].as_ptr(), 4, 1) };
+        assert_eq!(s, bf_status::Ok);
+        (w, p)
+    }
+
+    #[test]
+    fn a_handle_whose_stored_bias_was_changed_outside_the_library_is_refused() {
+        let edits: [(fn(&mut PersonHandle), bf_status); 4] = [
+            (|h| h.gamma_h = 1.5, bf_status::BadDiscount),
+            (
+                |h| (h.bias_kind, h.bias_param) = (BF_BIAS_EXTREMAL, -1.0),
+                bf_status::BadDiscount,
+            ),
+            (
+                |h| (h.bias_kind, h.bias_param) = (BF_BIAS_OPTIMISM, 1.0e7),
+                bf_status::Magnitude,
+            ),
+            (|h| h.bias_kind = 7, bf_status::Parameter),
+        ];
+        for (edit, want) in edits {
+            let (_w, mut p) = person();
+            // SAFETY: a bf_person holds a PersonHandle (asserted to fit).
+            edit(unsafe { &mut *(&mut p as *mut bf_person).cast::<PersonHandle>() });
+            let before = p._opaque;
+            let (cells, actions) = ([0u16, 1], [3u8]);
+            let t = bf_trajectory {
+                cells: cells.as_ptr(),
+                n_cells: 2,
+                actions: actions.as_ptr(),
+                n_actions: 1,
+            };
+            let mut pref = BF_PREFER_A + 7;
+            // SAFETY: valid pointers.
+            assert_eq!(
+                unsafe { bf_person_compare(&mut p, &t, &t, &mut pref) },
+                want
+            );
+            assert_eq!(pref, BF_PREFER_A + 7);
+            // SAFETY: valid pointers.
+            let s = unsafe { bf_person_set_bias(&mut p, 1.0, BF_BIAS_NONE, 0.0) };
+            assert_eq!(s, want);
+            assert_eq!(p._opaque, before);
+        }
+    }
 }
