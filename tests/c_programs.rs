@@ -152,6 +152,72 @@ fn python_module_prints_the_same_posterior_as_the_c_quickstart() {
     assert_eq!(py, c, "Python and C quickstarts differ");
 }
 
+/// The Python `Person.set_bias` reaches the C person: a biased person's
+/// demonstrations from Python are those of the Rust `SimulatedHuman` with the
+/// same reward, betas, bias and seed, and a bad bias raises its status.
+#[test]
+fn python_person_with_a_bias_demonstrates_as_the_simulated_human() {
+    use betafit::plan::{Bias, PlanSpec};
+    use betafit::rng::SplitMix64;
+    use betafit::sim::SimulatedHuman;
+    let Some(dir) = built() else { return };
+    if !have("python3") {
+        eprintln!("SKIPPED: no python3 on this machine");
+        return;
+    }
+    let script = r#"
+import sys
+sys.path.insert(0, sys.argv[1])
+import betafit as bf
+w = bf.World(seed=5)
+for kind, g, param in ((bf.BIAS_EXTREMAL, 0.8, 0.4), (bf.BIAS_OPTIMISM, 1.0, 2.0)):
+    p = bf.Person(w, (0.7, -0.4, 0.2, -0.9), (1.5, 1.0, 1.0, 1.0), 21)
+    p.set_bias(g, kind, param)
+    for start in (0, 33, 61):
+        d = p.demonstrate(start)
+        print(" ".join(map(str, d.cells[: d.traj.n_cells])))
+try:
+    p.set_bias(1.5, bf.BIAS_NONE, 0.0)
+except bf.BetafitError as e:
+    print("status", e.status)
+"#;
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .arg(root().join("examples_c"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .output()
+        .expect("run python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py = String::from_utf8(out.stdout).unwrap();
+
+    let mut colours = [0u8; 100];
+    random_colours(5, &mut colours);
+    let world = World::paper(&colours);
+    let mut ws = vec![[0.0f32; betafit::LANES]; plan::workspace_len(&world)];
+    let mut table = vec![0.0f32; plan::value_table_len(&world)];
+    let mut want = String::new();
+    for (g, bias) in [(0.8, Bias::Extremal(0.4)), (1.0, Bias::Optimism(2.0))] {
+        let spec = PlanSpec::new(g, bias).unwrap();
+        let theta = Vec4::new(0.7, -0.4, 0.2, -0.9);
+        let human = SimulatedHuman::new(theta, [1.5, 1.0, 1.0, 1.0], spec).unwrap();
+        let mut rng = SplitMix64::new(21);
+        for start in [0, 33, 61] {
+            let d = human
+                .demonstration(&world, start, &mut ws, &mut table, &mut rng)
+                .unwrap();
+            let cells: Vec<String> = d.states().iter().map(|c| c.to_string()).collect();
+            want += &(cells.join(" ") + "\n");
+        }
+    }
+    want += &format!("status {}\n", betafit::ffi::bf_status::BadDiscount as u32);
+    assert_eq!(py, want);
+}
+
 #[test]
 fn python_selects_the_demonstration_and_generates_the_trajectories_of_the_rust_api() {
     let Some(dir) = built() else { return };
