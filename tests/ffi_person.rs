@@ -14,7 +14,7 @@ use betafit::{Preference, Vec4, LANES};
 
 const THETA: [f32; 4] = [0.9, -0.6, 0.3, -1.2];
 const BETAS: [f32; 4] = [2.0, 1.5, 3.0, 0.7];
-const SEED: u64 = 0x5eed_0f_be7a;
+const SEED: u64 = 0x5eed_0fbe;
 const ROUNDS: usize = 40;
 
 fn colours() -> [u8; 100] {

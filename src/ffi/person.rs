@@ -373,7 +373,8 @@ mod tests {
 
     #[test]
     fn a_handle_whose_stored_bias_was_changed_outside_the_library_is_refused() {
-        let edits: [(fn(&mut PersonHandle), bf_status); 4] = [
+        type Edit = fn(&mut PersonHandle);
+        let edits: [(Edit, bf_status); 4] = [
             (|h| h.gamma_h = 1.5, bf_status::BadDiscount),
             (
                 |h| (h.bias_kind, h.bias_param) = (BF_BIAS_EXTREMAL, -1.0),
