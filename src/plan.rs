@@ -282,29 +282,36 @@ fn q_from_moves(world: &World, spec: &PlanSpec, y: &[Lanes; ACTIONS]) -> [Lanes;
     let mut q = [[0.0; LANES]; ACTIONS];
     match spec.bias {
         Bias::Optimism(tau) => {
-            // Tilted probabilities p_ab * exp(tau * y_b), normalised per action.
-            let mut mx = [f32::NEG_INFINITY; LANES];
-            for yb in y {
-                for l in 0..LANES {
-                    mx[l] = math::fmax(mx[l], tau * yb[l]);
-                }
-            }
-            let mut w = [[0.0; LANES]; ACTIONS];
-            for (wb, yb) in w.iter_mut().zip(y) {
-                let mut x = [0.0; LANES];
-                for l in 0..LANES {
-                    x[l] = tau * yb[l] - mx[l];
-                }
-                *wb = exp_lanes_exact(&x);
-            }
+            // Tilted probabilities p_ab * exp(tau * y_b), normalised per action
+            // over the destinations it can reach (p_ab > 0): the largest of those
+            // has weight exactly 1, so the denominator is at least its probability
+            // and never 0 / 0 (a shift by the maximum over every destination let
+            // the reachable ones underflow when eps = 0). With eps > 0 every
+            // destination is reachable and this is the global shift.
+            let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
             for (a, qa) in q.iter_mut().enumerate() {
+                let mut mx = [f32::NEG_INFINITY; LANES];
+                for (b, tb) in t.iter().enumerate() {
+                    if world.move_prob(a, b) > 0.0 {
+                        for l in 0..LANES {
+                            mx[l] = math::fmax(mx[l], tb[l]);
+                        }
+                    }
+                }
                 let mut num = [0.0; LANES];
                 let mut den = [0.0; LANES];
-                for (b, (wb, yb)) in w.iter().zip(y).enumerate() {
+                for (b, (tb, yb)) in t.iter().zip(y).enumerate() {
                     let p = world.move_prob(a, b);
-                    for l in 0..LANES {
-                        num[l] += p * wb[l] * yb[l];
-                        den[l] += p * wb[l];
+                    if p > 0.0 {
+                        let mut x = [0.0; LANES];
+                        for l in 0..LANES {
+                            x[l] = tb[l] - mx[l];
+                        }
+                        let wb = exp_lanes_exact(&x);
+                        for l in 0..LANES {
+                            num[l] += p * wb[l] * yb[l];
+                            den[l] += p * wb[l];
+                        }
                     }
                 }
                 for l in 0..LANES {
@@ -1183,6 +1190,31 @@ mod tests {
         }
         let p_right = (-1.0 + v1_1 - v0_0).exp();
         assert!((f64::from(pi[0][3]) - p_right).abs() < 1e-5);
+    }
+
+    #[test]
+    fn optimism_without_transition_noise_plans_as_the_unbiased_agent() {
+        // eps = 0: each action has one destination, so the tilted dynamics are
+        // the plain ones for any tau and the values must be the unbiased ones.
+        // (A tilt normalised over all destinations used to give 0 / 0 here once
+        // tau * (y_max - y_a) underflowed the reachable weight.)
+        let w = line_world();
+        let theta = Vec4::new(1.0, -1.0, 0.0, 0.0);
+        let mut ws = workspace();
+        assert_eq!(value_table_len(&w), 9);
+        let mut plain = [0.0f32; 9];
+        let agent = Agent::new(theta, 2.0);
+        soft_value_table(&w, &agent, &mut ws, &mut plain).unwrap();
+        for tau in [1.0f32, 50.0, 200.0, -200.0] {
+            let spec = PlanSpec::new(1.0, Bias::Optimism(tau)).unwrap();
+            let tilted_agent = Agent { spec, ..agent };
+            let mut tilted = [0.0f32; 9];
+            soft_value_table(&w, &tilted_agent, &mut ws, &mut tilted).unwrap();
+            for (a, b) in tilted.iter().zip(&plain) {
+                assert!(a.is_finite(), "tau {tau}: {a}");
+                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "tau {tau}: {a} vs {b}");
+            }
+        }
     }
 
     #[test]
