@@ -1286,22 +1286,50 @@ impl<'a> MarginalLearner<'a> {
         Self::build(thetas, Some(log_prior), grid, tables)
     }
 
+    /// A learner with the uniform prior over tables that already hold
+    /// observations (kept in caller storage between calls, as the C ABI
+    /// does): `observed[k]` says whether type `k` has data. The tables are
+    /// taken as they are, not zeroed; the same tables and flags give the same
+    /// posteriors bit for bit as the learner that filled them.
+    pub fn resume(
+        thetas: &'a [Vec4],
+        grid: BetaGrid,
+        tables: &'a mut [f32],
+        observed: [bool; FeedbackType::COUNT],
+    ) -> Result<Self, Error> {
+        let (tables, grid) = Self::check(thetas, grid, tables)?;
+        Ok(MarginalLearner {
+            thetas,
+            log_prior: None,
+            tables,
+            grid,
+            observed,
+        })
+    }
+
+    /// The table region of `tables` and the validated grid.
+    fn check(
+        thetas: &[Vec4],
+        grid: BetaGrid,
+        tables: &'a mut [f32],
+    ) -> Result<(&'a mut [f32], BetaGrid), Error> {
+        posterior::check_hypotheses(thetas)?;
+        let grid = BetaGrid::new(grid.range, grid.points, grid.prior_mean, grid.prior_sd)?;
+        let needed = Self::table_len(thetas.len(), &grid);
+        let got = tables.len();
+        match tables.get_mut(..needed) {
+            Some(t) => Ok((t, grid)),
+            None => Err(Error::BufferTooSmall { needed, got }),
+        }
+    }
+
     fn build(
         thetas: &'a [Vec4],
         log_prior: Option<&'a [f32]>,
         grid: BetaGrid,
         tables: &'a mut [f32],
     ) -> Result<Self, Error> {
-        posterior::check_hypotheses(thetas)?;
-        let grid = BetaGrid::new(grid.range, grid.points, grid.prior_mean, grid.prior_sd)?;
-        let needed = Self::table_len(thetas.len(), &grid);
-        if tables.len() < needed {
-            return Err(Error::BufferTooSmall {
-                needed,
-                got: tables.len(),
-            });
-        }
-        let tables = &mut tables[..needed];
+        let (tables, grid) = Self::check(thetas, grid, tables)?;
         tables.fill(0.0);
         Ok(MarginalLearner {
             thetas,
@@ -1315,6 +1343,11 @@ impl<'a> MarginalLearner<'a> {
     /// The grid.
     pub fn grid(&self) -> &BetaGrid {
         &self.grid
+    }
+
+    /// Whether type `kind` has data.
+    pub fn observed(&self, kind: FeedbackType) -> bool {
+        self.observed.get(kind.index()).copied().unwrap_or(false)
     }
 
     /// Forget all observations.
@@ -1350,6 +1383,13 @@ impl<'a> MarginalLearner<'a> {
         let n = self.thetas.len();
         let per_type = n * self.grid.len();
         let grid = self.grid;
+        // The overflow bounds of the likelihoods depend on beta monotonically
+        // (beta * |return| grows with it, T ln 4 / beta shrinks): checked at
+        // both ends of the grid, no row below can fail after others were added.
+        for beta in [grid.beta(0), grid.beta(grid.len() - 1)] {
+            crate::error::check_beta(beta)?;
+            feedback::check_scale(world, self.thetas, beta, obs)?;
+        }
         let Some(table) = self.tables.get_mut(k * per_type..(k + 1) * per_type) else {
             return Err(Error::BufferTooSmall {
                 needed: (k + 1) * per_type,
@@ -1383,6 +1423,10 @@ impl<'a> MarginalLearner<'a> {
         let mut m = f32::NEG_INFINITY;
         for b in 0..self.grid.len() {
             m = m.max(log_prior_b(b) + t.get(b * n + i).copied().unwrap_or(0.0));
+        }
+        if m == f32::NEG_INFINITY {
+            // Impossible at every grid point: -inf, not -inf - -inf = NaN.
+            return m;
         }
         let mut s = 0.0f32;
         for b in 0..self.grid.len() {

@@ -508,3 +508,89 @@ fn marginal_learner_rejects_bad_input_and_changes_nothing() {
         }
     }
 }
+
+#[test]
+fn marginal_update_whose_top_grid_beta_overflows_is_refused_before_any_row_changes() {
+    let w = tiny_world();
+    let thetas = [Vec4::new(1.0, 0.0, 0.0, 0.0), Vec4::new(0.0, 1.0, 0.0, 0.0)];
+    // beta 0.1 scales this choice's returns far below the overflow bound, 1e30 beyond it.
+    let grid = BetaGrid::new(BetaRange::new(0.1, 1.0e30).unwrap(), 4, 0.0, 2.0).unwrap();
+    let mut tables = vec![0.0f32; MarginalLearner::table_len(2, &grid)];
+    let mut learner = MarginalLearner::new(&thetas, grid, &mut tables).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    let options = [
+        betafit::Features {
+            phi: Vec4::new(3.0, 0.0, 0.0, 0.0),
+            goal: 0.0,
+        },
+        betafit::Features {
+            phi: Vec4::new(0.0, 3.0, 0.0, 0.0),
+            goal: 0.0,
+        },
+    ];
+    let obs = Observation::Choice {
+        options: &options,
+        chosen: 0,
+    };
+    // The smallest grid beta alone is a valid likelihood (the row that used to be added).
+    let mut row = [0.0f32; 2];
+    betafit::feedback::add_log_likelihoods(&w, &thetas, grid.beta(0), &obs, &mut ws[..], &mut row)
+        .unwrap();
+    assert!(row[0] < 0.0);
+    assert!(learner.update(&w, &obs, &mut ws[..]).is_err());
+    assert!(!learner.observed(FeedbackType::Choice));
+    for b in 0..4 {
+        for i in 0..2 {
+            assert_eq!(
+                learner.log_likelihood(FeedbackType::Choice, b, i),
+                Some(0.0)
+            );
+        }
+    }
+}
+
+#[test]
+fn a_resumed_marginal_learner_gives_the_posteriors_of_the_one_that_filled_its_tables() {
+    let w = tiny_world();
+    let mut thetas = vec![Vec4::ZERO; 16];
+    betafit::posterior::super_fibonacci(&mut thetas);
+    let grid = BetaGrid::new(BetaRange::new(0.1, 10.0).unwrap(), 5, 0.0, 2.0).unwrap();
+    let mut tables = vec![0.0f32; MarginalLearner::table_len(16, &grid)];
+    let mut ws = Box::new(plan::workspace());
+    let a = Trajectory::new(&[0, 1, 2], &[3, 3]).unwrap();
+    let b = Trajectory::new(&[0, 3, 4], &[1, 3]).unwrap();
+    let (mut want_w, mut want_b) = (vec![0.0f32; 16], vec![0.0f32; 5]);
+    {
+        let mut learner = MarginalLearner::new(&thetas, grid, &mut tables).unwrap();
+        learner
+            .update(&w, &Observation::Demonstrations(&[a]), &mut ws[..])
+            .unwrap();
+        learner
+            .update(
+                &w,
+                &Observation::Comparison {
+                    a: &a,
+                    b: &b,
+                    preferred: Preference::B,
+                },
+                &mut ws[..],
+            )
+            .unwrap();
+        learner.reward_posterior(&mut want_w).unwrap();
+        learner
+            .beta_posterior(FeedbackType::Comparison, &mut want_b)
+            .unwrap();
+    }
+    let observed = [true, true, false, false];
+    let resumed = MarginalLearner::resume(&thetas, grid, &mut tables, observed).unwrap();
+    let (mut got_w, mut got_b) = (vec![0.0f32; 16], vec![0.0f32; 5]);
+    resumed.reward_posterior(&mut got_w).unwrap();
+    resumed
+        .beta_posterior(FeedbackType::Comparison, &mut got_b)
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&got_w), bits(&want_w));
+    assert_eq!(bits(&got_b), bits(&want_b));
+    // The tables were taken as they are: the observations moved the posterior.
+    assert!(got_w.iter().any(|x| (x + 16f32.ln()).abs() > 1e-3));
+}
