@@ -25,6 +25,8 @@
  * - bf_calibration likewise must not be copied or moved after bf_calibration_init;
  *   its storage (BF_CALIBRATION_STORAGE_BYTES) is lent to it the same way and holds
  *   the records the library wrote: do not write into it.
+ * - bf_marginal likewise must not be copied or moved after its _init; its storage
+ *   (BF_MARGINAL_STORAGE_BYTES) is lent to it the same way.
  * - Trajectories, options and images are borrowed for the duration of a call only.
  */
 
@@ -117,6 +119,37 @@
 
 // Storage bytes per cell of the world (planning workspace).
 #define BF_LEARNER_STORAGE_PER_CELL 96
+
+// Words of a `bf_marginal`.
+#define BF_MARGINAL_WORDS 64
+
+// Bytes of slack in a marginal learner's storage for aligning the hypotheses to 16.
+#define BF_MARGINAL_STORAGE_SLACK 8
+
+// Storage bytes per hypothesis (a 4-vector and a log-weight).
+#define BF_MARGINAL_STORAGE_PER_HYPOTHESIS 20
+
+// Storage bytes per hypothesis and grid point (one summed log-likelihood per
+// feedback type).
+#define BF_MARGINAL_STORAGE_PER_HYPOTHESIS_POINT 16
+
+// Storage bytes per cell of the world (planning workspace).
+#define BF_MARGINAL_STORAGE_PER_CELL 96
+
+// Largest number of points of a beta grid (`bf_beta_grid::points`).
+#define BF_MAX_BETA_GRID_POINTS 256
+
+// Smallest beta of the default grid.
+#define BF_BETA_GRID_MIN 0.001
+
+// Largest beta of the default grid.
+#define BF_BETA_GRID_MAX 1000.0
+
+// Prior mean of `log beta` of the default grid (`log 1`).
+#define BF_BETA_GRID_PRIOR_MEAN 0.0
+
+// Prior standard deviation of `log beta` of the default grid.
+#define BF_BETA_GRID_PRIOR_SD 2.0
 
 // Words of a `bf_person`.
 #define BF_PERSON_WORDS 48
@@ -403,6 +436,28 @@ typedef struct bf_regret {
     // `|mean - theta_star|^2`.
     float reward_mse;
 } bf_regret;
+
+// A marginal learner, in caller memory. Like a `bf_learner`, do not copy it:
+// it remembers its own address and refuses to work (`BF_STATUS_MOVED`) at
+// another. A zeroed one is "not initialised". Not thread-safe.
+typedef struct bf_marginal {
+    uint64_t _opaque[BF_MARGINAL_WORDS];
+} bf_marginal;
+
+// A beta grid (MODEL.md §7b, §7c): `points` log-spaced betas over
+// `[beta_min, beta_max]` with a normal prior on `log beta`.
+typedef struct bf_beta_grid {
+    // Smallest beta, in `[BF_BETA_MIN, beta_max)`.
+    float beta_min;
+    // Largest beta, at most `BF_BETA_MAX`.
+    float beta_max;
+    // Number of grid points, 2..=`BF_MAX_BETA_GRID_POINTS`.
+    uint32_t points;
+    // Prior mean of `log beta`.
+    float prior_mean;
+    // Prior standard deviation of `log beta` (> 0).
+    float prior_sd;
+} bf_beta_grid;
 
 // A simulated person, in caller memory. Plain data: it may be copied, and a
 // copy continues the same random stream independently.
@@ -714,6 +769,118 @@ bf_status bf_learner_load(struct bf_learner *learner, const uint8_t *image, size
 // Reward error `|a - b|^2`.
 bf_status bf_reward_mse(struct bf_reward a, struct bf_reward b, float *out);
 
+// Bytes of storage a marginal learner with `n_hypotheses` hypotheses and a
+// grid of `grid_points` points needs on `world` (also
+// `BF_MARGINAL_STORAGE_BYTES(n, points, cells)`, a constant expression).
+bf_status bf_marginal_storage_size(const struct bf_world *world,
+                                   size_t n_hypotheses,
+                                   size_t grid_points,
+                                   size_t *out_bytes);
+
+// Initialise a marginal learner on a copy of `world` with the
+// `n_hypotheses`-point super-Fibonacci hypothesis space, a uniform prior and
+// the default beta grid (`BF_BETA_GRID_POINTS` points over
+// `[BF_BETA_GRID_MIN, BF_BETA_GRID_MAX]`, normal prior on `log beta` with
+// mean 0 and sd 2), for every feedback type. `storage` (8-aligned,
+// `storage_len` bytes, at least `bf_marginal_storage_size`) is lent to it
+// until it is initialised again or abandoned, as a learner's is.
+bf_status bf_marginal_init(struct bf_marginal *m,
+                           const struct bf_world *world,
+                           size_t n_hypotheses,
+                           void *storage,
+                           size_t storage_len);
+
+// As `bf_marginal_init`, with the hypotheses given as `hypotheses_len / 4`
+// rewards of 4 floats each (copied into the storage).
+bf_status bf_marginal_init_hypotheses(struct bf_marginal *m,
+                                      const struct bf_world *world,
+                                      const float *hypotheses,
+                                      size_t hypotheses_len,
+                                      void *storage,
+                                      size_t storage_len);
+
+// As `bf_marginal_init_hypotheses`, on the caller's beta grid (bounds within
+// `[BF_BETA_MIN, BF_BETA_MAX]`, 2..=`BF_MAX_BETA_GRID_POINTS` points, prior
+// sd > 0). For super-Fibonacci hypotheses, fill them with
+// `bf_hypotheses_fibonacci`.
+bf_status bf_marginal_init_custom(struct bf_marginal *m,
+                                  const struct bf_world *world,
+                                  const float *hypotheses,
+                                  size_t hypotheses_len,
+                                  const struct bf_beta_grid *grid,
+                                  void *storage,
+                                  size_t storage_len);
+
+// The beta grid of a marginal learner.
+bf_status bf_marginal_grid(const struct bf_marginal *m, struct bf_beta_grid *out);
+
+// The grid's betas `beta_0 < ... < beta_{B-1}` into `out[..B]` (`out_len >= B`).
+bf_status bf_marginal_grid_betas(const struct bf_marginal *m, float *out, size_t out_len);
+
+// The number of hypotheses.
+bf_status bf_marginal_hypothesis_count(const struct bf_marginal *m, size_t *out);
+
+// How many observations of one type the marginal learner has taken.
+bf_status bf_marginal_observation_count(const struct bf_marginal *m,
+                                        bf_feedback feedback,
+                                        uint32_t *out);
+
+// Observe one demonstration. Costs `B` planning passes (one per grid beta).
+bf_status bf_marginal_observe_demonstration(struct bf_marginal *m,
+                                            const struct bf_trajectory *demonstration);
+
+// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations at once (one planning
+// pass per grid beta serves them all). One observation: all or nothing.
+bf_status bf_marginal_observe_demonstrations(struct bf_marginal *m,
+                                             const struct bf_trajectory *demonstrations,
+                                             size_t n_demonstrations);
+
+// Observe a comparison of trajectories `a` and `b`: `preferred` is
+// `BF_PREFER_A` or `BF_PREFER_B`.
+bf_status bf_marginal_observe_comparison(struct bf_marginal *m,
+                                         const struct bf_trajectory *a,
+                                         const struct bf_trajectory *b,
+                                         uint32_t preferred);
+
+// Observe an e-stop: the person stopped the robot's `trajectory` after
+// `stop` transitions (`0..=L`; `L` means it was not stopped).
+bf_status bf_marginal_observe_estop(struct bf_marginal *m,
+                                    const struct bf_trajectory *trajectory,
+                                    size_t stop);
+
+// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
+// each given by its features.
+bf_status bf_marginal_observe_choice(struct bf_marginal *m,
+                                     const struct bf_features *options,
+                                     size_t n_options,
+                                     size_t chosen);
+
+// Mean, MAP and entropy of the reward posterior with every type's beta
+// marginalised.
+bf_status bf_marginal_summary(const struct bf_marginal *m, struct bf_summary *out);
+
+// Copy the reward posterior's normalised log-weights into `out[..N]`
+// (`out_len >= N`).
+bf_status bf_marginal_log_weights(const struct bf_marginal *m, float *out, size_t out_len);
+
+// The beta marginal of one feedback type (`BF_FEEDBACK_*`): median, 5 % /
+// 95 % quantiles and the `q` quantile (`q` in [0, 1]), with MODEL.md §7b's
+// quantile rule. With no data of that type it is the grid's prior.
+bf_status bf_marginal_beta(const struct bf_marginal *m,
+                           bf_feedback feedback,
+                           float q,
+                           struct bf_beta_bayes *out);
+
+// The normalised log-probabilities of one type's beta marginal over the
+// grid points (`bf_marginal_grid_betas`) into `out[..B]` (`out_len >= B`).
+bf_status bf_marginal_beta_log_probs(const struct bf_marginal *m,
+                                     bf_feedback feedback,
+                                     float *out,
+                                     size_t out_len);
+
+// Forget every observation: the uniform prior over the hypotheses again.
+bf_status bf_marginal_reset(struct bf_marginal *m);
+
 // Initialise a person on a copy of `world` with true reward `theta`, true
 // beta per feedback type (`betas[BF_FEEDBACK_*]`, `n_betas` = 4) and a seed.
 bf_status bf_person_init(struct bf_person *person,
@@ -964,3 +1131,12 @@ bf_status bf_hypotheses_fibonacci(float *out, size_t len);
      BF_CALIBRATION_STORAGE_PER_CELL * (size_t)(cells))
 #define BF_CALIBRATION_STORAGE_WORDS(capacity, cells) \
     ((BF_CALIBRATION_STORAGE_BYTES(capacity, cells) + 7u) / 8u)
+/* Bytes of marginal-learner storage for n hypotheses and a beta grid of `points`
+ * points on a world of `cells` cells (equal to bf_marginal_storage_size), and the
+ * same in words. */
+#define BF_MARGINAL_STORAGE_BYTES(n, points, cells) \
+    (BF_MARGINAL_STORAGE_SLACK + BF_MARGINAL_STORAGE_PER_HYPOTHESIS * (size_t)(n) + \
+     BF_MARGINAL_STORAGE_PER_HYPOTHESIS_POINT * (size_t)(n) * (size_t)(points) + \
+     BF_MARGINAL_STORAGE_PER_CELL * (size_t)(cells))
+#define BF_MARGINAL_STORAGE_WORDS(n, points, cells) \
+    ((BF_MARGINAL_STORAGE_BYTES(n, points, cells) + 7u) / 8u)

@@ -562,21 +562,20 @@ pub unsafe extern "C" fn bf_learner_summary(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        let s = posterior::summarise(b.thetas, b.logw);
-        let summary = bf_summary {
-            mean: s.mean.to_array(),
-            map_theta: b
-                .thetas
-                .get(s.map)
-                .copied()
-                .unwrap_or(Vec4::ZERO)
-                .to_array(),
-            entropy: s.entropy,
-            map_index: s.map as u32,
-        };
         // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, summary) }
+        unsafe { put(out, summary_of(b.thetas, b.logw)) }
     })())
+}
+
+/// The summary of a posterior over `thetas` with normalised `logw`.
+pub(crate) fn summary_of(thetas: &[Vec4], logw: &[f32]) -> bf_summary {
+    let s = posterior::summarise(thetas, logw);
+    bf_summary {
+        mean: s.mean.to_array(),
+        map_theta: thetas.get(s.map).copied().unwrap_or(Vec4::ZERO).to_array(),
+        entropy: s.entropy,
+        map_index: s.map as u32,
+    }
 }
 
 /// Copy the normalised log-weights into `out[..N]` (`out_len >= N`).

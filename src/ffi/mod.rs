@@ -28,6 +28,7 @@ pub mod crc32;
 /// cbindgen:ignore
 pub(crate) mod image;
 pub mod learner;
+pub mod marginal;
 pub mod person;
 pub mod policy_cache;
 pub mod selection;
@@ -36,6 +37,7 @@ pub mod world;
 pub use calibration::*;
 pub use crc32::bf_crc32;
 pub use learner::*;
+pub use marginal::*;
 pub use person::*;
 pub use policy_cache::*;
 pub use selection::*;
@@ -573,12 +575,14 @@ pub(crate) mod tag {
     pub const CALIBRATION: u64 = u64::from_le_bytes(*b"bfCALIB1");
     /// "bfPOLCA1".
     pub const POLICY_CACHE: u64 = u64::from_le_bytes(*b"bfPOLCA1");
+    /// "bfMARGN1".
+    pub const MARGINAL: u64 = u64::from_le_bytes(*b"bfMARGN1");
 
     /// The status for an object whose tag is `found` where `want` is needed.
     pub fn check(found: u64, want: u64) -> super::FfiResult<()> {
         if found == want {
             Ok(())
-        } else if [WORLD, LEARNER, PERSON, CALIBRATION, POLICY_CACHE].contains(&found) {
+        } else if [WORLD, LEARNER, PERSON, CALIBRATION, POLICY_CACHE, MARGINAL].contains(&found) {
             Err(super::bf_status::WrongKind)
         } else {
             Err(super::bf_status::NotInitialised)

@@ -1,0 +1,825 @@
+//! Reward learning without calibration (MODEL.md §7c): a posterior over
+//! reward hypotheses with each feedback type's beta marginalised exactly over
+//! a grid, and each type's beta marginal.
+//!
+//! A `bf_marginal` (512 bytes) holds the world, the beta grid, the
+//! observation counts and a tag; the hypotheses, the reward posterior's
+//! log-weights, the per-type `N x B` tables of summed log-likelihoods
+//! (`fit::MarginalLearner`) and the planning workspace live in a caller buffer
+//! (`storage`) lent to it by `bf_marginal_init*`.
+//!
+//! Storage layout (from the first 16-byte boundary in the buffer, which is at
+//! most 8 bytes in): `N` hypotheses (16 bytes each), `N` log-weights (4 bytes
+//! each), `4 B N` table entries (4 bytes each: type-major, then grid point,
+//! then hypothesis), and `3 S` lanes of workspace (96 bytes per cell).
+//!
+//! The log-weights are the reward posterior, recomputed from the tables after
+//! every observation, so that `bf_marginal_summary` and
+//! `bf_marginal_log_weights` only read them.
+
+use super::calibration::{bf_beta_bayes, BF_BETA_GRID_POINTS};
+use super::learner::{bf_summary, summary_of};
+use super::world::{bf_world, world_of, WorldRaw};
+use super::{
+    bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
+    features, feedback_type, put, read, slice, slice_mut, status, tag, trajectory, write,
+    FfiResult, BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+};
+use crate::feedback::{FeedbackType, Observation, Preference};
+use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
+use crate::math::Lanes;
+use crate::posterior;
+use crate::world::{Features, Trajectory, World};
+use core::ffi::c_void;
+use core::mem::size_of;
+use glam::Vec4;
+
+/// Words of a `bf_marginal`.
+pub const BF_MARGINAL_WORDS: usize = 64;
+
+/// Bytes of slack in a marginal learner's storage for aligning the hypotheses to 16.
+pub const BF_MARGINAL_STORAGE_SLACK: usize = 8;
+/// Storage bytes per hypothesis (a 4-vector and a log-weight).
+pub const BF_MARGINAL_STORAGE_PER_HYPOTHESIS: usize = 20;
+/// Storage bytes per hypothesis and grid point (one summed log-likelihood per
+/// feedback type).
+pub const BF_MARGINAL_STORAGE_PER_HYPOTHESIS_POINT: usize = 16;
+/// Storage bytes per cell of the world (planning workspace).
+pub const BF_MARGINAL_STORAGE_PER_CELL: usize = 96;
+/// Largest number of points of a beta grid (`bf_beta_grid::points`).
+pub const BF_MAX_BETA_GRID_POINTS: usize = 256;
+
+/// Smallest beta of the default grid.
+pub const BF_BETA_GRID_MIN: f32 = 0.001;
+/// Largest beta of the default grid.
+pub const BF_BETA_GRID_MAX: f32 = 1000.0;
+/// Prior mean of `log beta` of the default grid (`log 1`).
+pub const BF_BETA_GRID_PRIOR_MEAN: f32 = 0.0;
+/// Prior standard deviation of `log beta` of the default grid.
+pub const BF_BETA_GRID_PRIOR_SD: f32 = 2.0;
+
+const _: () = {
+    assert!(BF_MARGINAL_STORAGE_PER_HYPOTHESIS == size_of::<Vec4>() + size_of::<f32>());
+    assert!(BF_MARGINAL_STORAGE_PER_HYPOTHESIS_POINT == FeedbackType::COUNT * size_of::<f32>());
+    assert!(BF_MARGINAL_STORAGE_PER_CELL == 3 * size_of::<Lanes>());
+    assert!(core::mem::align_of::<Vec4>() <= 16);
+    assert!(core::mem::align_of::<Lanes>() <= 4);
+    assert!(BF_BETA_GRID_POINTS <= BF_MAX_BETA_GRID_POINTS);
+};
+
+/// A beta grid (MODEL.md §7b, §7c): `points` log-spaced betas over
+/// `[beta_min, beta_max]` with a normal prior on `log beta`.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct bf_beta_grid {
+    /// Smallest beta, in `[BF_BETA_MIN, beta_max)`.
+    pub beta_min: f32,
+    /// Largest beta, at most `BF_BETA_MAX`.
+    pub beta_max: f32,
+    /// Number of grid points, 2..=`BF_MAX_BETA_GRID_POINTS`.
+    pub points: u32,
+    /// Prior mean of `log beta`.
+    pub prior_mean: f32,
+    /// Prior standard deviation of `log beta` (> 0).
+    pub prior_sd: f32,
+}
+
+impl bf_beta_grid {
+    /// The default grid: `BF_BETA_GRID_POINTS` points over
+    /// `[BF_BETA_GRID_MIN, BF_BETA_GRID_MAX]`, prior mean 0, sd 2.
+    ///
+    /// cbindgen:ignore
+    pub const DEFAULT: bf_beta_grid = bf_beta_grid {
+        beta_min: BF_BETA_GRID_MIN,
+        beta_max: BF_BETA_GRID_MAX,
+        points: BF_BETA_GRID_POINTS as u32,
+        prior_mean: BF_BETA_GRID_PRIOR_MEAN,
+        prior_sd: BF_BETA_GRID_PRIOR_SD,
+    };
+}
+
+/// The core grid of a C grid, checked against the ABI's bounds.
+fn grid_of(g: &bf_beta_grid) -> FfiResult<BetaGrid> {
+    let range = BetaRange::new(g.beta_min, g.beta_max)?;
+    // Within [BF_BETA_MIN, BF_BETA_MAX] every likelihood stays finite.
+    check_beta(g.beta_min)?;
+    check_beta(g.beta_max)?;
+    let points = g.points as usize;
+    if points > BF_MAX_BETA_GRID_POINTS {
+        return Err(bf_status::Capacity);
+    }
+    check_magnitude(g.prior_mean)?;
+    check_magnitude(g.prior_sd)?;
+    Ok(BetaGrid::new(range, points, g.prior_mean, g.prior_sd)?)
+}
+
+/// A marginal learner, in caller memory. Like a `bf_learner`, do not copy it:
+/// it remembers its own address and refuses to work (`BF_STATUS_MOVED`) at
+/// another. A zeroed one is "not initialised". Not thread-safe.
+#[allow(non_camel_case_types)]
+#[repr(C)]
+pub struct bf_marginal {
+    _opaque: [u64; BF_MARGINAL_WORDS],
+}
+
+/// The Rust side of a `bf_marginal`. Plain data: every bit pattern is a
+/// value, and every call re-validates it.
+#[repr(C)]
+struct MarginalHandle {
+    magic: u64,
+    this: usize,
+    storage: *mut u8,
+    storage_len: usize,
+    n: u32,
+    _pad: u32,
+    grid: bf_beta_grid,
+    counts: [u32; 4],
+    world: WorldRaw,
+}
+
+const _: () = {
+    use core::mem::align_of;
+    assert!(size_of::<MarginalHandle>() <= size_of::<bf_marginal>());
+    assert!(align_of::<MarginalHandle>() <= align_of::<bf_marginal>());
+};
+
+/// Storage bytes for `n` hypotheses, `points` grid points and `cells` cells.
+const fn storage_bytes(n: usize, points: usize, cells: usize) -> usize {
+    BF_MARGINAL_STORAGE_SLACK
+        + BF_MARGINAL_STORAGE_PER_HYPOTHESIS * n
+        + BF_MARGINAL_STORAGE_PER_HYPOTHESIS_POINT * n * points
+        + BF_MARGINAL_STORAGE_PER_CELL * cells
+}
+
+/// The regions of a marginal learner's storage.
+struct Regions<'a> {
+    thetas: &'a mut [Vec4],
+    logw: &'a mut [f32],
+    tables: &'a mut [f32],
+    ws: &'a mut [Lanes],
+}
+
+/// Split a storage buffer into its regions.
+///
+/// # Safety
+/// `storage` is valid for `len` bytes, 8-aligned, used by nothing else during
+/// the call, and `len >= storage_bytes(n, points, cells)` with `n <= 4096`,
+/// `points <= 256`, `cells <= 256` (so that no size below overflows).
+unsafe fn regions<'a>(
+    storage: *mut u8,
+    len: usize,
+    n: usize,
+    points: usize,
+    cells: usize,
+) -> Regions<'a> {
+    debug_assert!(len >= storage_bytes(n, points, cells));
+    let pad = storage.align_offset(16).min(BF_MARGINAL_STORAGE_SLACK);
+    let entries = FeedbackType::COUNT * points * n;
+    // SAFETY: `pad <= 8 = SLACK` and `pad + 20 n + 16 B n + 96 S <= len`:
+    // every region below is inside the buffer, the regions are disjoint, and
+    // each starts aligned for its type (16 for Vec4; the rest at multiples of 4).
+    unsafe {
+        let base = storage.add(pad);
+        let thetas = core::slice::from_raw_parts_mut(base.cast::<Vec4>(), n);
+        let logw = core::slice::from_raw_parts_mut(base.add(16 * n).cast::<f32>(), n);
+        let tables = core::slice::from_raw_parts_mut(base.add(20 * n).cast::<f32>(), entries);
+        let ws = core::slice::from_raw_parts_mut(
+            base.add(20 * n + 4 * entries).cast::<Lanes>(),
+            3 * cells,
+        );
+        Regions {
+            thetas,
+            logw,
+            tables,
+            ws,
+        }
+    }
+}
+
+/// A validated marginal learner: its handle, world, grid and storage regions.
+struct Bound<'a> {
+    h: &'a mut MarginalHandle,
+    world: World,
+    grid: BetaGrid,
+    thetas: &'a [Vec4],
+    logw: &'a mut [f32],
+    tables: &'a mut [f32],
+    ws: &'a mut [Lanes],
+}
+
+/// Validate a marginal learner pointer and everything it holds.
+///
+/// # Safety
+/// `m` is NULL or points to a live `bf_marginal`, initialised or zeroed, that
+/// nothing else accesses during the call; if initialised, its storage is
+/// still lent to it.
+unsafe fn bind<'a>(m: *mut bf_marginal) -> FfiResult<Bound<'a>> {
+    let addr = m as usize;
+    // SAFETY: forwarded; `MarginalHandle` is plain data that fits (asserted).
+    let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
+    tag::check(h.magic, tag::MARGINAL)?;
+    if h.this != addr {
+        return Err(bf_status::Moved);
+    }
+    let world = h.world.world().map_err(|_| bf_status::StorageCorrupt)?;
+    let grid = grid_of(&h.grid).map_err(|_| bf_status::StorageCorrupt)?;
+    let n = h.n as usize;
+    if n == 0 || n > BF_MAX_HYPOTHESES {
+        return Err(bf_status::StorageCorrupt);
+    }
+    if h.storage.is_null()
+        || h.storage.align_offset(8) != 0
+        || h.storage_len < storage_bytes(n, grid.len(), world.cells())
+    {
+        return Err(bf_status::StorageCorrupt);
+    }
+    // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
+    // not overlapping the object) and is lent to it; the length is re-checked
+    // above for the validated `n`, grid and world.
+    let r = unsafe { regions(h.storage, h.storage_len, n, grid.len(), world.cells()) };
+    let thetas_ok = r
+        .thetas
+        .iter()
+        .all(|t| t.abs().max_element() <= BF_MAX_MAGNITUDE);
+    let finite = |x: &f32| !x.is_nan() && *x != f32::INFINITY;
+    if !thetas_ok || !r.logw.iter().all(finite) || !r.tables.iter().all(finite) {
+        return Err(bf_status::StorageCorrupt);
+    }
+    Ok(Bound {
+        h,
+        world,
+        grid,
+        thetas: r.thetas,
+        logw: r.logw,
+        tables: r.tables,
+        ws: r.ws,
+    })
+}
+
+/// Bind a marginal learner that the call only reads.
+///
+/// # Safety
+/// As [`bind`]; the object and its storage are not modified.
+unsafe fn bind_ref<'a>(m: *const bf_marginal) -> FfiResult<Bound<'a>> {
+    // SAFETY: the read-only entry points that call this never write.
+    unsafe { bind(m.cast_mut()) }
+}
+
+/// Which types have data, from the observation counts.
+fn observed(counts: &[u32; 4]) -> [bool; FeedbackType::COUNT] {
+    counts.map(|c| c > 0)
+}
+
+impl Bound<'_> {
+    /// The core learner over the stored tables.
+    fn learner(&mut self) -> FfiResult<MarginalLearner<'_>> {
+        Ok(MarginalLearner::resume(
+            self.thetas,
+            self.grid,
+            self.tables,
+            observed(&self.h.counts),
+        )?)
+    }
+
+    /// Apply an observation completely or not at all: the core validates the
+    /// whole observation and the overflow bounds at both grid ends before it
+    /// adds anything; then the reward posterior is recomputed.
+    fn observe(&mut self, obs: &Observation<'_>) -> FfiResult<()> {
+        let k = obs.kind().index();
+        let observed = observed(&self.h.counts);
+        let mut learner = MarginalLearner::resume(self.thetas, self.grid, self.tables, observed)?;
+        learner.update(&self.world, obs, self.ws)?;
+        learner.reward_posterior(self.logw)?;
+        if let Some(c) = self.h.counts.get_mut(k) {
+            *c = c.saturating_add(1);
+        }
+        Ok(())
+    }
+
+    /// One type's normalised beta marginal into `buf[..B]`.
+    fn beta_marginal<'b>(
+        &mut self,
+        kind: FeedbackType,
+        buf: &'b mut [f32; BF_MAX_BETA_GRID_POINTS],
+    ) -> FfiResult<crate::fit::BetaPosterior<'b>> {
+        let points = self.grid.len();
+        let logp = buf.get_mut(..points).ok_or(bf_status::Capacity)?;
+        Ok(self.learner()?.beta_posterior(kind, logp)?)
+    }
+}
+
+/// Where the hypotheses of a new marginal learner come from.
+enum Source<'a> {
+    Fibonacci(usize),
+    Given(&'a [f32]),
+}
+
+/// # Safety
+/// See [`bf_marginal_init`].
+unsafe fn init(
+    m: *mut bf_marginal,
+    world: *const bf_world,
+    source: Source<'_>,
+    grid: &bf_beta_grid,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> FfiResult<()> {
+    check_ptr(m)?;
+    // SAFETY: the caller guarantees `world`.
+    let w = unsafe { world_of(world) }?;
+    let n = match source {
+        Source::Fibonacci(n) => n,
+        Source::Given(v) => {
+            if !v.len().is_multiple_of(4) {
+                return Err(bf_status::LengthMismatch);
+            }
+            v.len() / 4
+        }
+    };
+    if n == 0 || n > BF_MAX_HYPOTHESES {
+        return Err(bf_status::HypothesisCount);
+    }
+    if let Source::Given(v) = source {
+        for &x in v {
+            check_magnitude(x)?;
+        }
+    }
+    let g = grid_of(grid)?;
+    let storage = storage.cast::<u8>();
+    check_ptr(storage.cast::<u64>())?;
+    let need = storage_bytes(n, g.len(), w.cells());
+    if storage_len < need {
+        return Err(bf_status::BufferTooSmall);
+    }
+    let overlaps = |p: usize, len: usize| {
+        let s = storage as usize;
+        p < s.saturating_add(storage_len) && s < p.saturating_add(len)
+    };
+    if overlaps(m as usize, size_of::<bf_marginal>()) {
+        return Err(bf_status::Parameter);
+    }
+    if let Source::Given(v) = source {
+        if overlaps(v.as_ptr() as usize, 4 * v.len()) {
+            return Err(bf_status::Parameter);
+        }
+    }
+    // Everything is valid: fill the storage, then the handle.
+    // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
+    // (checked), lent to the object by the caller, disjoint from the object
+    // and from the given hypotheses (checked); n, B and S are within bounds.
+    let r = unsafe { regions(storage, storage_len, n, g.len(), w.cells()) };
+    match source {
+        Source::Fibonacci(_) => posterior::super_fibonacci(r.thetas),
+        Source::Given(v) => {
+            let (points, _) = v.as_chunks::<4>();
+            for (t, p) in r.thetas.iter_mut().zip(points) {
+                *t = Vec4::from_array(*p);
+            }
+        }
+    }
+    // Cannot fail: hypotheses, grid and table length were validated above.
+    let learner = MarginalLearner::new(r.thetas, g, r.tables)?;
+    learner.reward_posterior(r.logw)?;
+    // SAFETY: `m` checked non-null and aligned; the caller guarantees it is
+    // writable memory of a `bf_marginal`.
+    let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
+    *h = MarginalHandle {
+        magic: tag::MARGINAL,
+        this: m as usize,
+        storage,
+        storage_len,
+        n: n as u32,
+        _pad: 0,
+        grid: *grid,
+        counts: [0; 4],
+        world: WorldRaw::from_world(&w),
+    };
+    Ok(())
+}
+
+/// Bytes of storage a marginal learner with `n_hypotheses` hypotheses and a
+/// grid of `grid_points` points needs on `world` (also
+/// `BF_MARGINAL_STORAGE_BYTES(n, points, cells)`, a constant expression).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_storage_size(
+    world: *const bf_world,
+    n_hypotheses: usize,
+    grid_points: usize,
+    out_bytes: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `world`.
+        let w = unsafe { world_of(world) }?;
+        if n_hypotheses == 0 || n_hypotheses > BF_MAX_HYPOTHESES {
+            return Err(bf_status::HypothesisCount);
+        }
+        if grid_points < 2 {
+            return Err(bf_status::BetaGridPoints);
+        }
+        if grid_points > BF_MAX_BETA_GRID_POINTS {
+            return Err(bf_status::Capacity);
+        }
+        let bytes = storage_bytes(n_hypotheses, grid_points, w.cells());
+        // SAFETY: the caller guarantees `out_bytes`.
+        unsafe { put(out_bytes, bytes) }
+    })())
+}
+
+/// Initialise a marginal learner on a copy of `world` with the
+/// `n_hypotheses`-point super-Fibonacci hypothesis space, a uniform prior and
+/// the default beta grid (`BF_BETA_GRID_POINTS` points over
+/// `[BF_BETA_GRID_MIN, BF_BETA_GRID_MAX]`, normal prior on `log beta` with
+/// mean 0 and sd 2), for every feedback type. `storage` (8-aligned,
+/// `storage_len` bytes, at least `bf_marginal_storage_size`) is lent to it
+/// until it is initialised again or abandoned, as a learner's is.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_init(
+    m: *mut bf_marginal,
+    world: *const bf_world,
+    n_hypotheses: usize,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> bf_status {
+    // SAFETY: forwarded contract.
+    status(unsafe {
+        init(
+            m,
+            world,
+            Source::Fibonacci(n_hypotheses),
+            &bf_beta_grid::DEFAULT,
+            storage,
+            storage_len,
+        )
+    })
+}
+
+/// As `bf_marginal_init`, with the hypotheses given as `hypotheses_len / 4`
+/// rewards of 4 floats each (copied into the storage).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_init_hypotheses(
+    m: *mut bf_marginal,
+    world: *const bf_world,
+    hypotheses: *const f32,
+    hypotheses_len: usize,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> bf_status {
+    // SAFETY: forwarded contract.
+    status(unsafe {
+        init_given(
+            m,
+            world,
+            hypotheses,
+            hypotheses_len,
+            &bf_beta_grid::DEFAULT,
+            storage,
+            storage_len,
+        )
+    })
+}
+
+/// As `bf_marginal_init_hypotheses`, on the caller's beta grid (bounds within
+/// `[BF_BETA_MIN, BF_BETA_MAX]`, 2..=`BF_MAX_BETA_GRID_POINTS` points, prior
+/// sd > 0). For super-Fibonacci hypotheses, fill them with
+/// `bf_hypotheses_fibonacci`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_init_custom(
+    m: *mut bf_marginal,
+    world: *const bf_world,
+    hypotheses: *const f32,
+    hypotheses_len: usize,
+    grid: *const bf_beta_grid,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `grid`; it is copied before any write.
+        let g = *unsafe { read(grid) }?;
+        // SAFETY: forwarded contract.
+        unsafe { init_given(m, world, hypotheses, hypotheses_len, &g, storage, storage_len) }
+    })())
+}
+
+/// # Safety
+/// See [`bf_marginal_init_hypotheses`].
+unsafe fn init_given(
+    m: *mut bf_marginal,
+    world: *const bf_world,
+    hypotheses: *const f32,
+    hypotheses_len: usize,
+    grid: &bf_beta_grid,
+    storage: *mut c_void,
+    storage_len: usize,
+) -> FfiResult<()> {
+    if hypotheses_len > 4 * BF_MAX_HYPOTHESES {
+        return Err(bf_status::HypothesisCount);
+    }
+    // SAFETY: the caller guarantees `hypotheses_len` floats.
+    let v = unsafe { slice(hypotheses, hypotheses_len) }?;
+    // SAFETY: forwarded contract.
+    unsafe { init(m, world, Source::Given(v), grid, storage, storage_len) }
+}
+
+/// The beta grid of a marginal learner.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_grid(
+    m: *const bf_marginal,
+    out: *mut bf_beta_grid,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, b.h.grid) }
+    })())
+}
+
+/// The grid's betas `beta_0 < ... < beta_{B-1}` into `out[..B]` (`out_len >= B`).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_grid_betas(
+    m: *const bf_marginal,
+    out: *mut f32,
+    out_len: usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        let points = b.grid.len();
+        if out_len < points {
+            return Err(bf_status::BufferTooSmall);
+        }
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { slice_mut(out, points) }?;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = b.grid.beta(i);
+        }
+        Ok(())
+    })())
+}
+
+/// The number of hypotheses.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_hypothesis_count(
+    m: *const bf_marginal,
+    out: *mut usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, b.thetas.len()) }
+    })())
+}
+
+/// How many observations of one type the marginal learner has taken.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observation_count(
+    m: *const bf_marginal,
+    feedback: bf_feedback,
+    out: *mut u32,
+) -> bf_status {
+    status((|| {
+        let k = feedback_type(feedback)?;
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        let c = b.h.counts.get(k.index()).copied().unwrap_or(0);
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, c) }
+    })())
+}
+
+/// Observe one demonstration. Costs `B` planning passes (one per grid beta).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observe_demonstration(
+    m: *mut bf_marginal,
+    demonstration: *const bf_trajectory,
+) -> bf_status {
+    // SAFETY: forwarded contract; one trajectory is an array of one.
+    unsafe { bf_marginal_observe_demonstrations(m, demonstration, 1) }
+}
+
+/// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations at once (one planning
+/// pass per grid beta serves them all). One observation: all or nothing.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observe_demonstrations(
+    m: *mut bf_marginal,
+    demonstrations: *const bf_trajectory,
+    n_demonstrations: usize,
+) -> bf_status {
+    status((|| {
+        if n_demonstrations > BF_MAX_DEMONSTRATIONS {
+            return Err(bf_status::Capacity);
+        }
+        if n_demonstrations == 0 {
+            return Err(bf_status::Parameter);
+        }
+        // SAFETY: the caller guarantees `n_demonstrations` trajectories.
+        let demos = unsafe { slice(demonstrations, n_demonstrations) }?;
+        let mut trajs = [Trajectory::at(0); BF_MAX_DEMONSTRATIONS];
+        for (t, d) in trajs.iter_mut().zip(demos) {
+            // SAFETY: the caller guarantees each trajectory's arrays.
+            *t = unsafe { trajectory(d) }?;
+        }
+        let trajs = trajs.get(..demos.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `m`.
+        let mut b = unsafe { bind(m) }?;
+        b.observe(&Observation::Demonstrations(trajs))
+    })())
+}
+
+/// Observe a comparison of trajectories `a` and `b`: `preferred` is
+/// `BF_PREFER_A` or `BF_PREFER_B`.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observe_comparison(
+    m: *mut bf_marginal,
+    a: *const bf_trajectory,
+    b: *const bf_trajectory,
+    preferred: u32,
+) -> bf_status {
+    status((|| {
+        let preferred = match preferred {
+            super::BF_PREFER_A => Preference::A,
+            super::BF_PREFER_B => Preference::B,
+            _ => return Err(bf_status::ChoiceOutOfRange),
+        };
+        // SAFETY: the caller guarantees both trajectories and their arrays.
+        let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
+        // SAFETY: the caller guarantees `m`.
+        let mut l = unsafe { bind(m) }?;
+        l.observe(&Observation::Comparison {
+            a: &ta,
+            b: &tb,
+            preferred,
+        })
+    })())
+}
+
+/// Observe an e-stop: the person stopped the robot's `trajectory` after
+/// `stop` transitions (`0..=L`; `L` means it was not stopped).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observe_estop(
+    m: *mut bf_marginal,
+    trajectory: *const bf_trajectory,
+    stop: usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees the trajectory and its arrays.
+        let t = unsafe { super::trajectory(read(trajectory)?) }?;
+        // SAFETY: the caller guarantees `m`.
+        let mut l = unsafe { bind(m) }?;
+        l.observe(&Observation::EStop { traj: &t, stop })
+    })())
+}
+
+/// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
+/// each given by its features.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_observe_choice(
+    m: *mut bf_marginal,
+    options: *const bf_features,
+    n_options: usize,
+    chosen: usize,
+) -> bf_status {
+    status((|| {
+        if n_options == 0 || n_options > BF_MAX_OPTIONS {
+            return Err(bf_status::OptionCount);
+        }
+        // SAFETY: the caller guarantees `n_options` options.
+        let given = unsafe { slice(options, n_options) }?;
+        let mut opts = [Features::ZERO; BF_MAX_OPTIONS];
+        for (o, g) in opts.iter_mut().zip(given) {
+            *o = features(g)?;
+        }
+        let opts = opts.get(..given.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `m`.
+        let mut l = unsafe { bind(m) }?;
+        l.observe(&Observation::Choice {
+            options: opts,
+            chosen,
+        })
+    })())
+}
+
+/// Mean, MAP and entropy of the reward posterior with every type's beta
+/// marginalised.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_summary(
+    m: *const bf_marginal,
+    out: *mut bf_summary,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        let s = summary_of(b.thetas, b.logw);
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, s) }
+    })())
+}
+
+/// Copy the reward posterior's normalised log-weights into `out[..N]`
+/// (`out_len >= N`).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_log_weights(
+    m: *const bf_marginal,
+    out: *mut f32,
+    out_len: usize,
+) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind_ref(m) }?;
+        if out_len < b.logw.len() {
+            return Err(bf_status::BufferTooSmall);
+        }
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { slice_mut(out, b.logw.len()) }?;
+        out.copy_from_slice(b.logw);
+        Ok(())
+    })())
+}
+
+/// The beta marginal of one feedback type (`BF_FEEDBACK_*`): median, 5 % /
+/// 95 % quantiles and the `q` quantile (`q` in [0, 1]), with MODEL.md §7b's
+/// quantile rule. With no data of that type it is the grid's prior.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_beta(
+    m: *const bf_marginal,
+    feedback: bf_feedback,
+    q: f32,
+    out: *mut bf_beta_bayes,
+) -> bf_status {
+    status((|| {
+        let kind = feedback_type(feedback)?;
+        if !(0.0..=1.0).contains(&q) {
+            return Err(bf_status::Parameter);
+        }
+        check_ptr(out)?;
+        // SAFETY: the caller guarantees `m`.
+        let mut b = unsafe { bind_ref(m) }?;
+        let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
+        let p = b.beta_marginal(kind, &mut buf)?;
+        let s = p.summary();
+        let value = bf_beta_bayes {
+            median: s.median,
+            q05: s.q05,
+            q95: s.q95,
+            q,
+            quantile: p.quantile(q)?,
+        };
+        // SAFETY: the caller guarantees `out`.
+        unsafe { put(out, value) }
+    })())
+}
+
+/// The normalised log-probabilities of one type's beta marginal over the
+/// grid points (`bf_marginal_grid_betas`) into `out[..B]` (`out_len >= B`).
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_beta_log_probs(
+    m: *const bf_marginal,
+    feedback: bf_feedback,
+    out: *mut f32,
+    out_len: usize,
+) -> bf_status {
+    status((|| {
+        let kind = feedback_type(feedback)?;
+        // SAFETY: the caller guarantees `m`.
+        let mut b = unsafe { bind_ref(m) }?;
+        let points = b.grid.len();
+        if out_len < points {
+            return Err(bf_status::BufferTooSmall);
+        }
+        check_ptr(out)?;
+        let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
+        let p = b.beta_marginal(kind, &mut buf)?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { slice_mut(out, points) }?;
+        out.copy_from_slice(p.log_probs());
+        Ok(())
+    })())
+}
+
+/// Forget every observation: the uniform prior over the hypotheses again.
+#[no_mangle]
+pub unsafe extern "C" fn bf_marginal_reset(m: *mut bf_marginal) -> bf_status {
+    status((|| {
+        // SAFETY: the caller guarantees `m`.
+        let b = unsafe { bind(m) }?;
+        let mut learner = MarginalLearner::resume(b.thetas, b.grid, b.tables, [false; 4])?;
+        learner.reset();
+        learner.reward_posterior(b.logw)?;
+        b.h.counts = [0; 4];
+        Ok(())
+    })())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_abi_default_grid_is_the_core_default_grid() {
+        assert_eq!(grid_of(&bf_beta_grid::DEFAULT), Ok(BetaGrid::DEFAULT));
+    }
+}
