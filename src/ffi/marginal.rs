@@ -497,7 +497,17 @@ pub unsafe extern "C" fn bf_marginal_init_custom(
         // SAFETY: the caller guarantees `grid`; it is copied before any write.
         let g = *unsafe { read(grid) }?;
         // SAFETY: forwarded contract.
-        unsafe { init_given(m, world, hypotheses, hypotheses_len, &g, storage, storage_len) }
+        unsafe {
+            init_given(
+                m,
+                world,
+                hypotheses,
+                hypotheses_len,
+                &g,
+                storage,
+                storage_len,
+            )
+        }
     })())
 }
 
