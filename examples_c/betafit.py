@@ -6,6 +6,9 @@ environment variable BETAFIT_LIB). Run as a script, it performs the study of
 examples_c/quickstart.c and prints the same lines:
 
     python3 examples_c/betafit.py [seed]
+
+`python3 examples_c/betafit.py marginal [seed]` runs a short study of the
+Marginal class (no calibration, MODEL.md §7c) instead.
 """
 import ctypes
 import math
@@ -23,7 +26,8 @@ PREFER_A, PREFER_B = 0, 1
 START_RANDOM = 0xFFFFFFFF  # BF_START_RANDOM: a random non-goal start per trajectory
 BIAS_NONE, BIAS_EXTREMAL, BIAS_OPTIMISM = 0, 1, 2
 # Object sizes in u64 words (BF_*_WORDS in the header).
-WORLD_WORDS, LEARNER_WORDS, PERSON_WORDS = 40, 64, 48
+WORLD_WORDS, LEARNER_WORDS, PERSON_WORDS, MARGINAL_WORDS = 40, 64, 48, 64
+BETA_GRID_POINTS = 61
 
 
 class Reward(ctypes.Structure):
@@ -61,6 +65,10 @@ class Summary(ctypes.Structure):
     ]
 
 
+class BetaBayes(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_float) for n in ("median", "q05", "q95", "q", "quantile")]
+
+
 class Regret(ctypes.Structure):
     _fields_ = [(n, ctypes.c_float) for n in ("r_true", "r_hat", "r_rand", "normalised", "reward_mse")]
 
@@ -94,6 +102,18 @@ _sigs = {
          ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t],
         ctypes.c_uint32,
     ),
+    "bf_marginal_storage_size": (
+        [P, ctypes.c_size_t, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
+    "bf_marginal_init": ([P, P, ctypes.c_size_t, P, ctypes.c_size_t], ctypes.c_uint32),
+    "bf_marginal_observe_demonstration": ([P, P], ctypes.c_uint32),
+    "bf_marginal_observe_comparison": ([P, P, P, ctypes.c_uint32], ctypes.c_uint32),
+    "bf_marginal_observe_estop": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
+    "bf_marginal_summary": ([P, ctypes.POINTER(Summary)], ctypes.c_uint32),
+    "bf_marginal_log_weights": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
+    "bf_marginal_beta": ([P, ctypes.c_uint32, ctypes.c_float, ctypes.POINTER(BetaBayes)], ctypes.c_uint32),
+    "bf_marginal_beta_log_probs": ([P, ctypes.c_uint32, P, ctypes.c_size_t], ctypes.c_uint32),
+    "bf_marginal_grid_betas": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
+    "bf_marginal_reset": ([P], ctypes.c_uint32),
     "bf_person_init": ([P, P, Reward, P, ctypes.c_size_t, ctypes.c_uint64], ctypes.c_uint32),
     "bf_person_set_bias": ([P, ctypes.c_float, ctypes.c_uint32, ctypes.c_float], ctypes.c_uint32),
     "bf_person_scratch_len": ([P, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
@@ -229,6 +249,56 @@ class Learner:
         return r
 
 
+class Marginal:
+    """Reward learning without calibration (MODEL.md §7c): n super-Fibonacci
+    hypotheses, each feedback type's beta marginalised over the default
+    61-point grid; owns its storage buffer."""
+
+    def __init__(self, world, n):
+        need = ctypes.c_size_t()
+        _check(lib.bf_marginal_storage_size(world.obj, n, BETA_GRID_POINTS, ctypes.byref(need)))
+        self.storage = _words((need.value + 7) // 8)
+        self.obj = _words(MARGINAL_WORDS)  # never copied: ctypes arrays stay in place
+        self.n = n
+        _check(lib.bf_marginal_init(self.obj, world.obj, n, self.storage, ctypes.sizeof(self.storage)))
+
+    def observe_demonstration(self, path):
+        _check(lib.bf_marginal_observe_demonstration(self.obj, _ref(path.traj)))
+
+    def observe_comparison(self, a, b, preferred):
+        _check(lib.bf_marginal_observe_comparison(self.obj, _ref(a.traj), _ref(b.traj), preferred))
+
+    def observe_estop(self, path, stop):
+        _check(lib.bf_marginal_observe_estop(self.obj, _ref(path.traj), stop))
+
+    def summary(self):
+        s = Summary()
+        _check(lib.bf_marginal_summary(self.obj, ctypes.byref(s)))
+        return s
+
+    def log_weights(self):
+        out = (ctypes.c_float * self.n)()
+        _check(lib.bf_marginal_log_weights(self.obj, out, self.n))
+        return list(out)
+
+    def beta(self, feedback, q=0.5):
+        """Median, 5 % / 95 % and the q quantile of one type's beta marginal."""
+        out = BetaBayes()
+        _check(lib.bf_marginal_beta(self.obj, feedback, q, ctypes.byref(out)))
+        return out
+
+    def beta_log_probs(self, feedback):
+        """(grid betas, log-probabilities) of one type's beta marginal."""
+        betas = (ctypes.c_float * BETA_GRID_POINTS)()
+        logp = (ctypes.c_float * BETA_GRID_POINTS)()
+        _check(lib.bf_marginal_grid_betas(self.obj, betas, BETA_GRID_POINTS))
+        _check(lib.bf_marginal_beta_log_probs(self.obj, feedback, logp, BETA_GRID_POINTS))
+        return list(betas), list(logp)
+
+    def reset(self):
+        _check(lib.bf_marginal_reset(self.obj))
+
+
 class Person:
     """A simulated person (true reward, beta per type, seed; unbiased until set_bias)."""
 
@@ -307,5 +377,41 @@ def quickstart(seed=7):
     assert not any(math.isnan(w) for w in learner.log_weights())
 
 
+def marginal_study(seed=7, n=64):
+    """Reward learning without calibration on the paper world: a person's two
+    demonstrations and three comparisons into a Marginal, printing each
+    observation, the log-weights and each observed type's beta marginal (as
+    float bits, so that tests/c_programs.rs can replay them through Rust)."""
+    import struct
+
+    def bits(x):
+        return struct.unpack("<I", struct.pack("<f", x))[0]
+
+    def path_str(p):
+        cells = ",".join(str(c) for c in p.cells[: p.traj.n_cells])
+        actions = ",".join(str(a) for a in p.actions[: p.traj.n_actions]) or "-"
+        return f"{cells} {actions}"
+
+    world = World(seed=seed)
+    marginal = Marginal(world, n)
+    person = Person(world, (0.5, -0.5, 0.5, -0.5), (2.0, 5.0, 1.0, 1.0), seed)
+    for start in (0, 11):
+        demo = person.demonstrate(start)
+        marginal.observe_demonstration(demo)
+        print(f"demonstration {path_str(demo)}")
+    for k in range(3):
+        a, b = person.demonstrate(22 + k), person.demonstrate(22 + k)
+        preferred = person.compare(a, b)
+        marginal.observe_comparison(a, b, preferred)
+        print(f"comparison {path_str(a)} {path_str(b)} {preferred}")
+    print("logw " + " ".join(f"{bits(w):08x}" for w in marginal.log_weights()))
+    for k in (FEEDBACK_DEMONSTRATION, FEEDBACK_COMPARISON):
+        e = marginal.beta(k)
+        print(f"beta {k} " + " ".join(f"{bits(x):08x}" for x in (e.median, e.q05, e.q95)))
+
+
 if __name__ == "__main__":
-    quickstart(int(sys.argv[1]) if len(sys.argv) > 1 else 7)
+    if len(sys.argv) > 1 and sys.argv[1] == "marginal":
+        marginal_study(int(sys.argv[2]) if len(sys.argv) > 2 else 7)
+    else:
+        quickstart(int(sys.argv[1]) if len(sys.argv) > 1 else 7)

@@ -1396,7 +1396,8 @@ impl<'a> MarginalLearner<'a> {
                 got: 0,
             });
         };
-        for (b, row) in table.chunks_mut(n).enumerate() {
+        // n >= 1 (checked at construction); max(1) drops chunks_mut's zero-size assert.
+        for (b, row) in table.chunks_mut(n.max(1)).enumerate() {
             // Validated above: the grid betas are positive and finite.
             feedback::add_log_likelihoods(world, self.thetas, grid.beta(b), obs, ws, row)?;
         }

@@ -352,6 +352,96 @@ fn f64_hex(x: f64) -> String {
     )
 }
 
+#[test]
+fn python_marginal_study_equals_the_rust_marginal_learner_bit_for_bit() {
+    use betafit::fit::{BetaGrid, MarginalLearner};
+    use betafit::FeedbackType;
+    let Some(dir) = built() else { return };
+    if !have("python3") {
+        eprintln!("SKIPPED: no python3 on this machine");
+        return;
+    }
+    let out = Command::new("python3")
+        .arg(root().join("examples_c/betafit.py"))
+        .args(["marginal", "7"])
+        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .output()
+        .expect("run python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py = String::from_utf8(out.stdout).unwrap();
+    let list = |s: &str| -> Vec<usize> {
+        if s == "-" {
+            vec![]
+        } else {
+            s.split(',').map(|x| x.parse().unwrap()).collect()
+        }
+    };
+    let path = |cells: &str, actions: &str| {
+        let c: Vec<u16> = list(cells).iter().map(|&x| x as u16).collect();
+        let a: Vec<u8> = list(actions).iter().map(|&x| x as u8).collect();
+        Trajectory::new(&c, &a).unwrap()
+    };
+    let hex = |s: &str| f32::from_bits(u32::from_str_radix(s, 16).unwrap());
+    let mut colours = [0u8; 100];
+    random_colours(7, &mut colours);
+    let world = World::paper(&colours);
+    let mut thetas = vec![Vec4::ZERO; 64];
+    super_fibonacci(&mut thetas);
+    let mut tables = vec![0.0f32; MarginalLearner::table_len(64, &BetaGrid::DEFAULT)];
+    let mut learner = MarginalLearner::new(&thetas, BetaGrid::DEFAULT, &mut tables).unwrap();
+    let mut ws = Box::new(plan::workspace());
+    let (mut observations, mut checked) = (0, 0);
+    for line in py.lines() {
+        let f: Vec<&str> = line.split(' ').collect();
+        match f[0] {
+            "demonstration" => {
+                let t = path(f[1], f[2]);
+                learner
+                    .update(&world, &Observation::Demonstrations(&[t]), &mut ws[..])
+                    .unwrap();
+                observations += 1;
+            }
+            "comparison" => {
+                let (a, b) = (path(f[1], f[2]), path(f[3], f[4]));
+                let preferred = if f[5] == "0" {
+                    Preference::A
+                } else {
+                    Preference::B
+                };
+                let obs = Observation::Comparison {
+                    a: &a,
+                    b: &b,
+                    preferred,
+                };
+                learner.update(&world, &obs, &mut ws[..]).unwrap();
+                observations += 1;
+            }
+            "logw" => {
+                let mut want = vec![0.0f32; 64];
+                learner.reward_posterior(&mut want).unwrap();
+                let got: Vec<u32> = f[1..].iter().map(|x| hex(x).to_bits()).collect();
+                let want: Vec<u32> = want.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(got, want, "log-weights");
+                checked += 1;
+            }
+            "beta" => {
+                let kind = FeedbackType::ALL[f[1].parse::<usize>().unwrap()];
+                let mut lp = vec![0.0f32; BetaGrid::DEFAULT.len()];
+                let s = learner.beta_posterior(kind, &mut lp).unwrap().summary();
+                let got: Vec<u32> = f[2..].iter().map(|x| hex(x).to_bits()).collect();
+                assert_eq!(got, [s.median, s.q05, s.q95].map(f32::to_bits), "{kind:?}");
+                checked += 1;
+            }
+            other => panic!("unexpected line {other}: {line}"),
+        }
+    }
+    assert_eq!((observations, checked), (5, 3), "{py}");
+}
+
 // ---------------------------------------------------------------------------
 // The firmware loop.
 

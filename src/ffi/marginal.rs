@@ -805,7 +805,10 @@ pub unsafe extern "C" fn bf_marginal_beta_log_probs(
         let p = b.beta_marginal(kind, &mut buf)?;
         // SAFETY: the caller guarantees `out_len` writable floats.
         let out = unsafe { slice_mut(out, points) }?;
-        out.copy_from_slice(p.log_probs());
+        // zip, not copy_from_slice: the lengths agree, and no length assert remains.
+        for (o, l) in out.iter_mut().zip(p.log_probs()) {
+            *o = *l;
+        }
         Ok(())
     })())
 }
