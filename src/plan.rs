@@ -1212,7 +1212,10 @@ mod tests {
             soft_value_table(&w, &tilted_agent, &mut ws, &mut tilted).unwrap();
             for (a, b) in tilted.iter().zip(&plain) {
                 assert!(a.is_finite(), "tau {tau}: {a}");
-                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "tau {tau}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                    "tau {tau}: {a} vs {b}"
+                );
             }
         }
     }
