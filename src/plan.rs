@@ -281,44 +281,7 @@ fn q_values(
 fn q_from_moves(world: &World, spec: &PlanSpec, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS] {
     let mut q = [[0.0; LANES]; ACTIONS];
     match spec.bias {
-        Bias::Optimism(tau) => {
-            // Tilted probabilities p_ab * exp(tau * y_b), normalised per action
-            // over the destinations it can reach (p_ab > 0): the largest of those
-            // has weight exactly 1, so the denominator is at least its probability
-            // and never 0 / 0 (a shift by the maximum over every destination let
-            // the reachable ones underflow when eps = 0). With eps > 0 every
-            // destination is reachable and this is the global shift.
-            let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
-            for (a, qa) in q.iter_mut().enumerate() {
-                let mut mx = [f32::NEG_INFINITY; LANES];
-                for (b, tb) in t.iter().enumerate() {
-                    if world.move_prob(a, b) > 0.0 {
-                        for l in 0..LANES {
-                            mx[l] = math::fmax(mx[l], tb[l]);
-                        }
-                    }
-                }
-                let mut num = [0.0; LANES];
-                let mut den = [0.0; LANES];
-                for (b, (tb, yb)) in t.iter().zip(y).enumerate() {
-                    let p = world.move_prob(a, b);
-                    if p > 0.0 {
-                        let mut x = [0.0; LANES];
-                        for l in 0..LANES {
-                            x[l] = tb[l] - mx[l];
-                        }
-                        let wb = exp_lanes_exact(&x);
-                        for l in 0..LANES {
-                            num[l] += p * wb[l] * yb[l];
-                            den[l] += p * wb[l];
-                        }
-                    }
-                }
-                for l in 0..LANES {
-                    qa[l] = num[l] / den[l];
-                }
-            }
-        }
+        Bias::Optimism(tau) => q = optimism_q(world, tau, y),
         Bias::None | Bias::Extremal(_) => {
             let eps = world.eps();
             let c2 = eps / 3.0;
@@ -334,6 +297,51 @@ fn q_from_moves(world: &World, spec: &PlanSpec, y: &[Lanes; ACTIONS]) -> [Lanes;
                     qa[l] = c1 * ya[l] + c2 * sum[l];
                 }
             }
+        }
+    }
+    q
+}
+
+/// Q-values under optimism / pessimism `tau` (§8): the rarely used branch of
+/// [`q_from_moves`], kept out of line so that its arrays do not enlarge the
+/// stack frame of every backward pass.
+#[inline(never)]
+fn optimism_q(world: &World, tau: f32, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS] {
+    let mut q = [[0.0; LANES]; ACTIONS];
+    // Tilted probabilities p_ab * exp(tau * y_b), normalised per action
+    // over the destinations it can reach (p_ab > 0): the largest of those
+    // has weight exactly 1, so the denominator is at least its probability
+    // and never 0 / 0 (a shift by the maximum over every destination let
+    // the reachable ones underflow when eps = 0). With eps > 0 every
+    // destination is reachable and this is the global shift.
+    let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
+    for (a, qa) in q.iter_mut().enumerate() {
+        let mut mx = [f32::NEG_INFINITY; LANES];
+        for (b, tb) in t.iter().enumerate() {
+            if world.move_prob(a, b) > 0.0 {
+                for l in 0..LANES {
+                    mx[l] = math::fmax(mx[l], tb[l]);
+                }
+            }
+        }
+        let mut num = [0.0; LANES];
+        let mut den = [0.0; LANES];
+        for (b, (tb, yb)) in t.iter().zip(y).enumerate() {
+            let p = world.move_prob(a, b);
+            if p > 0.0 {
+                let mut x = [0.0; LANES];
+                for l in 0..LANES {
+                    x[l] = tb[l] - mx[l];
+                }
+                let wb = exp_lanes_exact(&x);
+                for l in 0..LANES {
+                    num[l] += p * wb[l] * yb[l];
+                    den[l] += p * wb[l];
+                }
+            }
+        }
+        for l in 0..LANES {
+            qa[l] = num[l] / den[l];
         }
     }
     q
