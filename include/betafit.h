@@ -188,7 +188,8 @@ enum bf_status
     BF_STATUS_NOT_INITIALISED = 5,
     // The object is of another kind (a world passed as a learner, ...).
     BF_STATUS_WRONG_KIND = 6,
-    // The learner was copied or moved after `bf_learner_init`.
+    // The object (a learner, calibration set or marginal learner) was copied
+    // or moved after its `_init`: it remembers its own address.
     BF_STATUS_MOVED = 7,
     // The grid is empty or larger than 16 x 16.
     BF_STATUS_GRID_SIZE = 8,

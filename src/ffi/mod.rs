@@ -68,7 +68,8 @@ pub enum bf_status {
     NotInitialised = 5,
     /// The object is of another kind (a world passed as a learner, ...).
     WrongKind = 6,
-    /// The learner was copied or moved after `bf_learner_init`.
+    /// The object (a learner, calibration set or marginal learner) was copied
+    /// or moved after its `_init`: it remembers its own address.
     Moved = 7,
     /// The grid is empty or larger than 16 x 16.
     GridSize = 8,
@@ -206,7 +207,7 @@ impl bf_status {
             bf_status::LengthMismatch => "two lengths that must agree do not\0",
             bf_status::NotInitialised => "the object was not initialised\0",
             bf_status::WrongKind => "the object is of another kind\0",
-            bf_status::Moved => "the learner was copied or moved after initialisation\0",
+            bf_status::Moved => "the object was copied or moved after initialisation\0",
             bf_status::GridSize => "the grid is empty or larger than 16 x 16\0",
             bf_status::ColourMapLength => "the colour map does not have one entry per cell\0",
             bf_status::Colour => "a colour is outside 0..4\0",
