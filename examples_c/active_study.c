@@ -4,7 +4,7 @@
  *
  * The paper's world (10 x 10, colours from the seed), 1000 super-Fibonacci
  * hypotheses, and a simulated person with true reward (0.5, -0.5, 0.5, -0.5)
- * and true beta 0.1 / 10 / 1 for demonstrations / comparisons / e-stops, which
+ * and true beta 1 / 10 / 1 for demonstrations / comparisons / e-stops, which
  * the learner knows (as if fitted). Each round the controller makes candidate
  * questions from the posterior (8 trajectories sampled from the soft policies
  * of drawn hypotheses: 4 comparisons of consecutive pairs and 8 e-stops, plus
@@ -13,7 +13,7 @@
  * a comparison or an e-stop 1 s), and updates with the answer. It prints
  * what it asked, why (each type's best EIG), and the posterior after each round.
  * tests/c_programs.rs runs the same study through the Rust API
- * (examples/shared/c_study.rs) and checks every printed number.
+ * (examples/shared/active_study.rs) and checks every printed number.
  *
  * Usage: active_study [seed]   (default 7)
  */
@@ -66,7 +66,7 @@ int main(int argc, char **argv) {
     CHECK(bf_colours_random(seed, colours, N_CELLS));
     CHECK(bf_world_init_paper(&world, colours, N_CELLS));
     CHECK(bf_learner_init(&learner, &world, N_HYPOTHESES, storage, sizeof storage));
-    const float betas[BF_FEEDBACK_TYPES] = {0.1f, 10.0f, 1.0f, 1.0f};
+    const float betas[BF_FEEDBACK_TYPES] = {1.0f, 10.0f, 1.0f, 1.0f};
     for (uint32_t k = 0; k < BF_FEEDBACK_TYPES; k++) {
         CHECK(bf_learner_set_beta(&learner, k, betas[k]));
     }

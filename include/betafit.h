@@ -28,6 +28,11 @@
  * - bf_marginal likewise must not be copied or moved after its _init; its storage
  *   (BF_MARGINAL_STORAGE_BYTES) is lent to it the same way.
  * - Trajectories, options and images are borrowed for the duration of a call only.
+ * - Scratch buffers (the void *scratch of selection and generation calls,
+ *   8-aligned, *_scratch_size bytes) are lent for the call and must not share a
+ *   byte with the object, its storage or any other buffer of the call (the
+ *   offers and every array they point to, the outputs): such a call returns
+ *   BF_STATUS_PARAMETER and changes nothing. A scratch may be reused between calls.
  */
 
 #ifndef BETAFIT_H
@@ -1001,7 +1006,7 @@ bf_status bf_learner_select_estop(const struct bf_learner *learner,
 
 // Bytes of scratch `bf_learner_select_demonstration` needs for `n_starts`
 // start states with `samples` Monte Carlo samples each (8-aligned; about
-// 115 KB of sampler lanes on the paper's world plus `(48 + 2 T)` bytes per
+// 115 KB of sampler lanes on the paper's world plus `(104 + 2 T)` bytes per
 // sample, so a host's call rather than a small firmware's).
 bf_status bf_learner_demo_selection_scratch_size(const struct bf_learner *learner,
                                                  size_t n_starts,

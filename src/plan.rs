@@ -315,6 +315,32 @@ fn optimism_q(world: &World, tau: f32, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS]
     // the reachable ones underflow when eps = 0). With eps > 0 every
     // destination is reachable and this is the global shift.
     let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
+    if world.eps() > 0.0 {
+        // Every destination reachable by every action: one shift, four weights.
+        let mut mx = [f32::NEG_INFINITY; LANES];
+        for tb in &t {
+            for l in 0..LANES {
+                mx[l] = math::fmax(mx[l], tb[l]);
+            }
+        }
+        let w: [Lanes; ACTIONS] =
+            t.map(|tb| exp_lanes_exact(&core::array::from_fn(|l| tb[l] - mx[l])));
+        for (a, qa) in q.iter_mut().enumerate() {
+            let mut num = [0.0; LANES];
+            let mut den = [0.0; LANES];
+            for (b, (wb, yb)) in w.iter().zip(y).enumerate() {
+                let p = world.move_prob(a, b);
+                for l in 0..LANES {
+                    num[l] += p * wb[l] * yb[l];
+                    den[l] += p * wb[l];
+                }
+            }
+            for l in 0..LANES {
+                qa[l] = num[l] / den[l];
+            }
+        }
+        return q;
+    }
     for (a, qa) in q.iter_mut().enumerate() {
         let mut mx = [f32::NEG_INFINITY; LANES];
         for (b, tb) in t.iter().enumerate() {

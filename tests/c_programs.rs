@@ -135,8 +135,11 @@ fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
 #[test]
 fn active_study_c_asks_and_learns_as_the_same_study_through_the_rust_api() {
     let Some(dir) = built() else { return };
+    let mut asked = BTreeSet::new();
     for seed in ["7", "11"] {
         let c = run(&dir.join("sanitized/active_study"), &[seed]);
+        let rounds = c.lines().filter(|l| l.starts_with("round "));
+        asked.extend(rounds.filter_map(|l| Some(l.split(' ').nth(3)?.to_string())));
         let rust = active_study_through_rust(seed.parse().unwrap());
         assert_same_output(&c, &rust, 2e-6);
         // Six questions, each answered, and the posterior moved (ln 1000 = 6.9).
@@ -151,6 +154,11 @@ fn active_study_c_asks_and_learns_as_the_same_study_through_the_rust_api() {
             .unwrap();
         assert!(entropy < 5.0, "entropy {entropy}");
     }
+    // Every branch of the program was compared: each type was asked.
+    let want: BTreeSet<String> = ["demonstration", "comparison", "estop"]
+        .map(String::from)
+        .into();
+    assert_eq!(asked, want);
 }
 
 #[test]

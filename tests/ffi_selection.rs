@@ -1276,3 +1276,292 @@ fn calibration_selection_matches_the_rust_selector_on_the_beta_posterior() {
     }
     assert_eq!(sel, untouched);
 }
+
+#[test]
+fn scratch_that_shares_bytes_with_the_learner_or_the_offers_is_refused_and_changes_nothing() {
+    let f = Fixture::new();
+    let mut bytes = 0;
+    let routes: Vec<bf_trajectory> = ROUTES.iter().map(|(c, a)| traj(c, a)).collect();
+    let designs = [bf_comparison {
+        a: routes[0],
+        b: routes[1],
+    }];
+    let offers = bf_offers {
+        starts: ptr::null(),
+        n_starts: 0,
+        samples: 0,
+        demonstration_cost: 0.0,
+        comparisons: designs.as_ptr(),
+        n_comparisons: 1,
+        comparison_cost: 1.0,
+        estops: routes.as_ptr(),
+        n_estops: 2,
+        estop_cost: 1.0,
+        choices: ptr::null(),
+        n_choices: 0,
+        choice_cost: 0.0,
+    };
+    assert_eq!(
+        unsafe { bf_learner_select_scratch_size(f.l(), &offers, &mut bytes) },
+        bf_status::Ok
+    );
+    // Room for a demonstration start too.
+    let one = [0u16];
+    let with_start = bf_offers {
+        starts: one.as_ptr(),
+        n_starts: 1,
+        samples: 1,
+        demonstration_cost: 1.0,
+        ..offers
+    };
+    let mut demo_bytes = 0;
+    assert_eq!(
+        unsafe { bf_learner_select_scratch_size(f.l(), &with_start, &mut demo_bytes) },
+        bf_status::Ok
+    );
+    // A scratch with room to spare; a plain call first (it writes the scratch).
+    let mut buf = vec![0u64; demo_bytes.max(bytes) / 8 + 64];
+    let len = buf.len() * 8;
+    let base = buf.as_mut_ptr();
+    let mut sel = bf_selection::default();
+    let s = unsafe { bf_learner_select(f.l(), &offers, 1, base.cast(), len, &mut sel) };
+    assert_eq!(s, bf_status::Ok);
+    // Then valid copies of a design's cells, of the offers struct and of a
+    // start cell placed inside the scratch.
+    let cells_inside = base.cast::<u16>();
+    let offers_inside = unsafe { base.add(8).cast::<bf_offers>() };
+    let start_inside = unsafe { base.add(32).cast::<u16>() };
+    unsafe {
+        ptr::copy_nonoverlapping(ROUTES[0].0.as_ptr(), cells_inside, ROUTES[0].0.len());
+        offers_inside.write(offers);
+        start_inside.write(0);
+    }
+    let mut a_inside = routes[0];
+    a_inside.cells = cells_inside;
+    let bad_design = [bf_comparison {
+        a: a_inside,
+        b: routes[1],
+    }];
+    let design_inside = bf_offers {
+        comparisons: bad_design.as_ptr(),
+        ..offers
+    };
+    let starts_inside = bf_offers {
+        starts: start_inside,
+        n_starts: 1,
+        samples: 1,
+        demonstration_cost: 1.0,
+        ..offers
+    };
+    let untouched = bf_selection {
+        index: 77,
+        ..Default::default()
+    };
+    let before = f.snapshot();
+    let cases = [
+        (&design_inside as *const bf_offers, "a design's cells"),
+        (offers_inside.cast_const(), "the offers struct"),
+        (&starts_inside as *const bf_offers, "the starts"),
+    ];
+    for (o, what) in cases {
+        let mut sel = untouched;
+        let s = unsafe { bf_learner_select(f.l(), o, 1, base.cast(), len, &mut sel) };
+        assert_eq!(s, bf_status::Parameter, "{what} inside the scratch");
+        assert_eq!(sel, untouched);
+    }
+    assert_eq!(f.snapshot(), before);
+
+    // Scratch misaligned, and scratch lying over the learner object itself:
+    // the call fails before writing anything, and the learner still works.
+    let mut sel = untouched;
+    unsafe {
+        assert_eq!(
+            bf_learner_select(
+                f.l(),
+                &offers,
+                1,
+                base.cast::<u8>().add(4).cast(),
+                len - 8,
+                &mut sel
+            ),
+            bf_status::Misaligned
+        );
+    }
+    let mut host = vec![0u64; BF_LEARNER_WORDS + bytes / 8 + 8];
+    let host_len = host.len() * 8;
+    let hp = host.as_mut_ptr();
+    let l = hp.cast::<bf_learner>();
+    let mut storage_bytes = 0;
+    let mut storage;
+    unsafe {
+        assert_eq!(
+            bf_learner_storage_size(&*f._world, N, &mut storage_bytes),
+            bf_status::Ok
+        );
+        storage = vec![0u64; storage_bytes / 8 + 1];
+        assert_eq!(
+            bf_learner_init(l, &*f._world, N, storage.as_mut_ptr().cast(), storage_bytes),
+            bf_status::Ok
+        );
+        let words_before: Vec<u64> = std::slice::from_raw_parts(hp, BF_LEARNER_WORDS).to_vec();
+        assert_eq!(
+            bf_learner_select(l, &offers, 1, hp.cast(), host_len, &mut sel),
+            bf_status::Parameter
+        );
+        assert_eq!(
+            bf_learner_select_comparison(l, designs.as_ptr(), 1, hp.cast(), host_len, &mut sel),
+            bf_status::Parameter
+        );
+        let words_after = std::slice::from_raw_parts(hp, BF_LEARNER_WORDS);
+        assert_eq!(
+            words_after,
+            &words_before[..],
+            "a refused call changed the learner"
+        );
+        let mut s = bf_summary::default();
+        assert_eq!(bf_learner_summary(l, &mut s), bf_status::Ok);
+    }
+    assert_eq!(sel, untouched);
+    let _ = &mut storage;
+}
+
+#[test]
+fn generation_outputs_inside_the_scratch_or_the_learner_are_refused() {
+    let f = Fixture::new();
+    let k = 2;
+    let mut bytes = 0;
+    assert_eq!(
+        unsafe { bf_learner_generate_scratch_size(f.l(), k, &mut bytes) },
+        bf_status::Ok
+    );
+    let mut scratch = vec![0u64; bytes / 8];
+    let s = scratch.as_mut_ptr();
+    let mut cells = vec![0u16; k * (HORIZON + 1)];
+    let mut actions = vec![0u8; k * HORIZON];
+    let mut lens = vec![0usize; k];
+    let (cp, ap, lp) = (cells.as_mut_ptr(), actions.as_mut_ptr(), lens.as_mut_ptr());
+    let (cl, al) = (cells.len(), actions.len());
+    let storage = f.storage.as_ptr().cast_mut();
+    let before = f.snapshot();
+    let gen = |c: *mut u16, a: *mut u8, n: *mut usize| unsafe {
+        bf_learner_generate_trajectories(f.l(), 1.0, 0, 3, s.cast(), bytes, c, cl, a, al, n, k)
+    };
+    assert_eq!(
+        gen(cp, s.cast(), lp),
+        bf_status::Parameter,
+        "actions in scratch"
+    );
+    assert_eq!(
+        gen(cp, ap, s.cast()),
+        bf_status::Parameter,
+        "lengths in scratch"
+    );
+    assert_eq!(
+        gen(storage.cast(), ap, lp),
+        bf_status::Parameter,
+        "cells in storage"
+    );
+    assert_eq!(
+        gen(cp, ap, storage.cast()),
+        bf_status::Parameter,
+        "lengths in storage"
+    );
+    assert_eq!(f.snapshot(), before);
+    assert_eq!(gen(cp, ap, lp), bf_status::Ok);
+}
+
+#[test]
+fn calibration_selection_refuses_bad_pointers_and_scratch_and_changes_nothing() {
+    let f = Fixture::new();
+    let mut cal = Cal::new(&f);
+    let reward = bf_reward {
+        w: [0.6, -0.4, 0.2, 0.5],
+    };
+    let d = bf_comparison {
+        a: traj(ROUTES[0].0, ROUTES[0].1),
+        b: traj(ROUTES[1].0, ROUTES[1].1),
+    };
+    assert_eq!(
+        unsafe { bf_calibration_add_comparison(cal.c(), reward, &d.a, &d.b, BF_PREFER_A) },
+        bf_status::Ok
+    );
+    let offers = bf_offers {
+        starts: ptr::null(),
+        n_starts: 0,
+        samples: 0,
+        demonstration_cost: 0.0,
+        comparisons: &d,
+        n_comparisons: 1,
+        comparison_cost: 1.0,
+        estops: ptr::null(),
+        n_estops: 0,
+        estop_cost: 0.0,
+        choices: ptr::null(),
+        n_choices: 0,
+        choice_cost: 0.0,
+    };
+    let mut bytes = 0;
+    assert_eq!(
+        unsafe { bf_calibration_select_scratch_size(cal.c(), &offers, &mut bytes) },
+        bf_status::Ok
+    );
+    let mut scratch = vec![0u64; bytes / 8 + 1];
+    let s = scratch.as_mut_ptr().cast::<core::ffi::c_void>();
+    let words = |c: &Cal| -> Vec<u64> {
+        let p = (&*c.cal as *const bf_calibration).cast::<u64>();
+        unsafe { std::slice::from_raw_parts(p, BF_CALIBRATION_WORDS) }.to_vec()
+    };
+    let before = (words(&cal), cal._storage.clone());
+    let storage = cal._storage.as_ptr().cast_mut().cast::<core::ffi::c_void>();
+    let untouched = bf_selection {
+        index: 77,
+        ..Default::default()
+    };
+    let mut sel = untouched;
+    let c = cal.c();
+    unsafe {
+        let cases = [
+            (
+                bf_calibration_select(ptr::null_mut(), reward, &offers, 1, s, bytes, &mut sel),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_calibration_select(c, reward, ptr::null(), 1, s, bytes, &mut sel),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_calibration_select(c, reward, &offers, 1, s, bytes, ptr::null_mut()),
+                bf_status::NullPointer,
+            ),
+            (
+                bf_calibration_select(
+                    c,
+                    reward,
+                    &offers,
+                    1,
+                    s.cast::<u8>().add(4).cast(),
+                    bytes,
+                    &mut sel,
+                ),
+                bf_status::Misaligned,
+            ),
+            (
+                bf_calibration_select(c, reward, &offers, 1, storage, bytes, &mut sel),
+                bf_status::Parameter,
+            ),
+        ];
+        for (i, (got, want)) in cases.iter().enumerate() {
+            assert_eq!(got, want, "case {i}");
+        }
+    }
+    assert_eq!(sel, untouched);
+    assert_eq!((words(&cal), cal._storage.clone()), before);
+    // A successful selection leaves the records (the storage's record region) alone.
+    let rec = BF_CALIBRATION_STORAGE_SLACK + BF_CALIBRATION_STORAGE_PER_RECORD;
+    let s_ok = unsafe { bf_calibration_select(c, reward, &offers, 1, s, bytes, &mut sel) };
+    assert_eq!(s_ok, bf_status::Ok);
+    assert_eq!(words(&cal), before.0);
+    let as_bytes =
+        |v: &[u64]| -> Vec<u8> { v.iter().flat_map(|w| w.to_le_bytes()).take(rec).collect() };
+    assert_eq!(as_bytes(&cal._storage), as_bytes(&before.1));
+}

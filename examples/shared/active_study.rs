@@ -30,7 +30,7 @@ pub fn active_study_through_rust(seed: u64) -> String {
     let mut ws = Box::new(plan::workspace());
     let mut table = vec![0.0; plan::value_table_len(&world)];
     let truth = Vec4::new(0.5, -0.5, 0.5, -0.5);
-    let betas = [0.1f32, 10.0, 1.0, 1.0];
+    let betas = [1.0f32, 10.0, 1.0, 1.0];
     let mut person = SplitMix64::new(seed);
     let starts = [0u16, 45, 90];
     let pairs: Vec<[u16; 2]> = (0..K as u16 / 2).map(|j| [2 * j, 2 * j + 1]).collect();

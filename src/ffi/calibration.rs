@@ -548,7 +548,10 @@ pub unsafe extern "C" fn bf_calibration_select(
         let o = unsafe { read(offers) }?;
         // SAFETY: the caller guarantees `cal`.
         let b = unsafe { bind(cal) }?;
-        let owner = (b.h.storage as usize, b.h.storage_len);
+        let owner = [
+            (b.h.storage as usize, b.h.storage_len),
+            (cal as usize, size_of::<bf_calibration>()),
+        ];
         let (count, kind) = (b.h.count, b.h.kind);
         let (world, set, ws) = b.split();
         // SAFETY: the caller guarantees the offered arrays.
@@ -560,8 +563,9 @@ pub unsafe extern "C" fn bf_calibration_select(
         }
         let needed = off.bytes(BF_BETA_GRID_POINTS, &world)?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::beside(owner, scratch, scratch_len, needed) }?;
-        sc.disjoint_from(o.starts, o.n_starts)?;
+        let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_len, needed) }?;
+        // SAFETY: validated by `offered` above.
+        unsafe { sc.disjoint_from_offers(offers, &off) }?;
         let (betas, logp) = grid_posterior(&world, set, ws)?;
         let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<crate::active::HypBlock>();
         let storage = sc.take(blocks, crate::active::HypBlock::EMPTY)?;

@@ -73,6 +73,26 @@ fn overlaps(a: usize, a_len: usize, b: usize, b_len: usize) -> bool {
     a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
 }
 
+/// Refuse an output buffer that shares bytes with the learner or its
+/// storage (writing it would change the posterior).
+fn outside_learner<T>(
+    object: *const bf_learner,
+    b: &Bound<'_>,
+    p: *const T,
+    len: usize,
+) -> FfiResult<()> {
+    let bytes = len.saturating_mul(size_of::<T>());
+    let (at, storage) = (p as usize, (b.h.storage as usize, b.h.storage_len));
+    if len > 0
+        && (overlaps(at, bytes, storage.0, storage.1)
+            || overlaps(at, bytes, object as usize, size_of::<bf_learner>()))
+    {
+        Err(bf_status::Parameter)
+    } else {
+        Ok(())
+    }
+}
+
 /// Bytes of an 8-aligned region of `n` values of `T`.
 fn region_bytes<T>(n: usize) -> FfiResult<usize> {
     n.checked_mul(size_of::<T>())
@@ -104,27 +124,33 @@ pub(crate) struct Scratch {
 
 impl Scratch {
     /// Check `scratch` (non-null, 8-aligned, at least `needed` bytes, disjoint
-    /// from the learner's storage).
+    /// from the learner `object` and its storage: the scratch is written
+    /// before the call can fail, and must not reach what it would change).
     ///
     /// # Safety
     /// `scratch` is valid for `len` bytes that nothing else accesses during the call.
     unsafe fn new(
+        object: *const bf_learner,
         b: &Bound<'_>,
         scratch: *mut c_void,
         len: usize,
         needed: usize,
     ) -> FfiResult<Self> {
-        let owner = (b.h.storage as usize, b.h.storage_len);
+        let owner = [
+            (b.h.storage as usize, b.h.storage_len),
+            (object as usize, size_of::<bf_learner>()),
+        ];
         // SAFETY: forwarded.
-        unsafe { Self::beside(owner, scratch, len, needed) }
+        unsafe { Self::beside(&owner, scratch, len, needed) }
     }
 
-    /// [`Scratch::new`] for an object whose storage is `owner` (address, bytes).
+    /// [`Scratch::new`] for an object whose own bytes and storage are the
+    /// `owner` spans (address, bytes).
     ///
     /// # Safety
     /// As [`Scratch::new`].
     pub(crate) unsafe fn beside(
-        owner: (usize, usize),
+        owner: &[(usize, usize)],
         scratch: *mut c_void,
         len: usize,
         needed: usize,
@@ -134,7 +160,7 @@ impl Scratch {
         }
         let at = scratch.cast::<u8>();
         check_ptr(at.cast::<u64>())?;
-        if overlaps(at as usize, len, owner.0, owner.1) {
+        if owner.iter().any(|&(p, n)| overlaps(at as usize, len, p, n)) {
             return Err(bf_status::Parameter);
         }
         Ok(Scratch {
@@ -142,6 +168,38 @@ impl Scratch {
             start: at as usize,
             end: (at as usize).saturating_add(len),
         })
+    }
+
+    /// Refuse offers any of whose arrays (the struct itself, the designs, each
+    /// trajectory's cells and actions, each option set) share bytes with the
+    /// scratch: the designs are read again after the scratch is written.
+    ///
+    /// # Safety
+    /// As [`offered`], which validated `off` (every pointer read here was read
+    /// there).
+    pub(crate) unsafe fn disjoint_from_offers(
+        &self,
+        o: *const bf_offers,
+        off: &Offered<'_>,
+    ) -> FfiResult<()> {
+        self.disjoint_from(o, 1)?;
+        self.disjoint_from(off.starts.as_ptr(), off.starts.len())?;
+        self.disjoint_from(off.comparisons.as_ptr(), off.comparisons.len())?;
+        self.disjoint_from(off.estops.as_ptr(), off.estops.len())?;
+        self.disjoint_from(off.choices.as_ptr(), off.choices.len())?;
+        let trajectories = off
+            .comparisons
+            .iter()
+            .flat_map(|d| [&d.a, &d.b])
+            .chain(off.estops.iter());
+        for t in trajectories {
+            self.disjoint_from(t.cells, t.n_cells)?;
+            self.disjoint_from(t.actions, t.n_actions)?;
+        }
+        for set in off.choices {
+            self.disjoint_from(set.options, set.n_options)?;
+        }
+        Ok(())
     }
 
     /// Refuse a caller buffer of the call that shares bytes with the scratch.
@@ -293,7 +351,7 @@ fn sampler_bytes(n: usize, world: &World, n_starts: usize, samples: usize) -> Ff
 
 /// Bytes of scratch `bf_learner_select_demonstration` needs for `n_starts`
 /// start states with `samples` Monte Carlo samples each (8-aligned; about
-/// 115 KB of sampler lanes on the paper's world plus `(48 + 2 T)` bytes per
+/// 115 KB of sampler lanes on the paper's world plus `(104 + 2 T)` bytes per
 /// sample, so a host's call rather than a small firmware's).
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
@@ -353,9 +411,10 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         let k = demo_samples(n_starts, samples)?;
         let needed = demo_selection_bytes(&b, n_starts, samples)?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
         sc.disjoint_from(starts, n_starts)?;
         sc.disjoint_from(eigs, eigs_len)?;
+        outside_learner(learner, &b, eigs, eigs_len)?;
         let belief = sc.belief(&b)?;
         let mut ds = DemoScratch {
             lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
@@ -485,10 +544,13 @@ pub unsafe extern "C" fn bf_learner_generate_trajectories(
         // SAFETY: the caller guarantees `n_trajectories` writable lengths.
         let lens_out = unsafe { slice_mut(n_actions, n_trajectories) }?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
         sc.disjoint_from(cells, cells_len)?;
         sc.disjoint_from(actions, actions_len)?;
         sc.disjoint_from(n_actions, n_trajectories)?;
+        outside_learner(learner, &b, cells, cells_len)?;
+        outside_learner(learner, &b, actions, actions_len)?;
+        outside_learner(learner, &b, n_actions, n_trajectories)?;
         let belief = sc.belief(&b)?;
         let mut ds = DemoScratch {
             lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
@@ -882,8 +944,9 @@ unsafe fn select_with<const DEMOS: bool>(
     let off = unsafe { offered(o, &b.world) }?;
     let needed = off.bytes(b.thetas.len(), &b.world)?;
     // SAFETY: the caller lends `scratch_len` bytes of scratch.
-    let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
-    sc.disjoint_from(o.starts, off.starts.len())?;
+    let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
+    // SAFETY: validated by `offered` above.
+    unsafe { sc.disjoint_from_offers(offers, &off) }?;
     let belief = sc.belief(&b)?;
     let betas = &b.h.betas;
     // SAFETY: validated by `offered` above.
