@@ -2300,7 +2300,8 @@ pub struct Selection {
     pub index: usize,
     /// Its EIG, nats.
     pub eig: f32,
-    /// Its EIG divided by the offer's cost (what was maximised).
+    /// Its EIG divided by the offer's cost (what was maximised, compared in
+    /// f64: this f32 may be +inf for a tiny cost).
     pub score: f32,
     /// Each type's best design by EIG (`None` when the type was not offered).
     pub best: [Option<Best>; FeedbackType::COUNT],
@@ -2356,6 +2357,9 @@ pub fn select(
     }
     let mut best: [Option<Best>; FeedbackType::COUNT] = [None; FeedbackType::COUNT];
     let mut chosen: Option<Selection> = None;
+    // EIG per unit cost compared in f64: in f32 a tiny positive cost makes
+    // every design of its type +inf, all tied, and the first would win.
+    let mut chosen_score = f64::NEG_INFINITY;
     for (oi, o) in offers.iter().enumerate() {
         let kind = o.candidates.kind();
         let beta = betas.get(kind.index()).copied().unwrap_or(1.0);
@@ -2368,14 +2372,15 @@ pub fn select(
                     eig,
                 });
             }
-            let score = eig / o.cost;
-            if chosen.is_none_or(|c| score > c.score) {
+            let score = f64::from(eig) / f64::from(o.cost);
+            if chosen.is_none() || score > chosen_score {
+                chosen_score = score;
                 chosen = Some(Selection {
                     kind,
                     offer: oi,
                     index,
                     eig,
-                    score,
+                    score: eig / o.cost,
                     best: [None; FeedbackType::COUNT],
                 });
             }

@@ -858,6 +858,94 @@ impl Respondent for Boltzmann {
 }
 
 #[test]
+fn a_tiny_cost_still_chooses_the_largest_eig_per_unit_cost() {
+    // Found by tests/ffi_fuzz_objects.rs: with a positive subnormal cost,
+    // EIG / cost overflowed f32 to +inf for every design of that type, so
+    // all tied and the first was chosen, not the largest. Dividing every
+    // design of a type by the same positive cost cannot change which is
+    // best, and across types the ranking is the exact ratio (f64 here).
+    let world = paper_world();
+    let thetas = hypotheses(64);
+    let logw = uniform_logw(64);
+    let mut storage = blocks(64);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let pool = some_trajectories(&world, 8, 3);
+    let mut pairs = vec![[0u16; 2]; 28];
+    all_pairs(8, &mut pairs);
+    let betas = [1.0; 4];
+    let run = |costs: [f32; 2]| {
+        let offers = [
+            Offer {
+                candidates: Candidates::Comparisons {
+                    pool: &pool,
+                    pairs: &pairs,
+                },
+                cost: costs[0],
+            },
+            Offer {
+                candidates: Candidates::EStops { trajs: &pool },
+                cost: costs[1],
+            },
+        ];
+        select(
+            &world,
+            &belief,
+            &betas,
+            &offers,
+            None,
+            &mut SplitMix64::new(1),
+        )
+        .unwrap()
+    };
+    let comp: Vec<f32> = pairs
+        .iter()
+        .map(|p| {
+            eig_comparison(
+                &world,
+                &belief,
+                1.0,
+                &pool[p[0] as usize],
+                &pool[p[1] as usize],
+            )
+            .unwrap()
+        })
+        .collect();
+    let estop: Vec<f32> = pool
+        .iter()
+        .map(|t| eig_estop(&world, &belief, 1.0, t).unwrap())
+        .collect();
+    // The first index of the largest value.
+    let argmax = |v: &[f32]| {
+        v.iter().enumerate().fold(
+            (0, f32::NEG_INFINITY),
+            |b, (i, &x)| if x > b.1 { (i, x) } else { b },
+        )
+    };
+    let (ci, ce) = argmax(&comp);
+    let (ei, ee) = argmax(&estop);
+    assert!(ce > 0.01 && ee > 0.01, "{ce} {ee}");
+    assert!(
+        comp.iter().filter(|&&x| x > 1e-38).count() > 1,
+        "ties at inf need several designs"
+    );
+    for costs in [
+        [1e-39f32, 1.0],
+        [1.0, 1e-40],
+        [1e-39, 3e-39],
+        [1e-44, 1e-45],
+    ] {
+        assert!(ce / costs[0] == f32::INFINITY || ee / costs[1] == f32::INFINITY);
+        let sel = run(costs);
+        let (c, e) = (
+            f64::from(ce) / f64::from(costs[0]),
+            f64::from(ee) / f64::from(costs[1]),
+        );
+        let want = if c >= e { (0, ci, ce) } else { (1, ei, ee) };
+        assert_eq!((sel.offer, sel.index, sel.eig), want, "costs {costs:?}");
+    }
+}
+
+#[test]
 fn loop_runs_its_rounds_one_per_call_and_updates_like_a_manual_update() {
     let world = paper_world();
     let thetas = hypotheses(200);

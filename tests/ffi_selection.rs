@@ -883,6 +883,87 @@ fn selection_over_every_type_matches_the_rust_selector_with_costs() {
 }
 
 #[test]
+fn a_tiny_cost_still_chooses_each_types_largest_eig() {
+    // Found by tests/ffi_fuzz_objects.rs: a positive subnormal cost made
+    // EIG / cost +inf for every design of the type, all tied and the first
+    // was chosen. One cost divides all of a type's designs, so the choice
+    // among them is the one of largest EIG (`best_eig`) at any cost.
+    let f = Fixture::new();
+    let designs: Vec<bf_comparison> = [[0usize, 1], [2, 3], [1, 4], [0, 4], [3, 4]]
+        .iter()
+        .map(|p| bf_comparison {
+            a: traj(ROUTES[p[0]].0, ROUTES[p[0]].1),
+            b: traj(ROUTES[p[1]].0, ROUTES[p[1]].1),
+        })
+        .collect();
+    let estops: Vec<bf_trajectory> = ROUTES.iter().map(|(c, a)| traj(c, a)).collect();
+    let select = |costs: [f32; 2]| {
+        let offers = bf_offers {
+            starts: ptr::null(),
+            n_starts: 0,
+            samples: 0,
+            demonstration_cost: 0.0,
+            comparisons: designs.as_ptr(),
+            n_comparisons: designs.len(),
+            comparison_cost: costs[0],
+            estops: estops.as_ptr(),
+            n_estops: estops.len(),
+            estop_cost: costs[1],
+            choices: ptr::null(),
+            n_choices: 0,
+            choice_cost: 0.0,
+        };
+        let mut scratch = vec![0u64; 1 << 12];
+        let mut sel = bf_selection::default();
+        let s = unsafe {
+            bf_learner_select(
+                f.l(),
+                &offers,
+                1,
+                scratch.as_mut_ptr().cast(),
+                8 << 12,
+                &mut sel,
+            )
+        };
+        assert_eq!(s, bf_status::Ok);
+        sel
+    };
+    // At unit cost: each type's best EIG and the index of the first design with it.
+    let unit = select([1.0, 1.0]);
+    let first_best = |costs: [f32; 2]| {
+        let sel = select(costs);
+        (sel.kind, sel.index, sel.eig)
+    };
+    let comparisons_only = first_best([1.0, 1.0e30]);
+    let estops_only = first_best([1.0e30, 1.0]);
+    assert_eq!(comparisons_only.2, unit.best_eig[1]);
+    assert_eq!(estops_only.2, unit.best_eig[2]);
+    assert!(
+        unit.best_eig[1] > 0.01 && unit.best_eig[2] > 0.01,
+        "{unit:?}"
+    );
+    for costs in [
+        [1e-39f32, 1.0],
+        [1.0, 1e-40],
+        [1e-39, 3e-39],
+        [1e-44, 1e-45],
+    ] {
+        let sel = select(costs);
+        let (c, e) = (
+            f64::from(unit.best_eig[1]) / f64::from(costs[0]),
+            f64::from(unit.best_eig[2]) / f64::from(costs[1]),
+        );
+        let want = if c >= e {
+            comparisons_only
+        } else {
+            estops_only
+        };
+        assert_eq!((sel.kind, sel.index, sel.eig), want, "costs {costs:?}");
+        assert_eq!(sel.best_eig, unit.best_eig);
+    }
+}
+
+#[test]
 fn selection_over_every_type_refuses_bad_offers_and_changes_nothing() {
     let f = Fixture::new();
     let starts = [0u16, 5];

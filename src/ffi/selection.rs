@@ -752,7 +752,10 @@ pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<O
 struct Chooser {
     costs: [(usize, f32); 4],
     best: [Option<f32>; 4],
-    chosen: Option<(usize, usize, f32, f32)>,
+    /// Kind, index, EIG and EIG per unit cost, the last in f64 (as
+    /// `active::select`): in f32 a tiny positive cost makes every design of
+    /// its type +inf, all tied, and the first would win.
+    chosen: Option<(usize, usize, f32, f64)>,
 }
 
 impl Chooser {
@@ -771,7 +774,7 @@ impl Chooser {
                 *slot = Some(eig);
             }
         }
-        let score = eig / cost;
+        let score = f64::from(eig) / f64::from(cost);
         if self.chosen.is_none_or(|c| score > c.3) {
             self.chosen = Some((kind, index, eig, score));
         }
