@@ -837,7 +837,10 @@ fn estop_group_general(
     acc_h: &mut Vec4,
 ) {
     let mut e = [[Vec4::ZERO; GROUP]; MAX_OPTIONS];
-    let mut y = m.map(|c| -c);
+    // The prefix logits summed in the same order as `m` was found, then
+    // shifted: y = x - m <= 0 exactly. (Summing from -m instead rounds
+    // differently; at |x| ~ 1e9 a y of +256 made exp overflow to +inf.)
+    let mut x = [Vec4::ZERO; GROUP];
     let mut s = [Vec4::ZERO; GROUP];
     let mut sy = [Vec4::ZERO; GROUP];
     let mut steps = core::iter::once(None).chain(codes.iter().map(Some));
@@ -845,9 +848,10 @@ fn estop_group_general(
         if let Some(Some(&c)) = steps.next() {
             let sc = &st[(c & 7) as usize];
             for k in 0..GROUP {
-                y[k] += sc[k];
+                x[k] += sc[k];
             }
         }
+        let y: [Vec4; GROUP] = core::array::from_fn(|k| x[k] - m[k]);
         *ej = y.map(math::exp4);
         for k in 0..GROUP {
             s[k] += ej[k];

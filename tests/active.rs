@@ -367,6 +367,60 @@ fn exact_eig_equals_the_brute_force_expected_kl_of_posterior_to_prior() {
 }
 
 #[test]
+fn estop_eig_at_the_largest_rewards_is_finite_and_near_the_brute_force() {
+    // Found by tests/ffi_fuzz_objects.rs (bf_calibration_select): rewards of
+    // 1e6 on the default beta grid put prefix logits near 3e9, where the
+    // general kernel's logits, summed from -max, rounded up to +256 above the
+    // maximum and exp overflowed: an EIG of +inf. f32 resolves such logits
+    // only to a few units, hence the loose tolerance.
+    let colours = [0u8, 1, 2, 3, 0, 1, 2, 3, 0];
+    let world = World::new(&WorldConfig {
+        width: 3,
+        height: 3,
+        colours: &colours,
+        goal: 8,
+        eps: 0.2,
+        horizon: 10,
+        goal_reward: 0.5,
+    })
+    .unwrap();
+    let t = Trajectory::new(&[3, 0, 3, 6, 7, 8], &[0; 5]).unwrap();
+    let mut prefix = vec![Features::ZERO; t.len() + 1];
+    world.prefix_features(&t, 1.0, &mut prefix).unwrap();
+    let grid = betafit::fit::BetaGrid::DEFAULT;
+    let betas: Vec<f32> = (0..grid.len()).map(|b| grid.beta(b)).collect();
+    let logw: Vec<f32> = (0..grid.len()).map(|b| grid.log_prior(b)).collect();
+    let w = normalised_weights(&logw);
+    for theta in [
+        Vec4::new(-0.5381177, 0.0, 1e6, 1e6),
+        Vec4::new(0.0, 0.0, 1e6, 1e6),
+        Vec4::new(-1e6, 1e6, 1e6, -1e6),
+        Vec4::new(0.0, 0.0, 1e6, 0.0),
+        Vec4::new(0.0, 0.0, 1e4, 1e4),
+    ] {
+        let mut storage = blocks(betas.len());
+        let belief = Belief::betas(theta, &betas, &logw, &mut storage).unwrap();
+        let got = eig_estop(&world, &belief, 1.0, &t).unwrap();
+        let p: Vec<Vec<f64>> = betas
+            .iter()
+            .map(|&b| {
+                let x: Vec<f64> = prefix
+                    .iter()
+                    .map(|f| f64::from(b) * ret64(f, theta, world.goal_reward()))
+                    .collect();
+                softmax64(&x)
+            })
+            .collect();
+        let want = brute_force_eig(&w, &p);
+        assert!(got.is_finite(), "{theta:?}: {got}");
+        assert!(
+            (f64::from(got) - want).abs() < 1e-2,
+            "{theta:?}: {got} vs {want}"
+        );
+    }
+}
+
+#[test]
 fn exact_eig_is_between_zero_and_log_outcomes_and_zero_when_nothing_can_be_learnt() {
     let world = paper_world();
     let thetas = hypotheses(200);
