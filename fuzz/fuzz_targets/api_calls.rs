@@ -1,58 +1,18 @@
 //! Arbitrary call sequences through the C API with arbitrary values: no
-//! crash, no NaN in the posterior, and a failed call changes nothing.
+//! crash, no NaN in the posterior, and a failed call changes nothing; a
+//! simulated person under any bias answers questions that the learner observes.
 #![no_main]
 
 use betafit::ffi::*;
 use libfuzzer_sys::fuzz_target;
 
 mod common;
-use common::{Bytes, Rig, N};
-
-/// A trajectory read from the bytes: mostly cells in range, lengths as given.
-fn walk(b: &mut Bytes<'_>, cells: &mut [u16; 70], actions: &mut [u8; 70]) -> bf_trajectory {
-    let l = (b.u8() % 24) as usize;
-    let mut cell = 0u16;
-    for (t, c) in cells.iter_mut().enumerate().take(l + 1) {
-        let r = b.u8();
-        *c = if t == 0 {
-            (r % 16) as u16
-        } else if r < 230 {
-            cell_step(cell, r)
-        } else {
-            b.u16()
-        };
-        cell = *c;
-        if t < l {
-            actions[t] = if b.u8() < 240 { r % 4 } else { b.u8() };
-        }
-    }
-    let n_actions = if b.u8() < 250 {
-        l
-    } else {
-        (b.u8() % 70) as usize
-    };
-    bf_trajectory {
-        cells: cells.as_ptr(),
-        n_cells: l + 1,
-        actions: actions.as_ptr(),
-        n_actions: n_actions.min(69),
-    }
-}
-
-fn cell_step(cell: u16, r: u8) -> u16 {
-    let (x, y) = (cell % 4, cell / 4);
-    match r % 4 {
-        0 if y > 0 => cell - 4,
-        1 if y < 3 => cell + 4,
-        2 if x > 0 => cell - 1,
-        3 if x < 3 => cell + 1,
-        _ => cell,
-    }
-}
+use common::{walk, Bytes, Person, Rig, N};
 
 fuzz_target!(|data: &[u8]| {
     let mut b = Bytes(data);
     let mut rig = Rig::new(u64::from(b.u8()), 1 + u32::from(b.u8() % 24));
+    let mut person = Person::new(&rig.world, &mut b);
     let mut image = vec![0u8; 60 + 4 * N];
     let mut image_len = 0usize;
     let (mut c1, mut a1, mut c2, mut a2) = ([0u16; 70], [0u8; 70], [0u16; 70], [0u8; 70]);
@@ -61,7 +21,7 @@ fuzz_target!(|data: &[u8]| {
         let l: *mut bf_learner = &mut *rig.learner;
         // SAFETY: every pointer is to a live local or box, valid for its length.
         let status = unsafe {
-            match b.u8() % 11 {
+            match b.u8() % 12 {
                 0 => bf_learner_set_beta(l, b.u32() % 5, b.f32()),
                 1 => bf_learner_observe_demonstration(l, &walk(&mut b, &mut c1, &mut a1)),
                 2 => {
@@ -154,6 +114,47 @@ fuzz_target!(|data: &[u8]| {
                     );
                     assert_eq!(rig.snapshot(), before, "generation changed the learner");
                     s
+                }
+                10 => {
+                    // The simulated person, under any bias, answers a question
+                    // and the learner observes the answer.
+                    let gamma = b.unit();
+                    let kind = u32::from(b.u8() % 4);
+                    let param = if b.u8() < 200 {
+                        2.0 * b.unit() - 1.0
+                    } else {
+                        b.f32()
+                    };
+                    let _ = person.set_bias(gamma, kind, param);
+                    match b.u8() % 3 {
+                        0 => match person.demonstrate(&rig.world, (b.u8() % 20) as usize) {
+                            Some((cells, acts)) => {
+                                let t = bf_trajectory {
+                                    cells: cells.as_ptr(),
+                                    n_cells: cells.len(),
+                                    actions: acts.as_ptr(),
+                                    n_actions: acts.len(),
+                                };
+                                bf_learner_observe_demonstration(l, &t)
+                            }
+                            None => bf_status::Parameter,
+                        },
+                        1 => {
+                            let x = walk(&mut b, &mut c1, &mut a1);
+                            let y = walk(&mut b, &mut c2, &mut a2);
+                            match person.compare(&x, &y) {
+                                Some(p) => bf_learner_observe_comparison(l, &x, &y, p),
+                                None => bf_status::Parameter,
+                            }
+                        }
+                        _ => {
+                            let x = walk(&mut b, &mut c1, &mut a1);
+                            match person.estop(&x) {
+                                Some(stop) => bf_learner_observe_estop(l, &x, stop),
+                                None => bf_status::Parameter,
+                            }
+                        }
+                    }
                 }
                 _ => {
                     let mut r = bf_regret::default();
