@@ -139,8 +139,10 @@ fn realise(world: &World, w: &WalkSpec) -> (Vec<u16>, Vec<u8>) {
         }
         Flaw::Lengths(true) => actions.push(0),
         Flaw::Lengths(false) => {
-            if actions.pop().is_none() {
+            if actions.is_empty() {
                 actions.push(1);
+            } else {
+                actions.pop();
             }
         }
         _ => {}
