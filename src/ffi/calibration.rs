@@ -19,7 +19,7 @@ use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, put, read,
     reward, slice, status, tag, trajectory, write, FfiResult,
 };
-use crate::feedback::{FeedbackType, Preference};
+use crate::feedback::FeedbackType;
 use crate::fit::{
     self, BetaGrid, BetaPosterior, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
 };
@@ -306,11 +306,7 @@ pub unsafe extern "C" fn bf_calibration_add_comparison(
     preferred: u32,
 ) -> bf_status {
     status((|| {
-        let preferred = match preferred {
-            super::BF_PREFER_A => Preference::A,
-            super::BF_PREFER_B => Preference::B,
-            _ => return Err(bf_status::ChoiceOutOfRange),
-        };
+        let preferred = super::preference(preferred)?;
         // SAFETY: the caller guarantees both trajectories and their arrays.
         let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
         // SAFETY: the caller guarantees `cal`.

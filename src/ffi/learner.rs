@@ -17,14 +17,14 @@
 use super::image::{self, Header};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
-    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, features,
+    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
     feedback_type, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
-    BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
-use crate::feedback::{self, Observation, Preference};
+use crate::feedback::{self, Observation};
 use crate::math::{self, Lanes};
 use crate::posterior;
-use crate::world::{Features, Trajectory, World};
+use crate::world::{Features, World};
 use core::ffi::c_void;
 use core::mem::size_of;
 use glam::Vec4;
@@ -445,20 +445,10 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations(
     n_demonstrations: usize,
 ) -> bf_status {
     status((|| {
-        if n_demonstrations > BF_MAX_DEMONSTRATIONS {
-            return Err(bf_status::Capacity);
-        }
-        if n_demonstrations == 0 {
-            return Err(bf_status::Parameter);
-        }
+        let mut trajs = [crate::world::Trajectory::at(0); super::BF_MAX_DEMONSTRATIONS];
         // SAFETY: the caller guarantees `n_demonstrations` trajectories.
-        let demos = unsafe { slice(demonstrations, n_demonstrations) }?;
-        let mut trajs = [Trajectory::at(0); BF_MAX_DEMONSTRATIONS];
-        for (t, d) in trajs.iter_mut().zip(demos) {
-            // SAFETY: the caller guarantees each trajectory's arrays.
-            *t = unsafe { trajectory(d) }?;
-        }
-        let trajs = trajs.get(..demos.len()).unwrap_or(&[]);
+        let n = unsafe { super::demonstrations(demonstrations, n_demonstrations, &mut trajs) }?;
+        let trajs = trajs.get(..n).unwrap_or(&[]);
         // SAFETY: the caller guarantees `learner`.
         let mut b = unsafe { bind(learner) }?;
         b.observe(&Observation::Demonstrations(trajs))
@@ -475,11 +465,7 @@ pub unsafe extern "C" fn bf_learner_observe_comparison(
     preferred: u32,
 ) -> bf_status {
     status((|| {
-        let preferred = match preferred {
-            super::BF_PREFER_A => Preference::A,
-            super::BF_PREFER_B => Preference::B,
-            _ => return Err(bf_status::ChoiceOutOfRange),
-        };
+        let preferred = super::preference(preferred)?;
         // SAFETY: the caller guarantees both trajectories and their arrays.
         let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
         // SAFETY: the caller guarantees `learner`.
@@ -519,16 +505,10 @@ pub unsafe extern "C" fn bf_learner_observe_choice(
     chosen: usize,
 ) -> bf_status {
     status((|| {
-        if n_options == 0 || n_options > BF_MAX_OPTIONS {
-            return Err(bf_status::OptionCount);
-        }
-        // SAFETY: the caller guarantees `n_options` options.
-        let given = unsafe { slice(options, n_options) }?;
         let mut opts = [Features::ZERO; BF_MAX_OPTIONS];
-        for (o, g) in opts.iter_mut().zip(given) {
-            *o = features(g)?;
-        }
-        let opts = opts.get(..given.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `n_options` options.
+        let n = unsafe { super::options(options, n_options, &mut opts) }?;
+        let opts = opts.get(..n).unwrap_or(&[]);
         // SAFETY: the caller guarantees `learner`.
         let mut l = unsafe { bind(learner) }?;
         l.observe(&Observation::Choice {

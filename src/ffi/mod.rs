@@ -564,6 +564,63 @@ pub(crate) unsafe fn trajectory(t: &bf_trajectory) -> FfiResult<crate::world::Tr
     Ok(crate::world::Trajectory::new(cells, actions)?)
 }
 
+/// A preference from its C value (`BF_PREFER_A` or `BF_PREFER_B`).
+pub(crate) fn preference(preferred: u32) -> FfiResult<crate::feedback::Preference> {
+    match preferred {
+        BF_PREFER_A => Ok(crate::feedback::Preference::A),
+        BF_PREFER_B => Ok(crate::feedback::Preference::B),
+        _ => Err(bf_status::ChoiceOutOfRange),
+    }
+}
+
+/// Choice options copied from C into `out` (1..=`BF_MAX_OPTIONS`, each within
+/// bounds); their number.
+///
+/// # Safety
+/// `options` is valid for `n_options` values (see [`slice`]).
+pub(crate) unsafe fn options(
+    options: *const bf_features,
+    n_options: usize,
+    out: &mut [Features; BF_MAX_OPTIONS],
+) -> FfiResult<usize> {
+    if n_options == 0 || n_options > BF_MAX_OPTIONS {
+        return Err(bf_status::OptionCount);
+    }
+    // SAFETY: forwarded.
+    let given = unsafe { slice(options, n_options) }?;
+    for (o, g) in out.iter_mut().zip(given) {
+        *o = features(g)?;
+    }
+    Ok(given.len())
+}
+
+/// 1..=`BF_MAX_DEMONSTRATIONS` trajectories copied from C into `out` (shape
+/// only; the world checks the rest); their number. (`out` is the caller's:
+/// returning the array by value would put a second 1.5 KB copy on a
+/// firmware's stack.)
+///
+/// # Safety
+/// `demos` is valid for `n` trajectories, each with its arrays.
+pub(crate) unsafe fn demonstrations(
+    demos: *const bf_trajectory,
+    n: usize,
+    out: &mut [crate::world::Trajectory; BF_MAX_DEMONSTRATIONS],
+) -> FfiResult<usize> {
+    if n > BF_MAX_DEMONSTRATIONS {
+        return Err(bf_status::Capacity);
+    }
+    if n == 0 {
+        return Err(bf_status::Parameter);
+    }
+    // SAFETY: forwarded.
+    let given = unsafe { slice(demos, n) }?;
+    for (t, d) in out.iter_mut().zip(given) {
+        // SAFETY: forwarded (each trajectory's arrays).
+        *t = unsafe { trajectory(d) }?;
+    }
+    Ok(given.len())
+}
+
 /// Object tags: the first word of every object. A zeroed object has none.
 pub(crate) mod tag {
     /// "bfWORLD1".

@@ -9,9 +9,8 @@
 
 use super::world::{world_of, WorldRaw};
 use super::{
-    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    features, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
-    BF_MAX_OPTIONS,
+    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr, put,
+    read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult, BF_MAX_OPTIONS,
 };
 use crate::feedback::Preference;
 use crate::math::LANES;
@@ -329,16 +328,10 @@ pub unsafe extern "C" fn bf_person_choose(
 ) -> bf_status {
     status((|| {
         check_ptr(chosen)?;
-        if n_options == 0 || n_options > BF_MAX_OPTIONS {
-            return Err(bf_status::OptionCount);
-        }
-        // SAFETY: the caller guarantees `n_options` options.
-        let given = unsafe { slice(options, n_options) }?;
         let mut opts = [Features::ZERO; BF_MAX_OPTIONS];
-        for (o, g) in opts.iter_mut().zip(given) {
-            *o = features(g)?;
-        }
-        let opts = opts.get(..given.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `n_options` options.
+        let n = unsafe { super::options(options, n_options, &mut opts) }?;
+        let opts = opts.get(..n).unwrap_or(&[]);
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
         let (world, human) = (p.world, p.human);

@@ -646,15 +646,8 @@ unsafe fn choice_options(
     set: &bf_choice_set,
     out: &mut [crate::world::Features; super::BF_MAX_OPTIONS],
 ) -> FfiResult<usize> {
-    if set.n_options == 0 || set.n_options > super::BF_MAX_OPTIONS {
-        return Err(bf_status::OptionCount);
-    }
-    // SAFETY: the caller guarantees the set's options.
-    let given = unsafe { slice(set.options, set.n_options) }?;
-    for (o, g) in out.iter_mut().zip(given) {
-        *o = super::features(g)?;
-    }
-    Ok(given.len())
+    // SAFETY: forwarded.
+    unsafe { super::options(set.options, set.n_options, out) }
 }
 
 /// The designs of a `bf_offers`, read and validated.
