@@ -248,12 +248,63 @@ impl Returns {
         r
     }
 
+    /// The differences of every observation of `calibration`, when all of
+    /// them are comparisons and all are cached.
+    fn all_comparisons(&self, calibration: &[CalibrationObservation]) -> Option<&[f32]> {
+        let all = calibration.len() == self.len
+            && calibration
+                .iter()
+                .all(|c| matches!(c.answer, CalibrationAnswer::Comparison { .. }));
+        all.then(|| self.diffs.get(..self.len)).flatten()
+    }
+
     fn get(&self, i: usize) -> Option<f32> {
         if i < self.len {
             self.diffs.get(i).copied()
         } else {
             None
         }
+    }
+}
+
+/// Comparisons per stage of [`ComparisonSum`]: independent log-sigmoids in
+/// flight (one is a dependency chain of about a hundred cycles).
+const COMPARISON_FIT_STAGE: usize = 16;
+
+/// `f(beta)` of a comparison set from its return differences: per lane
+/// (one beta each) the sum over comparisons, in order, of
+/// `ln sigma(beta d)` in f32 added into f64 (the same bits as
+/// [`math::log_sigmoid4`] per quad).
+struct ComparisonSum<'a> {
+    diffs: &'a [f32],
+    betas: Lanes,
+}
+
+impl math::BlockKernel for ComparisonSum<'_> {
+    type Output = [f64; LANES];
+
+    #[inline(always)]
+    fn run<B: math::KernelBlock>(self) -> [f64; LANES] {
+        let beta = B::load(&self.betas);
+        let mut total = [0.0f64; LANES];
+        let mut x = [beta; COMPARISON_FIT_STAGE];
+        let mut e = [beta; COMPARISON_FIT_STAGE];
+        for chunk in self.diffs.chunks(COMPARISON_FIT_STAGE) {
+            for (xi, &d) in x.iter_mut().zip(chunk) {
+                *xi = beta.mul(B::splat(d));
+            }
+            for (ei, xi) in e.iter_mut().zip(x.iter()).take(chunk.len()) {
+                *ei = math::exp_neg_abs_block(*xi);
+            }
+            for (xi, ei) in x.iter().zip(e.iter()).take(chunk.len()) {
+                let mut v = [0.0f32; LANES];
+                math::log_sigmoid_tail_block(*xi, *ei).store(&mut v);
+                for (t, v) in total.iter_mut().zip(v) {
+                    *t += f64::from(v);
+                }
+            }
+        }
+        total
     }
 }
 
@@ -296,6 +347,14 @@ fn eval_block_with(
 ) -> [f64; LANES] {
     #[cfg(not(feature = "std"))]
     let _ = helper;
+    if let Some(diffs) = cached.all_comparisons(calibration) {
+        // The common case of a comparison set: every difference is cached,
+        // so the whole sum is one kernel on the best block type.
+        return math::run_kernel(ComparisonSum {
+            diffs,
+            betas: *betas,
+        });
+    }
     let mut total = [0.0f64; LANES];
     // Comparisons: log-sigmoids summed in f32 per observation, into f64.
     let beta4 = math::load(betas);
@@ -720,6 +779,16 @@ impl Evaluator<'_, '_, '_, '_> {
         self.batch(ahead);
         self.cached(x).unwrap_or(f64::NEG_INFINITY)
     }
+
+    /// [`Evaluator::need`] for the golden-section `node`, planning the batch
+    /// ([`lookahead`], which costs more than a cached point) only on a miss.
+    fn need_node(&mut self, node: &Node) -> f64 {
+        if let Some(v) = self.cached(node.x) {
+            return v;
+        }
+        let (pts, n) = lookahead(&[], &[(*node, 1.0)], self.forecast());
+        self.need(node.x, pts.get(..n).unwrap_or(&pts))
+    }
 }
 
 /// A point the golden-section search may need: `x` with the bracket after
@@ -881,11 +950,10 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
         let up = fd >= fc;
         let (g2, x) = g.step(up);
         let node = Node::after(g2, x);
-        let (pts, n) = lookahead(&[], &[(node, 1.0)], ev.forecast());
+        let fx = ev.need_node(&node);
         if node.end {
-            return (node.x, ev.need(node.x, pts.get(..n).unwrap_or(&pts)));
+            return (node.x, fx);
         }
-        let fx = ev.need(x, pts.get(..n).unwrap_or(&pts));
         if up {
             fc = fd;
             fd = fx;
@@ -1542,6 +1610,35 @@ mod tests {
                 b: traj(&[0, 1], &[3]),
                 preferred,
             },
+        }
+    }
+
+    #[test]
+    fn comparison_sum_kernel_equals_the_per_observation_sum_bit_for_bit() {
+        // 37 comparisons (two full stages and a partial one) under rewards
+        // that give return differences of both signs and of up to 2; betas
+        // across the whole default range. The cached kernel, on each block
+        // type, must equal the per-observation path exactly.
+        let w = line();
+        let cal: std::vec::Vec<_> = (0..37)
+            .map(|k| {
+                let r = Vec4::new((k as f32 * 0.37).sin(), (k as f32 * 0.91).cos(), 0.0, 0.0);
+                comparison(r, if k % 3 == 0 { Preference::B } else { Preference::A })
+            })
+            .collect();
+        let cached = Returns::new(&w, &cal);
+        let diffs = cached.all_comparisons(&cal).unwrap();
+        assert_eq!(diffs.len(), 37);
+        let mut ws = [[0.0; LANES]; 9];
+        for x0 in [-7.0f64, -2.0, 0.0, 1.5, 6.9] {
+            let betas: Lanes = core::array::from_fn(|l| math::exp64(x0 + 0.01 * l as f64) as f32);
+            let each = eval_block(&w, &cal, &betas, &mut ws, &Helper::NONE);
+            let fast = eval_block_with(&w, &cal, &cached, &betas, &mut ws, &Helper::NONE);
+            let portable = math::run_kernel_portable(ComparisonSum { diffs, betas });
+            for l in 0..LANES {
+                assert_eq!(fast[l].to_bits(), each[l].to_bits(), "beta {}", betas[l]);
+                assert_eq!(portable[l].to_bits(), each[l].to_bits(), "beta {}", betas[l]);
+            }
         }
     }
 

@@ -330,34 +330,53 @@ impl World {
     /// branches (a random walk's directions defeat branch prediction) and
     /// no division per step.
     fn plainly_valid(&self, traj: &Trajectory) -> bool {
-        let cells = self.cells() as u32;
-        let (w, h) = ((self.width as u32).max(1), self.height as u32);
-        let goal = self.goal as u32;
-        // ceil(2^16 / w): floor(s m / 2^16) = floor(s / w) for s < 256, w <= 16.
-        let m = 65_536u32.div_ceil(w);
-        let states = traj.states();
-        let actions = traj.actions();
-        let max_state = states.iter().fold(0u16, |a, &s| a.max(s));
-        let max_action = actions.iter().fold(0u8, |a, &x| a.max(x));
-        let mut bad = 0u32;
-        for (&f, &t) in states.iter().zip(states.iter().skip(1)) {
-            let (f, t) = (u32::from(f), u32::from(t));
-            let y = (f * m) >> 16;
-            let x = f - y * w;
-            let d = t.wrapping_sub(f);
-            let vertical = (d == w) | (d == w.wrapping_neg());
-            let right = (d == 1) & (x + 1 < w);
-            let left = (d == u32::MAX) & (x > 0);
-            let wall = (x == 0) | (x + 1 == w) | (y == 0) | (y + 1 == h);
-            let stay = (d == 0) & wall;
-            let ok = (vertical | right | left | stay) & (f != goal);
-            bad |= u32::from(!ok);
+        let cells = self.cells();
+        let (w, h) = (self.width as u16, self.height as u16);
+        if !(1..=16).contains(&w) || cells > 256 {
+            return false;
         }
-        traj.len() <= self.horizon()
-            && u32::from(max_state) < cells
-            && usize::from(max_action) < ACTIONS
-            && cells <= 256
-            && bad == 0
+        let goal = self.goal as u16;
+        let cells = cells as u16;
+        // m = ceil(2^16 / w) <= 2^15: floor(s m / 2^16) = floor(s / w) for
+        // s < 256, 2 <= w <= 16 (the high half of a 16-bit product); a
+        // 1-wide grid takes y = s instead (m = 0, `whole` all ones).
+        let m = if w == 1 {
+            0
+        } else {
+            65_536u32.div_ceil(u32::from(w)) as u16
+        };
+        let whole = if w == 1 { u16::MAX } else { 0 };
+        let len = traj.len();
+        let len16 = len as u16;
+        let mut bad = u16::from(traj.states[0] >= cells);
+        // Whole chunks of eight steps over the fixed arrays, steps past the
+        // end masked off, in 16-bit lanes: a loop of fixed length that the
+        // compiler turns into one SIMD register per chunk.
+        const CHUNK: usize = 8;
+        for c in 0..len.div_ceil(CHUNK).min(MAX_HORIZON / CHUNK) {
+            for k in 0..CHUNK {
+                let i = c * CHUNK + k;
+                let live = 0u16.wrapping_sub(u16::from((i as u16) < len16));
+                let f = traj.states[i];
+                let t = traj.states[i + 1];
+                let a = u16::from(traj.actions[i]);
+                let y = ((u32::from(f) * u32::from(m)) >> 16) as u16 | (f & whole);
+                let x = f.wrapping_sub(y.wrapping_mul(w));
+                let d = t.wrapping_sub(f);
+                let vertical = (d == w) | (d == w.wrapping_neg());
+                let right = (d == 1) & (x.wrapping_add(1) < w);
+                let left = (d == u16::MAX) & (x != 0);
+                let wall =
+                    (x == 0) | (x.wrapping_add(1) == w) | (y == 0) | (y.wrapping_add(1) == h);
+                let stay = (d == 0) & wall;
+                let ok = (vertical | right | left | stay)
+                    & (f != goal)
+                    & (t < cells)
+                    & (usize::from(a) < ACTIONS);
+                bad |= u16::from(!ok) & live;
+            }
+        }
+        len <= self.horizon() && bad == 0
     }
 
     /// [`World::check`] rule by rule, in the order of its errors.
@@ -636,6 +655,61 @@ mod tests {
                             assert_eq!(world.plainly_valid(&t), want.is_ok());
                         }
                     }
+                }
+            }
+        }
+    }
+
+    /// The fast path over whole trajectories (every length up to the
+    /// capacity, so every chunk and the masked tail): random walks of the
+    /// dynamics pass it, and a walk with one step replaced by a random cell
+    /// passes it exactly when the rule-by-rule check accepts it.
+    #[test]
+    fn fast_path_agrees_with_the_rules_on_long_walks() {
+        use rand_core::RngCore;
+        let mut rng = crate::rng::SplitMix64::new(7);
+        for (w, h) in [(1, 9), (2, 3), (5, 4), (10, 10), (16, 16)] {
+            let colours = [0u8; 256];
+            let world = World::new(&WorldConfig {
+                width: w,
+                height: h,
+                colours: &colours[..w * h],
+                goal: w * h - 1,
+                eps: 0.1,
+                horizon: MAX_HORIZON,
+                goal_reward: 0.0,
+            })
+            .unwrap();
+            for _ in 0..400 {
+                let len = (rng.next_u32() as usize) % (MAX_HORIZON + 1);
+                let mut states = [0u16; MAX_HORIZON + 1];
+                let mut actions = [0u8; MAX_HORIZON];
+                states[0] = (rng.next_u32() as usize % (w * h - 1)) as u16;
+                let mut n = 0;
+                while n < len && usize::from(states[n]) != world.goal() {
+                    let moves = world.moves(usize::from(states[n]));
+                    actions[n] = (rng.next_u32() % 4) as u8;
+                    states[n + 1] = moves[(rng.next_u32() % 4) as usize] as u16;
+                    n += 1;
+                }
+                let walk = Trajectory::new(&states[..=n], &actions[..n]).unwrap();
+                assert!(world.plainly_valid(&walk), "{w}x{h} {walk:?}");
+                assert_eq!(world.check(&walk), Ok(()));
+                if n == 0 {
+                    continue;
+                }
+                let k = 1 + rng.next_u32() as usize % n;
+                states[k] = (rng.next_u32() as usize % (w * h)) as u16;
+                let Ok(bent) = Trajectory::new(&states[..=n], &actions[..n]) else {
+                    continue;
+                };
+                // Cut before the bent step: the stale tail is masked off.
+                let cut = bent.prefix(k - 1);
+                assert!(world.plainly_valid(&cut), "{w}x{h} {cut:?}");
+                let rules = world.check_rules(&bent);
+                assert_eq!(world.check(&bent), rules);
+                if world.plainly_valid(&bent) {
+                    assert_eq!(rules, Ok(()), "{w}x{h} {bent:?}");
                 }
             }
         }
