@@ -1623,7 +1623,14 @@ mod tests {
         let cal: std::vec::Vec<_> = (0..37)
             .map(|k| {
                 let r = Vec4::new((k as f32 * 0.37).sin(), (k as f32 * 0.91).cos(), 0.0, 0.0);
-                comparison(r, if k % 3 == 0 { Preference::B } else { Preference::A })
+                comparison(
+                    r,
+                    if k % 3 == 0 {
+                        Preference::B
+                    } else {
+                        Preference::A
+                    },
+                )
             })
             .collect();
         let cached = Returns::new(&w, &cal);
@@ -1637,7 +1644,12 @@ mod tests {
             let portable = math::run_kernel_portable(ComparisonSum { diffs, betas });
             for l in 0..LANES {
                 assert_eq!(fast[l].to_bits(), each[l].to_bits(), "beta {}", betas[l]);
-                assert_eq!(portable[l].to_bits(), each[l].to_bits(), "beta {}", betas[l]);
+                assert_eq!(
+                    portable[l].to_bits(),
+                    each[l].to_bits(),
+                    "beta {}",
+                    betas[l]
+                );
             }
         }
     }

@@ -335,7 +335,7 @@ impl World {
         if !(1..=16).contains(&w) || cells > 256 {
             return false;
         }
-        let goal = self.goal as u16;
+        let goal = self.goal;
         let cells = cells as u16;
         // m = ceil(2^16 / w) <= 2^15: floor(s m / 2^16) = floor(s / w) for
         // s < 256, 2 <= w <= 16 (the high half of a 16-bit product); a
