@@ -246,15 +246,33 @@ pub fn add_log_likelihoods(
             got: out.len(),
         });
     }
+    if matches!(obs, Observation::Demonstrations(_)) {
+        let needed = plan::workspace_len(world);
+        if ws.len() < needed {
+            return Err(Error::BufferTooSmall {
+                needed,
+                got: ws.len(),
+            });
+        }
+    }
+    add_validated(world, thetas, beta, obs, ws, out);
+    Ok(())
+}
+
+/// [`add_log_likelihoods`] after its checks passed for these arguments (or
+/// for the same observation, lengths and workspace at a beta that
+/// [`check_scale`] accepted): the accumulation alone, for callers that add
+/// one observation several times (a beta grid) or validated it already.
+pub(crate) fn add_validated(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    obs: &Observation<'_>,
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) {
     match *obs {
         Observation::Demonstrations(demos) => {
-            let needed = plan::workspace_len(world);
-            if ws.len() < needed {
-                return Err(Error::BufferTooSmall {
-                    needed,
-                    got: ws.len(),
-                });
-            }
             demonstrations(world, thetas, beta, demos, ws, out);
         }
         Observation::Comparison { a, b, preferred } => {
@@ -270,7 +288,6 @@ pub fn add_log_likelihoods(
             choice(thetas, beta, options, chosen, world.goal_reward(), out);
         }
     }
-    Ok(())
 }
 
 /// Largest `beta * |return|` (and, for demonstrations, `T ln 4 / beta`) that

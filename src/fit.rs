@@ -1466,8 +1466,14 @@ impl<'a> MarginalLearner<'a> {
         };
         // n >= 1 (checked at construction); max(1) drops chunks_mut's zero-size assert.
         for (b, row) in table.chunks_mut(n.max(1)).enumerate() {
-            // Validated above: the grid betas are positive and finite.
-            feedback::add_log_likelihoods(world, self.thetas, grid.beta(b), obs, ws, row)?;
+            // The grid betas are positive and finite and both ends pass the
+            // scale check: the first row validates the observation, the
+            // workspace and the row's length for every row.
+            if b == 0 {
+                feedback::add_log_likelihoods(world, self.thetas, grid.beta(b), obs, ws, row)?;
+            } else {
+                feedback::add_validated(world, self.thetas, grid.beta(b), obs, ws, row);
+            }
         }
         if let Some(o) = self.observed.get_mut(k) {
             *o = true;

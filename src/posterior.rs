@@ -7,7 +7,6 @@
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
 use crate::math::{self, BlockKernel, KernelBlock, Lanes, LANES};
-use crate::plan;
 use crate::policy_cache::PolicyCache;
 use crate::world::{Trajectory, World};
 use glam::Vec4;
@@ -226,18 +225,7 @@ impl<'a> Posterior<'a> {
         obs: &Observation<'_>,
         ws: &mut [Lanes],
     ) -> Result<(), Error> {
-        check_beta(beta)?;
-        obs.check(world)?;
-        if matches!(obs, Observation::Demonstrations(_)) {
-            let needed = plan::workspace_len(world);
-            if ws.len() < needed {
-                return Err(Error::BufferTooSmall {
-                    needed,
-                    got: ws.len(),
-                });
-            }
-        }
-        // Everything is valid: the accumulation below cannot fail.
+        // Validates everything before it adds anything.
         feedback::add_log_likelihoods(world, self.thetas, beta, obs, ws, self.logw)?;
         normalise(self.logw);
         Ok(())

@@ -331,52 +331,35 @@ impl World {
     /// no division per step.
     fn plainly_valid(&self, traj: &Trajectory) -> bool {
         let cells = self.cells();
-        let (w, h) = (self.width as u16, self.height as u16);
+        let w = self.width as u16;
         if !(1..=16).contains(&w) || cells > 256 {
             return false;
         }
         let goal = self.goal;
         let cells = cells as u16;
-        // m = ceil(2^16 / w) <= 2^15: floor(s m / 2^16) = floor(s / w) for
-        // s < 256, 2 <= w <= 16 (the high half of a 16-bit product); a
-        // 1-wide grid takes y = s instead (m = 0, `whole` all ones).
-        let m = if w == 1 {
-            0
-        } else {
-            65_536u32.div_ceil(u32::from(w)) as u16
-        };
-        let whole = if w == 1 { u16::MAX } else { 0 };
+        let cols = ColumnTest::new(w);
         let len = traj.len();
-        let len16 = len as u16;
-        let mut bad = u16::from(traj.states[0] >= cells);
-        // Whole chunks of eight steps over the fixed arrays, steps past the
-        // end masked off, in 16-bit lanes: a loop of fixed length that the
-        // compiler turns into one SIMD register per chunk.
-        const CHUNK: usize = 8;
-        for c in 0..len.div_ceil(CHUNK).min(MAX_HORIZON / CHUNK) {
-            for k in 0..CHUNK {
-                let i = c * CHUNK + k;
-                let live = 0u16.wrapping_sub(u16::from((i as u16) < len16));
-                let f = traj.states[i];
-                let t = traj.states[i + 1];
-                let a = u16::from(traj.actions[i]);
-                let y = ((u32::from(f) * u32::from(m)) >> 16) as u16 | (f & whole);
-                let x = f.wrapping_sub(y.wrapping_mul(w));
-                let d = t.wrapping_sub(f);
-                let vertical = (d == w) | (d == w.wrapping_neg());
-                let right = (d == 1) & (x.wrapping_add(1) < w);
-                let left = (d == u16::MAX) & (x != 0);
-                let wall =
-                    (x == 0) | (x.wrapping_add(1) == w) | (y == 0) | (y.wrapping_add(1) == h);
-                let stay = (d == 0) & wall;
-                let ok = (vertical | right | left | stay)
-                    & (f != goal)
-                    & (t < cells)
-                    & (usize::from(a) < ACTIONS);
-                bad |= u16::from(!ok) & live;
-            }
+        let mut bad = traj.states[0] >= cells;
+        for ((&f, &t), &a) in traj
+            .states()
+            .iter()
+            .zip(traj.states().iter().skip(1))
+            .zip(traj.actions())
+        {
+            let (left_edge, right_edge) = cols.edges(f);
+            let d = t.wrapping_sub(f);
+            let vertical = (d == w) | (d == w.wrapping_neg());
+            let right = (d == 1) & !right_edge;
+            let left = (d == u16::MAX) & !left_edge;
+            let wall = left_edge | right_edge | (f < w) | (f >= cells - w);
+            let stay = (d == 0) & wall;
+            let ok = (vertical | right | left | stay)
+                & (f != goal)
+                & (t < cells)
+                & (usize::from(a) < ACTIONS);
+            bad |= !ok;
         }
-        len <= self.horizon() && bad == 0
+        len <= self.horizon() && !bad
     }
 
     /// [`World::check`] rule by rule, in the order of its errors.
@@ -497,6 +480,40 @@ impl Features {
     /// Whether every component is finite.
     pub fn is_finite(&self) -> bool {
         self.phi.is_finite() && self.goal.is_finite()
+    }
+}
+
+/// Whether a cell `s < 256` is in the first or last column of a grid `w`
+/// wide (`1 <= w <= 16`) without a division: with `m = ceil(2^16 / w)`,
+/// the low half `s m mod 2^16` is below `m` exactly when `w` divides `s`,
+/// and at least `ceil((w - 1) 2^16 / w)` exactly when `s mod w = w - 1`
+/// (Lemire, Kaser, Kurz 2019; checked for every `s` and `w` in the tests).
+#[derive(Clone, Copy)]
+struct ColumnTest {
+    m: u16,
+    last: u16,
+    /// A 1-wide grid: every cell is in both columns.
+    single: bool,
+}
+
+impl ColumnTest {
+    fn new(w: u16) -> ColumnTest {
+        let w32 = u32::from(w.max(1));
+        ColumnTest {
+            m: 65_536u32.div_ceil(w32) as u16,
+            last: ((w32 - 1) * 65_536).div_ceil(w32) as u16,
+            single: w <= 1,
+        }
+    }
+
+    /// `(s mod w == 0, s mod w == w - 1)`.
+    #[inline(always)]
+    fn edges(&self, s: u16) -> (bool, bool) {
+        let low = s.wrapping_mul(self.m);
+        (
+            (low < self.m) | self.single,
+            (low >= self.last) | self.single,
+        )
     }
 }
 
@@ -711,6 +728,18 @@ mod tests {
                 if world.plainly_valid(&bent) {
                     assert_eq!(rules, Ok(()), "{w}x{h} {bent:?}");
                 }
+            }
+        }
+    }
+
+    /// The division-free column test against `%` for every cell below 256
+    /// and every width 1..=16.
+    #[test]
+    fn column_test_equals_the_remainder_for_every_cell_and_width() {
+        for w in 1u16..=16 {
+            let cols = ColumnTest::new(w);
+            for s in 0u16..256 {
+                assert_eq!(cols.edges(s), (s % w == 0, s % w == w - 1), "w {w} s {s}");
             }
         }
     }
