@@ -354,7 +354,7 @@ pub(crate) fn demonstrations(
 ) {
     #[cfg(feature = "std")]
     {
-        if crate::parallel::demonstrations(world, thetas, beta, demos, out) {
+        if crate::parallel::demonstrations(world, thetas, beta, demos, ws, out) {
             return;
         }
     }
