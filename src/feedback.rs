@@ -659,10 +659,18 @@ impl BlockKernel for EstopLik<'_> {
             .chunks(ESTOP_BLOCKS)
             .zip(out_blocks.chunks_mut(ESTOP_BLOCKS))
         {
-            let first = g.first().copied().unwrap_or([Vec4::ZERO; LANES]);
-            let group: [[Vec4; LANES]; ESTOP_BLOCKS] =
-                core::array::from_fn(|k| g.get(k).copied().unwrap_or(first));
-            let lp = estop_blocks::<B>(self.ctx, &group);
+            // A whole group is read in place; only the last, partial one
+            // is copied out and padded.
+            let padded;
+            let group = match <&[[Vec4; LANES]; ESTOP_BLOCKS]>::try_from(g) {
+                Ok(group) => group,
+                Err(_) => {
+                    let first = g.first().copied().unwrap_or([Vec4::ZERO; LANES]);
+                    padded = core::array::from_fn(|k| g.get(k).copied().unwrap_or(first));
+                    &padded
+                }
+            };
+            let lp = estop_blocks::<B>(self.ctx, group);
             for (ob, v) in o.iter_mut().zip(lp) {
                 B::load(ob).add(v).store(ob);
             }
