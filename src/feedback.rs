@@ -237,9 +237,22 @@ pub fn add_log_likelihoods(
     ws: &mut [Lanes],
     out: &mut [f32],
 ) -> Result<(), Error> {
+    add_with_bound(world, thetas, theta_max(thetas), beta, obs, ws, out)
+}
+
+/// [`add_log_likelihoods`] given `theta_max` = [`theta_max`]`(thetas)`.
+pub(crate) fn add_with_bound(
+    world: &World,
+    thetas: &[Vec4],
+    theta_max: f32,
+    beta: f32,
+    obs: &Observation<'_>,
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) -> Result<(), Error> {
     check_beta(beta)?;
     obs.check(world)?;
-    check_scale(world, thetas, beta, obs)?;
+    check_scale_with(world, theta_max, beta, obs)?;
     if out.len() != thetas.len() {
         return Err(Error::LengthMismatch {
             expected: thetas.len(),
@@ -304,6 +317,13 @@ pub(crate) fn check_scale(
     beta: f32,
     obs: &Observation<'_>,
 ) -> Result<(), Error> {
+    check_scale_with(world, theta_max(thetas), beta, obs)
+}
+
+/// Largest `|theta_c|` over hypotheses and colours (what [`check_scale`]
+/// bounds returns with; a [`crate::Posterior`] keeps it, since its
+/// hypotheses cannot change).
+pub(crate) fn theta_max(thetas: &[Vec4]) -> f32 {
     // Four independent accumulators so that the maximum vectorises.
     let mut acc = [Vec4::ZERO; 4];
     let (quads, rest) = thetas.as_chunks::<4>();
@@ -315,7 +335,16 @@ pub(crate) fn check_scale(
     for t in rest {
         acc[0] = acc[0].max(t.abs());
     }
-    let theta_max = acc[0].max(acc[1]).max(acc[2].max(acc[3])).max_element();
+    acc[0].max(acc[1]).max(acc[2].max(acc[3])).max_element()
+}
+
+/// [`check_scale`] given [`theta_max`] of the hypotheses.
+fn check_scale_with(
+    world: &World,
+    theta_max: f32,
+    beta: f32,
+    obs: &Observation<'_>,
+) -> Result<(), Error> {
     let per_landing = theta_max + world.goal_reward().abs();
     let ret = match *obs {
         Observation::Demonstrations(_) => world.horizon() as f32 * per_landing,

@@ -159,6 +159,9 @@ impl BlockKernel for Normalise<'_> {
 pub struct Posterior<'a> {
     thetas: &'a [Vec4],
     logw: &'a mut [f32],
+    /// Largest `|theta_c|` (bounds every return in an update's scale check;
+    /// found once, as the hypotheses are borrowed for the posterior's life).
+    theta_max: f32,
 }
 
 impl<'a> Posterior<'a> {
@@ -173,7 +176,11 @@ impl<'a> Posterior<'a> {
         }
         let v = -math::ln(thetas.len() as f32);
         logw.fill(v);
-        Ok(Posterior { thetas, logw })
+        Ok(Posterior {
+            thetas,
+            logw,
+            theta_max: feedback::theta_max(thetas),
+        })
     }
 
     /// A posterior with a given prior (log-weights, normalised here).
@@ -191,7 +198,11 @@ impl<'a> Posterior<'a> {
             return Err(Error::NotFinite);
         }
         normalise(logw);
-        Ok(Posterior { thetas, logw })
+        Ok(Posterior {
+            thetas,
+            logw,
+            theta_max: feedback::theta_max(thetas),
+        })
     }
 
     /// The hypotheses.
@@ -226,7 +237,7 @@ impl<'a> Posterior<'a> {
         ws: &mut [Lanes],
     ) -> Result<(), Error> {
         // Validates everything before it adds anything.
-        feedback::add_log_likelihoods(world, self.thetas, beta, obs, ws, self.logw)?;
+        feedback::add_with_bound(world, self.thetas, self.theta_max, beta, obs, ws, self.logw)?;
         normalise(self.logw);
         Ok(())
     }
