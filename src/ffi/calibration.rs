@@ -16,8 +16,8 @@
 
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
-    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, put, read,
-    reward, slice, status, tag, trajectory, write, FfiResult,
+    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
+    put, read, reward, slice, span, status, tag, trajectory, write, FfiResult, Span,
 };
 use crate::feedback::FeedbackType;
 use crate::fit::{
@@ -156,6 +156,15 @@ unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
 }
 
 impl<'a> Bound_<'a> {
+    /// The bytes the calibration holds: its struct and its storage. No
+    /// caller buffer of a call on it may share one (`super::outside`).
+    fn held(&self) -> [Span; 2] {
+        [
+            (self.h.this, size_of::<bf_calibration>()),
+            (self.h.storage as usize, self.h.storage_len),
+        ]
+    }
+
     /// The world, the records added so far, and the workspace.
     fn split(self) -> (World, &'a [CalibrationObservation], &'a mut [Lanes]) {
         // SAFETY: the first `count <= capacity` records were written by `add`
@@ -202,6 +211,7 @@ pub unsafe extern "C" fn bf_calibration_storage_size(
         if capacity == 0 || capacity > BF_MAX_CALIBRATION {
             return Err(bf_status::Capacity);
         }
+        outside(out_bytes, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, storage_bytes(capacity, w.cells())) }
     })())
@@ -231,16 +241,13 @@ pub unsafe extern "C" fn bf_calibration_init(
         if storage_len < storage_bytes(capacity, w.cells()) {
             return Err(bf_status::BufferTooSmall);
         }
-        let (s, c) = (storage as usize, cal as usize);
-        if c < s.saturating_add(storage_len) && s < c.saturating_add(size_of::<bf_calibration>()) {
-            return Err(bf_status::Parameter);
-        }
+        outside(cal, 1, &[span(storage, storage_len)])?;
         // SAFETY: checked non-null and aligned; the caller guarantees writable
         // `bf_calibration` memory.
         let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
         *h = CalibrationHandle {
             magic: tag::CALIBRATION,
-            this: c,
+            this: cal as usize,
             storage,
             storage_len,
             capacity: capacity as u32,
@@ -274,6 +281,7 @@ pub unsafe extern "C" fn bf_calibration_count(
     status((|| {
         // SAFETY: the caller guarantees `cal`; nothing is written through it.
         let b = unsafe { bind(cal.cast_mut()) }?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, b.h.count as usize) }
     })())
@@ -392,6 +400,7 @@ pub unsafe extern "C" fn bf_calibration_fit_mle(
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
         let b = unsafe { bind(cal) }?;
+        outside(out, 1, &b.held())?;
         let (world, set, ws) = b.split();
         let f = fit::fit_mle(&world, set, BetaRange::DEFAULT, ws)?;
         let value = bf_beta_mle {
@@ -443,6 +452,7 @@ pub unsafe extern "C" fn bf_calibration_fit_bayes(
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
         let b = unsafe { bind(cal) }?;
+        outside(out, 1, &b.held())?;
         let (world, set, ws) = b.split();
         let mut logp = [0.0f32; BF_BETA_GRID_POINTS];
         let p: BetaPosterior<'_> = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
@@ -473,6 +483,7 @@ pub unsafe extern "C" fn bf_calibration_feedback(
             return Err(bf_status::EmptyCalibration);
         }
         let k: FeedbackType = super::feedback_type(b.h.kind)?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, k.index() as u32) }
     })())
@@ -511,6 +522,7 @@ pub unsafe extern "C" fn bf_calibration_select_scratch_size(
         // SAFETY: the caller guarantees the offered arrays.
         let off = unsafe { super::selection::offered(o, &b.world) }?;
         let bytes = off.bytes(BF_BETA_GRID_POINTS, &b.world)?;
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -544,10 +556,8 @@ pub unsafe extern "C" fn bf_calibration_select(
         let o = unsafe { read(offers) }?;
         // SAFETY: the caller guarantees `cal`.
         let b = unsafe { bind(cal) }?;
-        let owner = [
-            (b.h.storage as usize, b.h.storage_len),
-            (cal as usize, size_of::<bf_calibration>()),
-        ];
+        let owner = b.held();
+        outside(out, 1, &owner)?;
         let (count, kind) = (b.h.count, b.h.kind);
         let (world, set, ws) = b.split();
         // SAFETY: the caller guarantees the offered arrays.
@@ -562,6 +572,7 @@ pub unsafe extern "C" fn bf_calibration_select(
         let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_len, needed) }?;
         // SAFETY: validated by `offered` above.
         unsafe { sc.disjoint_from_offers(offers, &off) }?;
+        sc.disjoint_from(out, 1)?;
         let (betas, logp) = grid_posterior(&world, set, ws)?;
         let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<crate::active::HypBlock>();
         let storage = sc.take(blocks, crate::active::HypBlock::EMPTY)?;

@@ -18,8 +18,8 @@ use super::image::{self, Header};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
-    feedback_type, put, read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult,
-    BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    disjoint, feedback_type, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory,
+    write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
 use crate::feedback::{self, Observation};
 use crate::math::{self, Lanes};
@@ -175,6 +175,15 @@ pub(crate) unsafe fn bind_ref<'a>(learner: *const bf_learner) -> FfiResult<Bound
 }
 
 impl Bound<'_> {
+    /// The bytes the learner holds: its struct and its storage. No caller
+    /// buffer of a call on it may share one (`super::outside`).
+    pub(crate) fn held(&self) -> [Span; 2] {
+        [
+            (self.h.this, size_of::<bf_learner>()),
+            (self.h.storage as usize, self.h.storage_len),
+        ]
+    }
+
     fn header(&self) -> Header {
         Header {
             n: self.h.n,
@@ -246,17 +255,10 @@ unsafe fn init(
     if storage_len < need {
         return Err(bf_status::BufferTooSmall);
     }
-    let overlaps = |p: usize, len: usize| {
-        let s = storage as usize;
-        p < s.saturating_add(storage_len) && s < p.saturating_add(len)
-    };
-    if overlaps(learner as usize, size_of::<bf_learner>()) {
-        return Err(bf_status::Parameter);
-    }
+    let lent = [span(storage, storage_len)];
+    outside(learner, 1, &lent)?;
     if let Source::Given(v) = source {
-        if overlaps(v.as_ptr() as usize, 4 * v.len()) {
-            return Err(bf_status::Parameter);
-        }
+        outside(v.as_ptr(), v.len(), &lent)?;
     }
     // Everything is valid: fill the storage, then the handle.
     // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
@@ -304,6 +306,7 @@ pub unsafe extern "C" fn bf_learner_storage_size(
         if n_hypotheses == 0 || n_hypotheses > BF_MAX_HYPOTHESES {
             return Err(bf_status::HypothesisCount);
         }
+        outside(out_bytes, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, storage_bytes(n_hypotheses, w.cells())) }
     })())
@@ -389,6 +392,7 @@ pub unsafe extern "C" fn bf_learner_get_beta(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
         let beta = b.h.betas.get(k.index()).copied().unwrap_or(1.0);
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, beta) }
     })())
@@ -406,6 +410,7 @@ pub unsafe extern "C" fn bf_learner_observation_count(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
         let c = b.h.counts.get(k.index()).copied().unwrap_or(0);
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, c) }
     })())
@@ -420,6 +425,7 @@ pub unsafe extern "C" fn bf_learner_hypothesis_count(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, b.thetas.len()) }
     })())
@@ -542,6 +548,7 @@ pub unsafe extern "C" fn bf_learner_summary(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, summary_of(b.thetas, b.logw)) }
     })())
@@ -572,6 +579,7 @@ pub unsafe extern "C" fn bf_learner_log_weights(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(out)?;
+        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
         let out = unsafe { slice_mut(out, b.logw.len()) }?;
         out.copy_from_slice(b.logw);
@@ -594,6 +602,7 @@ pub unsafe extern "C" fn bf_learner_hypotheses(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(out)?;
+        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
         let out = unsafe { slice_mut(out, 4 * n) }?;
         let (points, _) = out.as_chunks_mut::<4>();
@@ -618,6 +627,8 @@ pub unsafe extern "C" fn bf_learner_set_log_weights(
         if len != b.logw.len() {
             return Err(bf_status::LengthMismatch);
         }
+        // Read after the posterior is written: must not be part of it.
+        outside(log_weights, len, &b.held())?;
         // SAFETY: the caller guarantees `len` floats.
         let given = unsafe { slice(log_weights, len) }?;
         if given.iter().any(|w| w.is_nan() || *w == f32::INFINITY) {
@@ -680,6 +691,7 @@ pub unsafe extern "C" fn bf_learner_regret(
         check_ptr(out)?;
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
+        outside(out, 1, &b.held())?;
         let mean = posterior::summarise(b.thetas, b.logw).mean;
         let r = crate::metrics::regret(&b.world, star, mean, start, b.ws)?;
         let out_value = bf_regret {
@@ -703,6 +715,7 @@ pub unsafe extern "C" fn bf_learner_image_size(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, image::image_len(b.logw.len())) }
     })())
@@ -727,6 +740,7 @@ pub unsafe extern "C" fn bf_learner_save(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(written)?;
+        disjoint(&[span(out, out_len), span(written, 1)], &b.held())?;
         // SAFETY: the caller guarantees `out_len >= len` writable bytes.
         let out = unsafe { slice_mut(out, len) }?;
         let n = image::encode(&b.header(), b.logw, out)?;
@@ -747,19 +761,13 @@ pub unsafe extern "C" fn bf_learner_load(
     len: usize,
 ) -> bf_status {
     status((|| {
-        // SAFETY: the caller guarantees `len` readable bytes.
-        let bytes = unsafe { slice(image, len) }?;
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
-        let p = bytes.as_ptr() as usize;
-        let overlaps =
-            |start: usize, n: usize| p < start.saturating_add(n) && start < p.saturating_add(len);
-        if len > 0
-            && (overlaps(b.h.storage as usize, b.h.storage_len)
-                || overlaps(learner as usize, size_of::<bf_learner>()))
-        {
-            return Err(bf_status::Parameter);
-        }
+        // Read while the posterior is written: must not be part of it.
+        outside(image, len, &b.held())?;
+        // SAFETY: the caller guarantees `len` readable bytes, disjoint from
+        // the learner (checked).
+        let bytes = unsafe { slice(image, len) }?;
         let (h, weights) = image::decode(bytes, &b.header())?;
         for (w, c) in b.logw.iter_mut().zip(weights.chunks_exact(4)) {
             *w = f32::from_bits(<[u8; 4]>::try_from(c).map_or(0, u32::from_le_bytes));

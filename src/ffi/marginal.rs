@@ -22,8 +22,8 @@ use super::learner::{bf_summary, summary_of};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    feedback_type, put, read, slice, slice_mut, status, tag, trajectory, write, FfiResult,
-    BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    feedback_type, outside, put, read, slice, slice_mut, span, status, tag, trajectory, write,
+    FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
 use crate::feedback::{FeedbackType, Observation};
 use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
@@ -272,6 +272,15 @@ fn observed(counts: &[u32; 4]) -> [bool; FeedbackType::COUNT] {
 }
 
 impl Bound<'_> {
+    /// The bytes the marginal learner holds: its struct and its storage. No
+    /// caller buffer of a call on it may share one (`super::outside`).
+    fn held(&self) -> [Span; 2] {
+        [
+            (self.h.this, size_of::<bf_marginal>()),
+            (self.h.storage as usize, self.h.storage_len),
+        ]
+    }
+
     /// The core learner over the stored tables.
     fn learner(&mut self) -> FfiResult<MarginalLearner<'_>> {
         Ok(MarginalLearner::resume(
@@ -352,17 +361,10 @@ unsafe fn init(
     if storage_len < need {
         return Err(bf_status::BufferTooSmall);
     }
-    let overlaps = |p: usize, len: usize| {
-        let s = storage as usize;
-        p < s.saturating_add(storage_len) && s < p.saturating_add(len)
-    };
-    if overlaps(m as usize, size_of::<bf_marginal>()) {
-        return Err(bf_status::Parameter);
-    }
+    let lent = [span(storage, storage_len)];
+    outside(m, 1, &lent)?;
     if let Source::Given(v) = source {
-        if overlaps(v.as_ptr() as usize, 4 * v.len()) {
-            return Err(bf_status::Parameter);
-        }
+        outside(v.as_ptr(), v.len(), &lent)?;
     }
     // Everything is valid: fill the storage, then the handle.
     // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
@@ -421,6 +423,7 @@ pub unsafe extern "C" fn bf_marginal_storage_size(
             return Err(bf_status::Capacity);
         }
         let bytes = storage_bytes(n_hypotheses, grid_points, w.cells());
+        outside(out_bytes, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -540,6 +543,7 @@ pub unsafe extern "C" fn bf_marginal_grid(
     status((|| {
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, b.h.grid) }
     })())
@@ -560,6 +564,7 @@ pub unsafe extern "C" fn bf_marginal_grid_betas(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(out)?;
+        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
         let out = unsafe { slice_mut(out, points) }?;
         for (i, o) in out.iter_mut().enumerate() {
@@ -578,6 +583,7 @@ pub unsafe extern "C" fn bf_marginal_hypothesis_count(
     status((|| {
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, b.thetas.len()) }
     })())
@@ -595,6 +601,7 @@ pub unsafe extern "C" fn bf_marginal_observation_count(
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
         let c = b.h.counts.get(k.index()).copied().unwrap_or(0);
+        outside(out, 1, &b.held())?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, c) }
     })())
@@ -702,6 +709,7 @@ pub unsafe extern "C" fn bf_marginal_summary(
     status((|| {
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
+        outside(out, 1, &b.held())?;
         let s = summary_of(b.thetas, b.logw);
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, s) }
@@ -723,6 +731,7 @@ pub unsafe extern "C" fn bf_marginal_log_weights(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(out)?;
+        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
         let out = unsafe { slice_mut(out, b.logw.len()) }?;
         out.copy_from_slice(b.logw);
@@ -748,6 +757,7 @@ pub unsafe extern "C" fn bf_marginal_beta(
         check_ptr(out)?;
         // SAFETY: the caller guarantees `m`.
         let mut b = unsafe { bind_ref(m) }?;
+        outside(out, 1, &b.held())?;
         let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
         let p = b.beta_marginal(kind, &mut buf)?;
         let s = p.summary();
@@ -781,6 +791,7 @@ pub unsafe extern "C" fn bf_marginal_beta_log_probs(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(out)?;
+        outside(out, out_len, &b.held())?;
         let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
         let p = b.beta_marginal(kind, &mut buf)?;
         // SAFETY: the caller guarantees `out_len` writable floats.

@@ -494,6 +494,46 @@ pub(crate) unsafe fn put<T>(p: *mut T, value: T) -> FfiResult<()> {
 }
 
 // ---------------------------------------------------------------------------
+// Caller buffers that must not alias an object.
+
+/// A byte range `(address, bytes)`: an object's own struct, its storage, or a
+/// caller buffer of the call.
+pub(crate) type Span = (usize, usize);
+
+/// The bytes of `len` values of `T` at `p`.
+#[inline]
+pub(crate) fn span<T>(p: *const T, len: usize) -> Span {
+    (p as usize, len.saturating_mul(core::mem::size_of::<T>()))
+}
+
+/// Two byte ranges share a byte (an empty range shares none).
+#[inline]
+pub(crate) fn overlaps(a: Span, b: Span) -> bool {
+    a.1 > 0 && b.1 > 0 && a.0 < b.0.saturating_add(b.1) && b.0 < a.0.saturating_add(a.1)
+}
+
+/// Refuse (`Parameter`) caller buffers of a call that share a byte with what
+/// an object `held` (its struct and storage) or with one another: writing
+/// one would change the object or another output behind a live reference.
+/// Checked before anything is written. NULL buffers are left to their own
+/// check (`NullPointer`), so two NULLs do not count as overlapping.
+pub(crate) fn disjoint(buffers: &[Span], held: &[Span]) -> FfiResult<()> {
+    for (i, &b) in buffers.iter().enumerate().filter(|(_, b)| b.0 != 0) {
+        let others = buffers.get(i + 1..).unwrap_or(&[]).iter();
+        if held.iter().chain(others).any(|&h| overlaps(b, h)) {
+            return Err(bf_status::Parameter);
+        }
+    }
+    Ok(())
+}
+
+/// [`disjoint`] for one buffer of `len` values of `T` at `p`.
+#[inline]
+pub(crate) fn outside<T>(p: *const T, len: usize, held: &[Span]) -> FfiResult<()> {
+    disjoint(&[span(p, len)], held)
+}
+
+// ---------------------------------------------------------------------------
 // Value checks shared by the entry points.
 
 /// A beta the library can plan with without overflow: 0, or in

@@ -9,8 +9,9 @@
 
 use super::world::{world_of, WorldRaw};
 use super::{
-    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr, put,
-    read, reward, slice, slice_mut, status, tag, trajectory, write, FfiResult, BF_MAX_OPTIONS,
+    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
+    disjoint, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory, write,
+    FfiResult, Span, BF_MAX_OPTIONS,
 };
 use crate::feedback::Preference;
 use crate::math::LANES;
@@ -108,6 +109,12 @@ unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
 }
 
 impl Bound<'_> {
+    /// The bytes the person holds: its struct. No caller buffer of a call on
+    /// it may share one (`super::outside`).
+    fn held(&self) -> [Span; 1] {
+        [span((&raw const *self.h).cast::<bf_person>(), 1)]
+    }
+
     /// Run a sampler on a copy of the random stream; keep the advanced
     /// stream only if the sampler succeeded.
     fn sample<T>(&mut self, f: impl FnOnce(&mut SplitMix64) -> FfiResult<T>) -> FfiResult<T> {
@@ -203,6 +210,7 @@ pub unsafe extern "C" fn bf_person_scratch_len(
     status((|| {
         // SAFETY: the caller guarantees `world`.
         let w = unsafe { world_of(world) }?;
+        outside(out_floats, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_floats`.
         unsafe { put(out_floats, scratch_len(&w)) }
     })())
@@ -241,6 +249,13 @@ pub unsafe extern "C" fn bf_person_demonstrate(
         if scratch_floats < need {
             return Err(bf_status::BufferTooSmall);
         }
+        let buffers = [
+            span(scratch, scratch_floats),
+            span(cells, cells_len),
+            span(actions, actions_len),
+            span(n_actions, 1),
+        ];
+        disjoint(&buffers, &p.held())?;
         // SAFETY: the caller guarantees `scratch_floats >= need` writable floats.
         let scratch = unsafe { slice_mut(scratch, need) }?;
         let (ws, table) = scratch
@@ -284,6 +299,7 @@ pub unsafe extern "C" fn bf_person_compare(
         let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
+        outside(preferred, 1, &p.held())?;
         let (world, human) = (p.world, p.human);
         let pref = p.sample(|rng| Ok(human.comparison(&world, &ta, &tb, rng)?))?;
         let v = match pref {
@@ -310,6 +326,7 @@ pub unsafe extern "C" fn bf_person_estop(
         let t = unsafe { super::trajectory(read(trajectory)?) }?;
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
+        outside(stop, 1, &p.held())?;
         let (world, human) = (p.world, p.human);
         let s = p.sample(|rng| Ok(human.estop(&world, &t, rng)?))?;
         // SAFETY: checked non-null; the caller guarantees it is writable.
@@ -334,6 +351,7 @@ pub unsafe extern "C" fn bf_person_choose(
         let opts = opts.get(..n).unwrap_or(&[]);
         // SAFETY: the caller guarantees `person`.
         let mut p = unsafe { bind(person) }?;
+        outside(chosen, 1, &p.held())?;
         let (world, human) = (p.world, p.human);
         let j = p.sample(|rng| Ok(human.choice(&world, opts, rng)?))?;
         // SAFETY: checked non-null; the caller guarantees it is writable.

@@ -16,8 +16,8 @@ use super::image;
 use super::learner::{bf_learner, bind, Bound};
 use super::world::WorldRaw;
 use super::{
-    bf_status, bf_trajectory, check_ptr, put, read, slice, slice_mut, status, tag, trajectory,
-    write, BF_MAX_DEMONSTRATIONS,
+    bf_status, bf_trajectory, check_ptr, disjoint, outside, put, read, slice, slice_mut, span,
+    status, tag, trajectory, write, BF_MAX_DEMONSTRATIONS,
 };
 use crate::feedback::FeedbackType;
 use crate::policy_cache::{policy_cache_len, PolicyCache};
@@ -39,6 +39,7 @@ pub struct bf_policy_cache {
 
 /// The Rust side of a `bf_policy_cache`. Plain data, re-validated on use.
 #[repr(C)]
+#[derive(Clone, Copy)]
 struct CacheHandle {
     magic: u64,
     this: usize,
@@ -58,17 +59,6 @@ const _: () = {
     assert!(align_of::<CacheHandle>() <= align_of::<bf_policy_cache>());
 };
 
-/// Whether the byte ranges `[a, a + a_len)` and `[b, b + b_len)` meet.
-fn overlap(a: usize, a_len: usize, b: usize, b_len: usize) -> bool {
-    a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
-}
-
-/// Whether a region meets the learner object or its storage.
-fn meets_learner(b: &Bound<'_>, learner: *const bf_learner, p: usize, len: usize) -> bool {
-    overlap(p, len, learner as usize, size_of::<bf_learner>())
-        || overlap(p, len, b.h.storage as usize, b.h.storage_len)
-}
-
 /// The learner's beta for demonstrations.
 fn demo_beta(b: &Bound<'_>) -> f32 {
     let k = FeedbackType::Demonstration.index();
@@ -85,6 +75,7 @@ pub unsafe extern "C" fn bf_policy_cache_len(
         // SAFETY: the caller guarantees `learner`; the call only reads it.
         let b = unsafe { super::learner::bind_ref(learner) }?;
         let len = policy_cache_len(&b.world, b.thetas.len());
+        outside(out_len, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_len`.
         unsafe { put(out_len, len) }
     })())
@@ -112,14 +103,8 @@ pub unsafe extern "C" fn bf_policy_cache_build(
             return Err(bf_status::BufferTooSmall);
         }
         check_ptr(table)?;
-        let (t, t_len) = (table as usize, needed.saturating_mul(4));
-        let (c, c_len) = (cache as usize, size_of::<bf_policy_cache>());
-        if meets_learner(&b, learner, t, t_len)
-            || meets_learner(&b, learner, c, c_len)
-            || overlap(t, t_len, c, c_len)
-        {
-            return Err(bf_status::Parameter);
-        }
+        // The table and the cache: not the learner's bytes, nor each other's.
+        disjoint(&[span(table, needed), span(cache, 1)], &b.held())?;
         // SAFETY: non-null, aligned, `needed <= table_len` floats the caller
         // lends to the cache, disjoint from everything else the call touches.
         let cells = unsafe { slice_mut(table, needed) }?;
@@ -174,19 +159,17 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
             *t = unsafe { trajectory(d) }?;
         }
         let trajs = trajs.get(..demos.len()).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `cache` (read only).
-        let h = unsafe { read(cache.cast::<CacheHandle>()) }?;
+        // SAFETY: the caller guarantees `cache` (read only; copied before the
+        // learner is bound).
+        let h = *unsafe { read(cache.cast::<CacheHandle>()) }?;
         tag::check(h.magic, tag::POLICY_CACHE)?;
         if h.this != cache as usize {
             return Err(bf_status::Moved);
         }
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
-        let (c, c_len) = (cache as usize, size_of::<bf_policy_cache>());
-        let (t, t_len) = (h.table as usize, h.table_len.saturating_mul(4));
-        if meets_learner(&b, learner, c, c_len) || meets_learner(&b, learner, t, t_len) {
-            return Err(bf_status::Parameter);
-        }
+        // Read while the posterior is written: not the learner's bytes.
+        disjoint(&[span(cache, 1), span(h.table, h.table_len)], &b.held())?;
         let beta = demo_beta(&b);
         if h.n as usize != b.thetas.len()
             || h.world != b.h.world

@@ -9,7 +9,8 @@
 
 use super::learner::{bf_learner, bind_ref, Bound};
 use super::{
-    bf_status, bf_trajectory, check_ptr, put, slice, slice_mut, status, trajectory, FfiResult,
+    bf_status, bf_trajectory, check_ptr, disjoint, outside, overlaps, put, slice, slice_mut, span,
+    status, trajectory, FfiResult, Span,
 };
 use crate::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
 use crate::math::Lanes;
@@ -29,6 +30,7 @@ pub unsafe extern "C" fn bf_learner_selection_scratch_size(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
         let bytes = BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len());
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -68,31 +70,6 @@ pub struct bf_selection {
     pub best_eig: [f32; 4],
 }
 
-/// Two byte ranges share a byte.
-fn overlaps(a: usize, a_len: usize, b: usize, b_len: usize) -> bool {
-    a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
-}
-
-/// Refuse an output buffer that shares bytes with the learner or its
-/// storage (writing it would change the posterior).
-fn outside_learner<T>(
-    object: *const bf_learner,
-    b: &Bound<'_>,
-    p: *const T,
-    len: usize,
-) -> FfiResult<()> {
-    let bytes = len.saturating_mul(size_of::<T>());
-    let (at, storage) = (p as usize, (b.h.storage as usize, b.h.storage_len));
-    if len > 0
-        && (overlaps(at, bytes, storage.0, storage.1)
-            || overlaps(at, bytes, object as usize, size_of::<bf_learner>()))
-    {
-        Err(bf_status::Parameter)
-    } else {
-        Ok(())
-    }
-}
-
 /// Bytes of an 8-aligned region of `n` values of `T`.
 fn region_bytes<T>(n: usize) -> FfiResult<usize> {
     n.checked_mul(size_of::<T>())
@@ -129,19 +106,9 @@ impl Scratch {
     ///
     /// # Safety
     /// `scratch` is valid for `len` bytes that nothing else accesses during the call.
-    unsafe fn new(
-        object: *const bf_learner,
-        b: &Bound<'_>,
-        scratch: *mut c_void,
-        len: usize,
-        needed: usize,
-    ) -> FfiResult<Self> {
-        let owner = [
-            (b.h.storage as usize, b.h.storage_len),
-            (object as usize, size_of::<bf_learner>()),
-        ];
+    unsafe fn new(b: &Bound<'_>, scratch: *mut c_void, len: usize, needed: usize) -> FfiResult<Self> {
         // SAFETY: forwarded.
-        unsafe { Self::beside(&owner, scratch, len, needed) }
+        unsafe { Self::beside(&b.held(), scratch, len, needed) }
     }
 
     /// [`Scratch::new`] for an object whose own bytes and storage are the
@@ -150,7 +117,7 @@ impl Scratch {
     /// # Safety
     /// As [`Scratch::new`].
     pub(crate) unsafe fn beside(
-        owner: &[(usize, usize)],
+        owner: &[Span],
         scratch: *mut c_void,
         len: usize,
         needed: usize,
@@ -160,9 +127,7 @@ impl Scratch {
         }
         let at = scratch.cast::<u8>();
         check_ptr(at.cast::<u64>())?;
-        if owner.iter().any(|&(p, n)| overlaps(at as usize, len, p, n)) {
-            return Err(bf_status::Parameter);
-        }
+        outside(at, len, owner)?;
         Ok(Scratch {
             at,
             start: at as usize,
@@ -202,10 +167,14 @@ impl Scratch {
         Ok(())
     }
 
+    /// The scratch's bytes.
+    pub(crate) fn span(&self) -> Span {
+        (self.start, self.end - self.start)
+    }
+
     /// Refuse a caller buffer of the call that shares bytes with the scratch.
     pub(crate) fn disjoint_from<T>(&self, p: *const T, len: usize) -> FfiResult<()> {
-        let bytes = len.saturating_mul(size_of::<T>());
-        if len > 0 && overlaps(self.start, self.end - self.start, p as usize, bytes) {
+        if overlaps(self.span(), span(p, len)) {
             Err(bf_status::Parameter)
         } else {
             Ok(())
@@ -364,6 +333,7 @@ pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
         let bytes = demo_selection_bytes(&b, n_starts, samples)?;
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -398,23 +368,28 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         }
         // SAFETY: the caller guarantees `n_starts` cells.
         let starts_in = unsafe { slice(starts, n_starts) }?;
-        // SAFETY: the caller guarantees `eigs_len` writable estimates.
-        let eigs_out = unsafe { slice_mut(eigs, eigs_len) }?;
+        if eigs_len != 0 {
+            check_ptr(eigs)?;
+        }
         if eigs_len != 0 && eigs_len < n_starts {
             return Err(bf_status::BufferTooSmall);
         }
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
+        disjoint(&[span(eigs, eigs_len), span(out, 1)], &b.held())?;
+        // SAFETY: the caller guarantees `eigs_len` writable estimates, disjoint
+        // from the learner (checked).
+        let eigs_out = unsafe { slice_mut(eigs, eigs_len) }?;
         if starts_in.iter().any(|&s| s as usize >= b.world.cells()) {
             return Err(bf_status::StartOutOfRange);
         }
         let k = demo_samples(n_starts, samples)?;
         let needed = demo_selection_bytes(&b, n_starts, samples)?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
         sc.disjoint_from(starts, n_starts)?;
         sc.disjoint_from(eigs, eigs_len)?;
-        outside_learner(learner, &b, eigs, eigs_len)?;
+        sc.disjoint_from(out, 1)?;
         let belief = sc.belief(&b)?;
         let mut ds = DemoScratch {
             lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
@@ -493,6 +468,7 @@ pub unsafe extern "C" fn bf_learner_generate_scratch_size(
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
         let bytes = generate_bytes(&b, n_trajectories)?;
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -537,20 +513,24 @@ pub unsafe extern "C" fn bf_learner_generate_trajectories(
         if cells_len < n_trajectories * (horizon + 1) || actions_len < n_trajectories * horizon {
             return Err(bf_status::BufferTooSmall);
         }
-        // SAFETY: the caller guarantees `cells_len` writable cells.
+        let outputs = [
+            span(cells, cells_len),
+            span(actions, actions_len),
+            span(n_actions, n_trajectories),
+        ];
+        disjoint(&outputs, &b.held())?;
+        // SAFETY: the caller guarantees `cells_len` writable cells, disjoint
+        // from the learner and from the other outputs (checked).
         let cells_out = unsafe { slice_mut(cells, cells_len) }?;
         // SAFETY: the caller guarantees `actions_len` writable actions.
         let actions_out = unsafe { slice_mut(actions, actions_len) }?;
         // SAFETY: the caller guarantees `n_trajectories` writable lengths.
         let lens_out = unsafe { slice_mut(n_actions, n_trajectories) }?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
         sc.disjoint_from(cells, cells_len)?;
         sc.disjoint_from(actions, actions_len)?;
         sc.disjoint_from(n_actions, n_trajectories)?;
-        outside_learner(learner, &b, cells, cells_len)?;
-        outside_learner(learner, &b, actions, actions_len)?;
-        outside_learner(learner, &b, n_actions, n_trajectories)?;
         let belief = sc.belief(&b)?;
         let mut ds = DemoScratch {
             lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
@@ -891,6 +871,7 @@ pub unsafe extern "C" fn bf_learner_select_scratch_size(
         let b = unsafe { bind_ref(learner) }?;
         // SAFETY: the caller guarantees the offered arrays.
         let bytes = unsafe { offered(o, &b.world) }?.bytes(b.thetas.len(), &b.world)?;
+        outside(out_bytes, 1, &b.held())?;
         // SAFETY: the caller guarantees `out_bytes`.
         unsafe { put(out_bytes, bytes) }
     })())
@@ -939,10 +920,12 @@ unsafe fn select_with<const DEMOS: bool>(
     // SAFETY: the caller guarantees the offered arrays.
     let off = unsafe { offered(o, &b.world) }?;
     let needed = off.bytes(b.thetas.len(), &b.world)?;
+    outside(out, 1, &b.held())?;
     // SAFETY: the caller lends `scratch_len` bytes of scratch.
-    let mut sc = unsafe { Scratch::new(learner, &b, scratch, scratch_len, needed) }?;
+    let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
     // SAFETY: validated by `offered` above.
     unsafe { sc.disjoint_from_offers(offers, &off) }?;
+    sc.disjoint_from(out, 1)?;
     let belief = sc.belief(&b)?;
     let betas = &b.h.betas;
     // SAFETY: validated by `offered` above.

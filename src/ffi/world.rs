@@ -1,8 +1,8 @@
 //! Worlds, trajectories' features and hypothesis spaces.
 
 use super::{
-    bf_features, bf_status, bf_trajectory, check_magnitude, put, read, slice, slice_mut, status,
-    tag, write, FfiResult,
+    bf_features, bf_status, bf_trajectory, check_magnitude, outside, put, read, slice, slice_mut,
+    span, status, tag, write, FfiResult,
 };
 use crate::world::{World, WorldConfig, MAX_CELLS};
 
@@ -244,6 +244,7 @@ pub unsafe extern "C" fn bf_world_get_info(
             eps: w.eps(),
             goal_reward: w.goal_reward(),
         };
+        outside(out, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, info) }
     })())
@@ -286,6 +287,7 @@ pub unsafe extern "C" fn bf_world_features(
             phi: f.phi.to_array(),
             goal: f.goal,
         };
+        outside(out, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, f) }
     })())
