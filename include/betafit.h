@@ -11,6 +11,12 @@
  *   in elements of the pointed type (bytes for void* and uint8_t*). A buffer of
  *   length 0 may be NULL. All pointers must be valid for the lengths given, for
  *   the duration of the call; objects must not be used from two threads at once.
+ * - No buffer of a call (output, scratch, or an input read after the call
+ *   writes, as the image of bf_learner_load and the weights of
+ *   bf_learner_set_log_weights) may share a byte with an object of the call
+ *   (the struct itself or the storage or table lent to it), and the outputs
+ *   of one call may not share a byte with one another: such a call returns
+ *   BF_STATUS_PARAMETER and changes nothing.
  *
  * Memory and ownership
  * - The library never allocates. Every object is a struct of uint64_t words in
@@ -29,8 +35,8 @@
  *   (BF_MARGINAL_STORAGE_BYTES) is lent to it the same way.
  * - Trajectories, options and images are borrowed for the duration of a call only.
  * - Scratch buffers (the void *scratch of selection and generation calls,
- *   8-aligned, *_scratch_size bytes) are lent for the call and must not share a
- *   byte with the object, its storage or any other buffer of the call (the
+ *   8-aligned, *_scratch_size bytes) are lent for the call and, besides the
+ *   rule above, must not share a byte with any other buffer of the call (the
  *   offers and every array they point to, the outputs): such a call returns
  *   BF_STATUS_PARAMETER and changes nothing. A scratch may be reused between calls.
  */

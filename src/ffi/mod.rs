@@ -12,7 +12,10 @@
 //! only on success; inputs are `const` pointers; every buffer pointer is
 //! followed by its length in elements of the pointed type; a buffer of length
 //! 0 may be NULL. A failed call changes nothing the caller can observe (the
-//! learner's workspace is scratch and not part of its state).
+//! learner's workspace is scratch and not part of its state). No caller buffer
+//! may share a byte with an object of the call (its struct or lent storage)
+//! or with another output of the call (`disjoint`, checked before anything
+//! is written; `BF_STATUS_PARAMETER` otherwise).
 //!
 //! Objects live in caller memory as arrays of `u64` words whose size and
 //! alignment are asserted below against the Rust types, so that C can write
