@@ -100,7 +100,11 @@ struct Subject {
 impl Subject {
     fn new(object: usize, need: usize, init: Init) -> Self {
         assert_eq!(object % 8, 0);
-        assert_eq!(need % 8, 0, "the control needs a storage end on a multiple of 8");
+        assert_eq!(
+            need % 8,
+            0,
+            "the control needs a storage end on a multiple of 8"
+        );
         Subject {
             words: vec![0; (object + need + 8 + TAIL) / 8],
             object,
@@ -129,9 +133,8 @@ impl Subject {
 
     /// The struct and the storage, byte for byte.
     fn snapshot(&self) -> Vec<u8> {
-        let bytes: &[u8] = unsafe {
-            std::slice::from_raw_parts(self.words.as_ptr().cast(), self.held_end())
-        };
+        let bytes: &[u8] =
+            unsafe { std::slice::from_raw_parts(self.words.as_ptr().cast(), self.held_end()) };
         bytes.to_vec()
     }
 }
@@ -157,20 +160,28 @@ fn refuses_aliases<T>(
     let down = |x: usize| x / align * align;
     let straddle = down(end - 1);
     if s.need > 0 {
-        assert!(straddle < end && straddle + bytes > end, "{what}: placement");
+        assert!(
+            straddle < end && straddle + bytes > end,
+            "{what}: placement"
+        );
     }
+    // Without storage, (a)-(c) are over the struct: its start, middle, end.
+    let held = if s.need > 0 { "storage" } else { "struct" };
     let places = [
-        ("at the start of the storage", start),
-        ("in the middle of the storage", down(start + (end - start) / 2)),
-        ("straddling the storage's end", straddle),
-        ("over the object struct", 0),
+        ("at the start of the", start),
+        ("in the middle of the", down(start + (end - start) / 2)),
+        ("straddling the end of the", straddle),
+        ("over the object struct:", 0),
     ];
     let mut own = vec![0u64; bytes.div_ceil(8)];
     for (place, at) in places {
         let before = s.snapshot();
         let (obj, p) = (s.base(), s.base().wrapping_add(at).cast::<T>());
-        assert_eq!(call(obj, p), bf_status::Parameter, "{what} {place}");
-        assert!(s.snapshot() == before, "{what} {place}: the object changed");
+        assert_eq!(call(obj, p), bf_status::Parameter, "{what} {place} {held}");
+        assert!(
+            s.snapshot() == before,
+            "{what} {place} {held}: object changed"
+        );
         let p = own.as_mut_ptr().cast::<T>();
         fill(p);
         assert_eq!(call(obj, p), bf_status::Ok, "{what}: the next normal call");
@@ -432,18 +443,27 @@ fn selection_and_generation_outputs_inside_the_learner_are_refused_and_change_no
     let mut sc = scratch(*sizes.iter().max().unwrap());
     let (scp, scl) = (sc.as_mut_ptr().cast::<std::ffi::c_void>(), sc.len() * 8);
 
-    refuses_aliased_output(&mut s, "bf_learner_selection_scratch_size", 1, |o, p| unsafe {
-        bf_learner_selection_scratch_size(c(o), p)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_selection_scratch_size",
+        1,
+        |o, p| unsafe { bf_learner_selection_scratch_size(c(o), p) },
+    );
     refuses_aliased_output(&mut s, "bf_learner_select_scratch_size", 1, |o, p| unsafe {
         bf_learner_select_scratch_size(c(o), &offers, p)
     });
-    refuses_aliased_output(&mut s, "bf_learner_demo_selection_scratch_size", 1, |o, p| unsafe {
-        bf_learner_demo_selection_scratch_size(c(o), 2, samples, p)
-    });
-    refuses_aliased_output(&mut s, "bf_learner_generate_scratch_size", 1, |o, p| unsafe {
-        bf_learner_generate_scratch_size(c(o), k, p)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_demo_selection_scratch_size",
+        1,
+        |o, p| unsafe { bf_learner_demo_selection_scratch_size(c(o), 2, samples, p) },
+    );
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_generate_scratch_size",
+        1,
+        |o, p| unsafe { bf_learner_generate_scratch_size(c(o), k, p) },
+    );
     refuses_aliased_output(&mut s, "bf_learner_select_comparison", 1, |o, p| unsafe {
         bf_learner_select_comparison(c(o), pairs.as_ptr(), 1, scp, scl, p)
     });
@@ -454,31 +474,52 @@ fn selection_and_generation_outputs_inside_the_learner_are_refused_and_change_no
         bf_learner_select(c(o), &offers, 5, scp, scl, p)
     });
     let (sp, n) = (starts.as_ptr(), starts.len());
-    refuses_aliased_output(&mut s, "bf_learner_select_demonstration (out)", 1, |o, p| {
-        let mut eigs = [bf_demo_eig::default(); 2];
-        unsafe {
-            let e = eigs.as_mut_ptr();
-            bf_learner_select_demonstration(c(o), sp, n, samples, 5, scp, scl, e, 2, p)
-        }
-    });
-    refuses_aliased_output(&mut s, "bf_learner_select_demonstration (eigs)", 2, |o, p| {
-        let mut out = bf_selection::default();
-        unsafe { bf_learner_select_demonstration(c(o), sp, n, samples, 5, scp, scl, p, 2, &mut out) }
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_select_demonstration (out)",
+        1,
+        |o, p| {
+            let mut eigs = [bf_demo_eig::default(); 2];
+            unsafe {
+                let e = eigs.as_mut_ptr();
+                bf_learner_select_demonstration(c(o), sp, n, samples, 5, scp, scl, e, 2, p)
+            }
+        },
+    );
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_select_demonstration (eigs)",
+        2,
+        |o, p| {
+            let mut out = bf_selection::default();
+            unsafe {
+                bf_learner_select_demonstration(c(o), sp, n, samples, 5, scp, scl, p, 2, &mut out)
+            }
+        },
+    );
     let (cl, al) = (k * (HORIZON + 1), k * HORIZON);
     let generate = |o: *mut u8, cells: *mut u16, actions: *mut u8, lens: *mut usize| unsafe {
         bf_learner_generate_trajectories(c(o), 1.0, 0, 9, scp, scl, cells, cl, actions, al, lens, k)
     };
     let (mut cells, mut actions, mut lens) = (vec![0u16; cl], vec![0u8; al], vec![0usize; k]);
-    refuses_aliased_output(&mut s, "bf_learner_generate_trajectories (cells)", cl, |o, p| {
-        generate(o, p, actions.as_mut_ptr(), lens.as_mut_ptr())
-    });
-    refuses_aliased_output(&mut s, "bf_learner_generate_trajectories (actions)", al, |o, p| {
-        generate(o, cells.as_mut_ptr(), p, lens.as_mut_ptr())
-    });
-    refuses_aliased_output(&mut s, "bf_learner_generate_trajectories (lengths)", k, |o, p| {
-        generate(o, cells.as_mut_ptr(), actions.as_mut_ptr(), p)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_generate_trajectories (cells)",
+        cl,
+        |o, p| generate(o, p, actions.as_mut_ptr(), lens.as_mut_ptr()),
+    );
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_generate_trajectories (actions)",
+        al,
+        |o, p| generate(o, cells.as_mut_ptr(), p, lens.as_mut_ptr()),
+    );
+    refuses_aliased_output(
+        &mut s,
+        "bf_learner_generate_trajectories (lengths)",
+        k,
+        |o, p| generate(o, cells.as_mut_ptr(), actions.as_mut_ptr(), p),
+    );
 }
 
 #[test]
@@ -493,9 +534,12 @@ fn a_policy_cache_or_its_table_inside_the_learner_is_refused_and_changes_nothing
     // SAFETY: all-zero words are a valid (unbuilt) object.
     let mut cache: Box<bf_policy_cache> = Box::new(unsafe { std::mem::zeroed() });
     let cache_ptr: *mut bf_policy_cache = &mut *cache;
-    refuses_aliased_output(&mut s, "bf_policy_cache_build (table)", len, |o, p| unsafe {
-        bf_policy_cache_build(cache_ptr, l(o), p, len)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_policy_cache_build (table)",
+        len,
+        |o, p| unsafe { bf_policy_cache_build(cache_ptr, l(o), p, len) },
+    );
     let t = table.as_mut_ptr();
     refuses_aliased_output(&mut s, "bf_policy_cache_build (cache)", 1, |o, p| unsafe {
         bf_policy_cache_build(p, l(o), t, len)
@@ -528,9 +572,12 @@ fn marginal_outputs_inside_it_or_its_storage_are_refused_and_change_nothing() {
     refuses_aliased_output(&mut s, "bf_marginal_beta", 1, |o, p| unsafe {
         bf_marginal_beta(m(o), BF_FEEDBACK_COMPARISON, 0.5, p)
     });
-    refuses_aliased_output(&mut s, "bf_marginal_beta_log_probs", points, |o, p| unsafe {
-        bf_marginal_beta_log_probs(m(o), BF_FEEDBACK_COMPARISON, p, points)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_marginal_beta_log_probs",
+        points,
+        |o, p| unsafe { bf_marginal_beta_log_probs(m(o), BF_FEEDBACK_COMPARISON, p, points) },
+    );
 }
 
 #[test]
@@ -571,9 +618,12 @@ fn calibration_outputs_inside_it_or_its_storage_are_refused_and_change_nothing()
     refuses_aliased_output(&mut s, "bf_calibration_fit_bayes", 1, |o, p| unsafe {
         bf_calibration_fit_bayes(c(o), 0.5, p)
     });
-    refuses_aliased_output(&mut s, "bf_calibration_select_scratch_size", 1, |o, p| unsafe {
-        bf_calibration_select_scratch_size(c(o), &offers, p)
-    });
+    refuses_aliased_output(
+        &mut s,
+        "bf_calibration_select_scratch_size",
+        1,
+        |o, p| unsafe { bf_calibration_select_scratch_size(c(o), &offers, p) },
+    );
     refuses_aliased_output(&mut s, "bf_calibration_select", 1, |o, p| unsafe {
         bf_calibration_select(c(o), THETA, &offers, 3, scp, scl, p)
     });
@@ -594,7 +644,12 @@ fn person_answers_and_scratch_over_the_person_are_refused_and_change_nothing() {
     let demonstrate = |o: *mut u8, scratch: *mut f32, c: *mut u16, a: *mut u8, n: *mut usize| unsafe {
         bf_person_demonstrate(pr(o), 0, scratch, floats, c, cl, a, al, n)
     };
-    let (scp, cp, ap, np) = (sc.as_mut_ptr(), cells.as_mut_ptr(), actions.as_mut_ptr(), &raw mut n);
+    let (scp, cp, ap, np) = (
+        sc.as_mut_ptr(),
+        cells.as_mut_ptr(),
+        actions.as_mut_ptr(),
+        &raw mut n,
+    );
     refuses_aliased_output(&mut s, "bf_person_demonstrate (scratch)", floats, |o, p| {
         demonstrate(o, p, cp, ap, np)
     });
@@ -650,7 +705,18 @@ fn outputs_sharing_bytes_with_one_another_or_the_scratch_are_refused_and_left_un
     let mut lens = [usize::MAX; 2];
     let st = unsafe {
         bf_learner_generate_trajectories(
-            l, 1.0, 0, 9, scp, scl, cells, cl, actions, al, lens.as_mut_ptr(), k,
+            l,
+            1.0,
+            0,
+            9,
+            scp,
+            scl,
+            cells,
+            cl,
+            actions,
+            al,
+            lens.as_mut_ptr(),
+            k,
         )
     };
     assert_eq!(st, bf_status::Parameter, "generate: actions over the cells");
@@ -662,7 +728,11 @@ fn outputs_sharing_bytes_with_one_another_or_the_scratch_are_refused_and_left_un
     let inside = sc.as_mut_ptr().wrapping_add(4).cast::<bf_selection>();
     let scp = sc.as_mut_ptr().cast::<std::ffi::c_void>();
     let st = unsafe { bf_learner_select_comparison(l, pairs.as_ptr(), 1, scp, 64 * 1024, inside) };
-    assert_eq!(st, bf_status::Parameter, "select: the result inside the scratch");
+    assert_eq!(
+        st,
+        bf_status::Parameter,
+        "select: the result inside the scratch"
+    );
 
     // A demonstration selection's result inside its estimates.
     let starts = [0u16, 4];
@@ -671,13 +741,20 @@ fn outputs_sharing_bytes_with_one_another_or_the_scratch_are_refused_and_left_un
     assert_eq!(st, bf_status::Ok);
     let mut sc = scratch(bytes);
     let scp = sc.as_mut_ptr().cast::<std::ffi::c_void>();
-    let mut eigs = [bf_demo_eig { eig: 7.0, std_error: 7.0 }; 4];
+    let mut eigs = [bf_demo_eig {
+        eig: 7.0,
+        std_error: 7.0,
+    }; 4];
     let e = eigs.as_mut_ptr();
     let out = e.wrapping_add(1).cast::<bf_selection>();
     let st = unsafe {
         bf_learner_select_demonstration(l, starts.as_ptr(), 2, 2, 5, scp, bytes, e, 2, out)
     };
-    assert_eq!(st, bf_status::Parameter, "demonstration selection: out inside eigs");
+    assert_eq!(
+        st,
+        bf_status::Parameter,
+        "demonstration selection: out inside eigs"
+    );
     assert!(eigs.iter().all(|x| x.eig == 7.0 && x.std_error == 7.0));
     assert!(s.snapshot() == before, "the learner changed");
 
@@ -710,4 +787,85 @@ fn outputs_sharing_bytes_with_one_another_or_the_scratch_are_refused_and_left_un
     };
     assert_eq!(st, bf_status::Parameter, "person: cells inside the scratch");
     assert!(n == usize::MAX && p.snapshot() == pbefore);
+}
+
+#[test]
+fn a_cache_or_table_lying_in_the_learner_it_updates_is_refused_and_changes_nothing() {
+    // Learner `a` builds the caches; `b`, of the same world, hypotheses and
+    // demonstration beta (so that the cache fits it), is updated through them.
+    let mut a = learner_subject();
+    a.lend(a.need);
+    let la = a.base().cast::<bf_learner>();
+    let mut len = 0;
+    assert_eq!(unsafe { bf_policy_cache_len(la, &mut len) }, bf_status::Ok);
+    let mut own_table = vec![0f32; len];
+    // SAFETY: all-zero words are a valid (unbuilt) object.
+    let mut own_cache: Box<bf_policy_cache> = Box::new(unsafe { std::mem::zeroed() });
+    let (own_c, own_t): (*mut bf_policy_cache, _) = (&mut *own_cache, own_table.as_mut_ptr());
+    let demo = [ta()];
+    let mut b = learner_subject();
+    b.lend(b.need + 2);
+    let (start, end) = (b.object, b.held_end());
+    let mid = start + (end - start) / 2;
+    // The cache's struct can lie only where `b` does not validate its bytes
+    // (its workspace and the slack past its end): over the hypotheses or the
+    // handle it would make `b` corrupt before the overlap is seen. The
+    // table's entries (log-probabilities) are valid hypotheses and weights.
+    let cases = [
+        ("table at the start of the storage", None, Some(start)),
+        ("table in the middle of the storage", None, Some(mid & !3)),
+        (
+            "table straddling the end of the storage",
+            None,
+            Some((end - 1) & !3),
+        ),
+        ("table over the struct's unused tail", None, Some(352)),
+        ("cache in the middle of the storage", Some(mid & !7), None),
+        (
+            "cache straddling the end of the storage",
+            Some((end - 1) & !7),
+            None,
+        ),
+    ];
+    let observe =
+        |l, c| unsafe { bf_learner_observe_demonstrations_cached(l, c, demo.as_ptr(), 1) };
+    for (what, cache_at, table_at) in cases {
+        b.lend(b.need + 2);
+        let base = b.base();
+        let lb = base.cast::<bf_learner>();
+        let cache = cache_at.map_or(own_c, |o| base.wrapping_add(o).cast());
+        let table = table_at.map_or(own_t, |o| base.wrapping_add(o).cast());
+        let st = unsafe { bf_policy_cache_build(cache, la, table, len) };
+        assert_eq!(st, bf_status::Ok, "{what}: build");
+        let before = b.snapshot();
+        assert_eq!(
+            observe(lb, cache.cast_const()),
+            bf_status::Parameter,
+            "{what}"
+        );
+        assert!(b.snapshot() == before, "{what}: the learner changed");
+        b.lend(b.need + 2);
+        assert_eq!(
+            unsafe { bf_policy_cache_build(own_c, la, own_t, len) },
+            bf_status::Ok
+        );
+        assert_eq!(
+            observe(lb, own_c.cast_const()),
+            bf_status::Ok,
+            "{what}: next call"
+        );
+    }
+    // Control: the cache right past the exactly lent storage, its table after it.
+    b.lend(b.need);
+    let at = b.held_end();
+    let cache = b.base().wrapping_add(at).cast::<bf_policy_cache>();
+    let table = b
+        .base()
+        .wrapping_add(at + size_of::<bf_policy_cache>())
+        .cast::<f32>();
+    assert_eq!(
+        unsafe { bf_policy_cache_build(cache, la, table, len) },
+        bf_status::Ok
+    );
+    assert_eq!(observe(b.base().cast(), cache.cast_const()), bf_status::Ok);
 }

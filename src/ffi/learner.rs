@@ -17,8 +17,8 @@
 use super::image::{self, Header};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
-    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
-    disjoint, feedback_type, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory,
+    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, disjoint,
+    feedback_type, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory,
     write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
 };
 use crate::feedback::{self, Observation};

@@ -106,7 +106,12 @@ impl Scratch {
     ///
     /// # Safety
     /// `scratch` is valid for `len` bytes that nothing else accesses during the call.
-    unsafe fn new(b: &Bound<'_>, scratch: *mut c_void, len: usize, needed: usize) -> FfiResult<Self> {
+    unsafe fn new(
+        b: &Bound<'_>,
+        scratch: *mut c_void,
+        len: usize,
+        needed: usize,
+    ) -> FfiResult<Self> {
         // SAFETY: forwarded.
         unsafe { Self::beside(&b.held(), scratch, len, needed) }
     }
