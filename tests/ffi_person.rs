@@ -424,3 +424,88 @@ fn optimism_within_the_magnitude_bound_plans_finite_values_and_beyond_it_does_no
     }
     assert!(!finite(1.0e35, &mut ws, &mut table));
 }
+
+/// Byte offset of the first occurrence of `pat` in the person's words.
+fn find(p: &bf_person, pat: &[u8]) -> usize {
+    let w = words(p);
+    let bytes: Vec<u8> = w.iter().flat_map(|x| x.to_ne_bytes()).collect();
+    let hits: Vec<usize> = (0..=bytes.len() - pat.len())
+        .filter(|&i| bytes[i..i + pat.len()] == *pat)
+        .collect();
+    assert_eq!(hits.len(), 1, "pattern {pat:?} found {} times", hits.len());
+    hits[0]
+}
+
+/// The person with 4 bytes at `at` replaced by `v`.
+fn overwritten(p: &bf_person, at: usize, v: [u8; 4]) -> bf_person {
+    let mut bytes: Vec<u8> = words(p).iter().flat_map(|x| x.to_ne_bytes()).collect();
+    bytes[at..at + 4].copy_from_slice(&v);
+    let mut w = [0u64; BF_PERSON_WORDS];
+    for (x, c) in w.iter_mut().zip(bytes.chunks(8)) {
+        *x = u64::from_ne_bytes(c.try_into().unwrap());
+    }
+    // SAFETY: bf_person is exactly BF_PERSON_WORDS u64 words.
+    unsafe { std::mem::transmute::<[u64; BF_PERSON_WORDS], bf_person>(w) }
+}
+
+#[test]
+fn a_person_whose_stored_values_were_overwritten_reports_storage_corrupt() {
+    // The stored values are found by their bytes (distinctive ones set
+    // here), not by the handle's private layout: the bias triple
+    // (gamma_h, kind, param), the betas and the reward.
+    let cw = c_world();
+    let p = c_person(&cw, 0.625, BF_BIAS_OPTIMISM, 0.375);
+    let f = |x: f32| x.to_ne_bytes();
+    let bias: Vec<u8> = [f(0.625), 2u32.to_ne_bytes(), f(0.375)].concat();
+    let at_bias = find(&p, &bias);
+    let at_betas = find(
+        &p,
+        &BETAS
+            .iter()
+            .flat_map(|b| b.to_ne_bytes())
+            .collect::<Vec<_>>(),
+    );
+    let at_theta = find(
+        &p,
+        &THETA
+            .iter()
+            .flat_map(|b| b.to_ne_bytes())
+            .collect::<Vec<_>>(),
+    );
+    let opts = [
+        bf_features {
+            phi: [1.0, 0.0, 2.0, 0.0],
+            goal: 0.0,
+        },
+        bf_features {
+            phi: [0.0, 3.0, 0.0, 1.0],
+            goal: 1.0,
+        },
+    ];
+    // The untouched person answers.
+    let mut q = p;
+    let mut j = usize::MAX;
+    assert_eq!(
+        unsafe { bf_person_choose(&mut q, opts.as_ptr(), 2, &mut j) },
+        bf_status::Ok
+    );
+    for (what, at, v) in [
+        ("gamma_h 1.5", at_bias, f(1.5)),
+        ("gamma_h NaN", at_bias, f(f32::NAN)),
+        ("kind 9", at_bias + 4, 9u32.to_ne_bytes()),
+        ("param NaN", at_bias + 8, f(f32::NAN)),
+        ("param beyond the magnitude bound", at_bias + 8, f(2.0e6)),
+        ("a negative beta", at_betas + 4, f(-1.0)),
+        ("a NaN reward weight", at_theta + 8, f(f32::NAN)),
+    ] {
+        let mut bad = overwritten(&p, at, v);
+        let before = words(&bad);
+        let mut j = usize::MAX;
+        let s = unsafe { bf_person_choose(&mut bad, opts.as_ptr(), 2, &mut j) };
+        assert_eq!(s, bf_status::StorageCorrupt, "{what}");
+        assert_eq!(j, usize::MAX, "{what}");
+        let s = unsafe { bf_person_set_bias(&mut bad, 1.0, BF_BIAS_NONE, 0.0) };
+        assert_eq!(s, bf_status::StorageCorrupt, "{what}");
+        assert_eq!(words(&bad), before, "{what}");
+    }
+}

@@ -98,13 +98,18 @@ unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
     // SAFETY: forwarded; `PersonHandle` is plain data that fits (asserted).
     let h = unsafe { write(p.cast::<PersonHandle>()) }?;
     tag::check(h.magic, tag::PERSON)?;
-    let world = h.world.world()?;
-    let theta = reward(&bf_reward { w: h.theta })?;
-    for &b in &h.betas {
-        check_beta(b)?;
-    }
-    let spec = plan_spec(h.gamma_h, h.bias_kind, h.bias_param)?;
-    let human = SimulatedHuman::new(theta, h.betas, spec)?;
+    // Everything below was checked when it was stored: a value that fails
+    // now was overwritten since, which is what StorageCorrupt reports.
+    let parts = || -> FfiResult<(World, SimulatedHuman)> {
+        let world = h.world.world()?;
+        let theta = reward(&bf_reward { w: h.theta })?;
+        for &b in &h.betas {
+            check_beta(b)?;
+        }
+        let spec = plan_spec(h.gamma_h, h.bias_kind, h.bias_param)?;
+        Ok((world, SimulatedHuman::new(theta, h.betas, spec)?))
+    };
+    let (world, human) = parts().map_err(|_| bf_status::StorageCorrupt)?;
     Ok(Bound { h, world, human })
 }
 
