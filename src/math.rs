@@ -623,7 +623,7 @@ fn atanh_series(t: Vec4) -> Vec4 {
 /// which costs a microcode assist per operation on x86.
 const TAIL_CLAMP: f32 = 60.0;
 
-/// `e^-|x|` with `|x|` clamped to [`TAIL_CLAMP`].
+/// `e^-|x|` with `|x|` clamped to `TAIL_CLAMP` (60).
 #[inline(always)]
 pub fn exp_neg_abs4(x: Vec4) -> Vec4 {
     exp4(-x.abs().min(Vec4::splat(TAIL_CLAMP)))

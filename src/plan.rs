@@ -535,7 +535,7 @@ const FACTORED_SPREAD: f32 = 60.0;
 /// `sum_a exp(beta Q_a) = exp(beta c2 sum_b Y(m_b)) * sum_a exp(beta c1 Y(m_a))`,
 /// so one exponential per cell (not four per cell) and one logarithm per cell
 /// give `V_t`. This factored form is used while `beta c1 Y` spans less than
-/// [`FACTORED_SPREAD`] over the grid in every lane (no underflow); otherwise
+/// `FACTORED_SPREAD` over the grid in every lane (no underflow); otherwise
 /// the max-subtracted log-sum-exp over the four actions is used.
 ///
 /// With the `std` feature on x86_64, the pass runs on one 256-bit AVX register

@@ -92,7 +92,7 @@ pub fn log_sum_exp_lanes(xs: &[f32]) -> f32 {
 /// would round the `ln sum` to the ulp of `max` (2e-3 at `max = -2e4`, which a
 /// batch of demonstrations at `beta = 1000` reaches).
 ///
-/// Runs on the best block type the CPU has ([`math::run_kernel`]); every
+/// Runs on the best block type the CPU has (`math::run_kernel`); every
 /// copy performs the same operations per lane in the same order, so the
 /// result is the same bits on each.
 pub fn normalise(logw: &mut [f32]) {
@@ -227,7 +227,7 @@ impl<'a> Posterior<'a> {
 
     /// Update with one observation under the rationality `beta` of its type:
     /// `log w_i += log P(obs | theta_i, beta)`, then renormalise. `ws` is the
-    /// planning workspace ([`plan::workspace_len`] lanes, only used by demonstrations). On
+    /// planning workspace ([`crate::plan::workspace_len`] lanes, only used by demonstrations). On
     /// error nothing has changed.
     pub fn update(
         &mut self,

@@ -322,13 +322,13 @@ impl World {
     }
 
     /// True only for a trajectory that [`World::check_rules`] accepts (a
-    /// false negative costs the slow path, never a wrong answer). Per step,
-    /// with `y = from / w` by a multiply (exact for cells below 256 and
-    /// `w <= 16`) and `x = from - y w`: the landing is the cell below or
-    /// above (in range by the state test), the right or left neighbour in
-    /// the same row, or the cell itself at a wall. Flags combined without
-    /// branches (a random walk's directions defeat branch prediction) and
-    /// no division per step.
+    /// false negative costs the slow path, never a wrong answer). Per step:
+    /// the landing is the cell below or above (in range by the state test),
+    /// the right or left neighbour in the same row (the cell is not in the
+    /// last or first column, [`ColumnTest`]), or the cell itself at a wall
+    /// (either column, or the first or last row by comparing with `w` and
+    /// `S - w`). Flags combined without branches (a random walk's
+    /// directions defeat branch prediction) and no division per step.
     fn plainly_valid(&self, traj: &Trajectory) -> bool {
         let cells = self.cells();
         let w = self.width as u16;
