@@ -276,6 +276,9 @@ pub(crate) fn add_with_bound(
 /// for the same observation, lengths and workspace at a beta that
 /// [`check_scale`] accepted): the accumulation alone, for callers that add
 /// one observation several times (a beta grid) or validated it already.
+/// Inlined, so that a checked update keeps one stack frame (the checks' and
+/// the kernels' locals share it) as before the split.
+#[inline(always)]
 pub(crate) fn add_validated(
     world: &World,
     thetas: &[Vec4],

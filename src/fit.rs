@@ -271,6 +271,17 @@ impl Returns {
 /// flight (one is a dependency chain of about a hundred cycles).
 const COMPARISON_FIT_STAGE: usize = 16;
 
+/// [`ComparisonSum`] out of line: its stage arrays (1 KiB in the portable
+/// copy) stay off the frame of [`eval_block_with`], which is also on the
+/// deepest path of a demonstration fit (a firmware's stack high-water mark).
+#[inline(never)]
+fn comparison_sum(diffs: &[f32], betas: &Lanes) -> [f64; LANES] {
+    math::run_kernel(ComparisonSum {
+        diffs,
+        betas: *betas,
+    })
+}
+
 /// `f(beta)` of a comparison set from its return differences: per lane
 /// (one beta each) the sum over comparisons, in order, of
 /// `ln sigma(beta d)` in f32 added into f64 (the same bits as
@@ -350,10 +361,7 @@ fn eval_block_with(
     if let Some(diffs) = cached.all_comparisons(calibration) {
         // The common case of a comparison set: every difference is cached,
         // so the whole sum is one kernel on the best block type.
-        return math::run_kernel(ComparisonSum {
-            diffs,
-            betas: *betas,
-        });
+        return comparison_sum(diffs, betas);
     }
     let mut total = [0.0f64; LANES];
     // Comparisons: log-sigmoids summed in f32 per observation, into f64.

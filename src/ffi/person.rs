@@ -100,16 +100,16 @@ unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
     tag::check(h.magic, tag::PERSON)?;
     // Everything below was checked when it was stored: a value that fails
     // now was overwritten since, which is what StorageCorrupt reports.
-    let parts = || -> FfiResult<(World, SimulatedHuman)> {
-        let world = h.world.world()?;
-        let theta = reward(&bf_reward { w: h.theta })?;
-        for &b in &h.betas {
-            check_beta(b)?;
-        }
-        let spec = plan_spec(h.gamma_h, h.bias_kind, h.bias_param)?;
-        Ok((world, SimulatedHuman::new(theta, h.betas, spec)?))
-    };
-    let (world, human) = parts().map_err(|_| bf_status::StorageCorrupt)?;
+    fn corrupt<E>(_: E) -> bf_status {
+        bf_status::StorageCorrupt
+    }
+    let world = h.world.world().map_err(corrupt)?;
+    let theta = reward(&bf_reward { w: h.theta }).map_err(corrupt)?;
+    for &b in &h.betas {
+        check_beta(b).map_err(corrupt)?;
+    }
+    let spec = plan_spec(h.gamma_h, h.bias_kind, h.bias_param).map_err(corrupt)?;
+    let human = SimulatedHuman::new(theta, h.betas, spec).map_err(corrupt)?;
     Ok(Bound { h, world, human })
 }
 
