@@ -388,19 +388,25 @@ mod tests {
     }
 
     #[test]
-    fn a_handle_whose_stored_bias_was_changed_outside_the_library_is_refused() {
+    fn a_handle_whose_stored_values_were_changed_outside_the_library_is_storage_corrupt() {
+        // Every value was checked when it was stored, so one that fails now
+        // was overwritten since: StorageCorrupt, as for a learner.
         type Edit = fn(&mut PersonHandle);
-        let edits: [(Edit, bf_status); 4] = [
-            (|h| h.gamma_h = 1.5, bf_status::BadDiscount),
+        let corrupt = bf_status::StorageCorrupt;
+        let edits: [(Edit, bf_status); 7] = [
+            (|h| h.gamma_h = 1.5, corrupt),
+            (|h| h.gamma_h = f32::NAN, corrupt),
             (
                 |h| (h.bias_kind, h.bias_param) = (BF_BIAS_EXTREMAL, -1.0),
-                bf_status::BadDiscount,
+                corrupt,
             ),
             (
                 |h| (h.bias_kind, h.bias_param) = (BF_BIAS_OPTIMISM, 1.0e7),
-                bf_status::Magnitude,
+                corrupt,
             ),
-            (|h| h.bias_kind = 7, bf_status::Parameter),
+            (|h| h.bias_kind = 7, corrupt),
+            (|h| h.betas[1] = -1.0, corrupt),
+            (|h| h.theta[2] = f32::NAN, corrupt),
         ];
         for (edit, want) in edits {
             let (_w, mut p) = person();
