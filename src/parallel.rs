@@ -41,7 +41,7 @@ pub fn threads() -> usize {
 /// Add demonstration log-likelihoods on several threads: the calling
 /// thread takes the first share with the caller's workspace `ws`, each
 /// other thread one share with a workspace on its stack (one spawn fewer
-/// than a thread per share: a spawn and join cost ~45 us here). Returns
+/// than a thread per share: a scoped spawn and join costs tens of microseconds). Returns
 /// false (and does nothing) when one thread would do; inputs are validated
 /// by the caller.
 pub(crate) fn demonstrations(

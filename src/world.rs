@@ -743,4 +743,98 @@ mod tests {
             }
         }
     }
+
+    fn open_world(w: usize, h: usize, goal: usize, horizon: usize) -> World {
+        let colours = [0u8; 256];
+        World::new(&WorldConfig {
+            width: w,
+            height: h,
+            colours: &colours[..w * h],
+            goal,
+            eps: 0.1,
+            horizon,
+            goal_reward: 0.0,
+        })
+        .unwrap()
+    }
+
+    /// Single steps on every grid shape up to 16 x 16 with four goals, from
+    /// and to every cell, a few beyond the grid and the u16 extremes, with
+    /// actions in and out of range: the fast path accepts only what the
+    /// rules accept, and `check` is the rules' answer (also for L = 0).
+    #[test]
+    fn fast_path_accepts_only_valid_single_steps_on_every_shape() {
+        for w in 1..=16usize {
+            for h in 1..=16usize {
+                let cells = w * h;
+                let mut goals = std::vec![0, cells - 1, cells / 2, w.min(cells - 1)];
+                goals.sort_unstable();
+                goals.dedup();
+                let mut vals: std::vec::Vec<u16> = (0..=(cells as u16 + 17)).collect();
+                vals.extend([255, 256, 257, 511, 4096, 32767, 32768, 65519, 65534, 65535]);
+                for &goal in &goals {
+                    let world = open_world(w, h, goal, 1);
+                    for &f in &vals {
+                        let still = Trajectory::new(&[f], &[]).unwrap();
+                        assert_eq!(world.check(&still), world.check_rules(&still));
+                        for &t in &vals {
+                            for a in [0u8, 3, 4, 255] {
+                                let tr = Trajectory::new(&[f, t], &[a]).unwrap();
+                                let rules = world.check_rules(&tr);
+                                if world.plainly_valid(&tr) {
+                                    assert_eq!(rules, Ok(()), "{w}x{h} goal {goal} {f}->{t} a{a}");
+                                }
+                                assert_eq!(world.check(&tr), rules);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Random walks of every length up to the capacity on every shape, at
+    /// several horizons and a random goal, with occasional corruption (a
+    /// cell out of range or off by one, a bad action, a stay): the fast
+    /// path accepts only what the rules accept.
+    #[test]
+    fn fast_path_accepts_only_valid_walks_on_every_shape() {
+        use rand_core::RngCore;
+        let mut rng = crate::rng::SplitMix64::new(99);
+        for w in 1..=16usize {
+            for h in 1..=16usize {
+                let cells = w * h;
+                for horizon in [1usize, 2, 7, 31, 64] {
+                    let goal = (rng.next_u32() as usize) % cells;
+                    let world = open_world(w, h, goal, horizon);
+                    for _ in 0..100 {
+                        let len = (rng.next_u32() as usize) % (MAX_HORIZON + 1);
+                        let mut st = std::vec![0u16; len + 1];
+                        let mut ac = std::vec![0u8; len];
+                        st[0] = (rng.next_u32() as usize % cells) as u16;
+                        for n in 0..len {
+                            let mv = world.moves((st[n] as usize).min(cells - 1));
+                            ac[n] = (rng.next_u32() % 4) as u8;
+                            st[n + 1] = mv[(rng.next_u32() % 4) as usize] as u16;
+                            match rng.next_u32() % 200 {
+                                0 => st[n + 1] = (rng.next_u32() % 300) as u16,
+                                1 => st[n + 1] = rng.next_u32() as u16,
+                                2 => ac[n] = rng.next_u32() as u8,
+                                3 => st[n + 1] = st[n].wrapping_add(1),
+                                4 => st[n + 1] = st[n].wrapping_sub(1),
+                                5 => st[n + 1] = st[n],
+                                _ => {}
+                            }
+                        }
+                        let tr = Trajectory::new(&st, &ac).unwrap();
+                        let rules = world.check_rules(&tr);
+                        if world.plainly_valid(&tr) {
+                            assert_eq!(rules, Ok(()), "{w}x{h} goal {goal} T {horizon} {st:?}");
+                        }
+                        assert_eq!(world.check(&tr), rules);
+                    }
+                }
+            }
+        }
+    }
 }

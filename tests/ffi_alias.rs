@@ -758,6 +758,25 @@ fn outputs_sharing_bytes_with_one_another_or_the_scratch_are_refused_and_left_un
     assert!(eigs.iter().all(|x| x.eig == 7.0 && x.std_error == 7.0));
     assert!(s.snapshot() == before, "the learner changed");
 
+    // The start states read from inside the estimates the call writes.
+    let mut eig_words = [bf_demo_eig::default(); 4];
+    let e = eig_words.as_mut_ptr();
+    // Two valid starts (cells 0 and 4) in the first estimate's bytes.
+    unsafe { e.cast::<u16>().write(0) };
+    unsafe { e.cast::<u16>().add(1).write(4) };
+    let snapshot = bytes_of(&eig_words[0], 4);
+    let mut out = bf_selection::default();
+    let st = unsafe {
+        bf_learner_select_demonstration(l, e.cast::<u16>(), 2, 2, 5, scp, bytes, e, 2, &mut out)
+    };
+    assert_eq!(
+        st,
+        bf_status::Parameter,
+        "demonstration selection: starts inside eigs"
+    );
+    assert_eq!(bytes_of(&eig_words[0], 4), snapshot);
+    assert!(s.snapshot() == before, "the learner changed");
+
     // A person's demonstration written into its own scratch.
     let mut p = person_subject();
     p.lend(0);
@@ -868,4 +887,106 @@ fn a_cache_or_table_lying_in_the_learner_it_updates_is_refused_and_changes_nothi
         bf_status::Ok
     );
     assert_eq!(observe(b.base().cast(), cache.cast_const()), bf_status::Ok);
+}
+
+/// An allocation `[object struct | lent storage | room]` of `object` and
+/// `need` bytes, zeroed; returns it and its base address.
+fn arena(object: usize, need: usize) -> (Vec<u64>, *mut u8) {
+    let mut v = vec![0u64; (object + need) / 8 + 512];
+    let p = v.as_mut_ptr().cast::<u8>();
+    (v, p)
+}
+
+/// `bytes` copied into the arena at `at`.
+fn place(arena: &mut [u64], at: usize, bytes: &[u8]) {
+    let all =
+        unsafe { std::slice::from_raw_parts_mut(arena.as_mut_ptr().cast::<u8>(), arena.len() * 8) };
+    all[at..at + bytes.len()].copy_from_slice(bytes);
+}
+
+fn bytes_of<T>(v: &T, n: usize) -> Vec<u8> {
+    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), n * size_of::<T>()) }.to_vec()
+}
+
+/// Where an init call's input is put: inside the struct (at its start and
+/// its middle), at the storage's start and in its middle (8-aligned); and
+/// just past the storage's end (or the struct's, for an object without
+/// storage), where it is accepted.
+fn init_places(object: usize, need: usize) -> Vec<(usize, bool)> {
+    let mut v = vec![(0, false), (object / 2 / 8 * 8, false)];
+    if need > 0 {
+        v.extend([(object, false), (object + (need / 2) / 8 * 8, false)]);
+    }
+    v.push((object + need, true));
+    v
+}
+
+/// The inputs of an init call (the world, given hypotheses, a grid, a
+/// person's betas) lying in the object being initialised or its lent
+/// storage would be overwritten by the call: refused with nothing written
+/// (the input's bytes survive), and accepted just past the storage.
+#[test]
+fn init_inputs_inside_the_object_they_create_are_refused_and_survive() {
+    let w = world();
+    let wb = bytes_of(&w, 1);
+    let hyp: Vec<f32> = (0..4 * N).map(|i| 0.1 + 0.01 * i as f32).collect();
+    let hb = bytes_of(&hyp[0], hyp.len());
+    let betas = [1.0f32, 2.0, 0.5, 3.0];
+    let bb = bytes_of(&betas[0], 4);
+    let check = |what: &str,
+                 object: usize,
+                 need: usize,
+                 input: &[u8],
+                 call: &dyn Fn(*mut u8, *const u8) -> bf_status| {
+        for (at, ok) in init_places(object, need) {
+            let (mut a, base) = arena(object, need);
+            place(&mut a, at, input);
+            let before = a.clone();
+            let s = call(base, unsafe { base.add(at) });
+            if ok {
+                assert_eq!(s, bf_status::Ok, "{what} at {at}");
+            } else {
+                assert_eq!(s, bf_status::Parameter, "{what} at {at}");
+                assert_eq!(a, before, "{what} at {at}: bytes changed");
+            }
+        }
+    };
+    let lo = size_of::<bf_learner>();
+    let mut need = 0usize;
+    assert_eq!(
+        unsafe { bf_learner_storage_size(&w, N, &mut need) },
+        bf_status::Ok
+    );
+    check("learner world", lo, need, &wb, &|b, i| unsafe {
+        bf_learner_init(b.cast(), i.cast(), N, b.add(lo).cast(), need)
+    });
+    check("learner hypotheses", lo, need, &hb, &|b, i| unsafe {
+        bf_learner_init_hypotheses(b.cast(), &w, i.cast(), 4 * N, b.add(lo).cast(), need)
+    });
+    let mo = size_of::<bf_marginal>();
+    assert_eq!(
+        unsafe { bf_marginal_storage_size(&w, N, BF_BETA_GRID_POINTS, &mut need) },
+        bf_status::Ok
+    );
+    check("marginal world", mo, need, &wb, &|b, i| unsafe {
+        bf_marginal_init(b.cast(), i.cast(), N, b.add(mo).cast(), need)
+    });
+    check("marginal hypotheses", mo, need, &hb, &|b, i| unsafe {
+        bf_marginal_init_hypotheses(b.cast(), &w, i.cast(), 4 * N, b.add(mo).cast(), need)
+    });
+    let co = size_of::<bf_calibration>();
+    assert_eq!(
+        unsafe { bf_calibration_storage_size(&w, CAPACITY, &mut need) },
+        bf_status::Ok
+    );
+    check("calibration world", co, need, &wb, &|b, i| unsafe {
+        bf_calibration_init(b.cast(), i.cast(), CAPACITY, b.add(co).cast(), need)
+    });
+    let po = size_of::<bf_person>();
+    check("person world", po, 0, &wb, &|b, i| unsafe {
+        bf_person_init(b.cast(), i.cast(), THETA, betas.as_ptr(), 4, 7)
+    });
+    check("person betas", po, 0, &bb, &|b, i| unsafe {
+        bf_person_init(b.cast(), &w, THETA, i.cast(), 4, 7)
+    });
 }

@@ -242,6 +242,8 @@ pub unsafe extern "C" fn bf_calibration_init(
             return Err(bf_status::BufferTooSmall);
         }
         outside(cal, 1, &[span(storage, storage_len)])?;
+        // The world must survive the writes below.
+        outside(world, 1, &[span(cal, 1), span(storage, storage_len)])?;
         // SAFETY: checked non-null and aligned; the caller guarantees writable
         // `bf_calibration` memory.
         let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;

@@ -363,8 +363,12 @@ unsafe fn init(
     }
     let lent = [span(storage, storage_len)];
     outside(m, 1, &lent)?;
+    // The inputs must survive the writes below: not in the object or its storage.
+    let held = [span(m, 1), lent[0]];
+    outside(world, 1, &held)?;
+    outside(grid, 1, &held)?;
     if let Source::Given(v) = source {
-        outside(v.as_ptr(), v.len(), &lent)?;
+        outside(v.as_ptr(), v.len(), &held)?;
     }
     // Everything is valid: fill the storage, then the handle.
     // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes

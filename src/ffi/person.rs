@@ -156,6 +156,8 @@ pub unsafe extern "C" fn bf_person_init(
             check_beta(s)?;
             *d = s;
         }
+        // The inputs must survive the write below: not in the person.
+        super::disjoint(&[span(world, 1), span(betas, n_betas)], &[span(person, 1)])?;
         // SAFETY: checked non-null and aligned; the caller guarantees it is writable.
         let h = unsafe { write(person.cast::<PersonHandle>()) }?;
         *h = PersonHandle {

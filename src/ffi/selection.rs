@@ -381,7 +381,11 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         }
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        disjoint(&[span(eigs, eigs_len), span(out, 1)], &b.held())?;
+        // The starts are read after the estimates are written.
+        disjoint(
+            &[span(eigs, eigs_len), span(out, 1), span(starts, n_starts)],
+            &b.held(),
+        )?;
         // SAFETY: the caller guarantees `eigs_len` writable estimates, disjoint
         // from the learner (checked).
         let eigs_out = unsafe { slice_mut(eigs, eigs_len) }?;
