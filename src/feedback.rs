@@ -386,7 +386,7 @@ pub(crate) fn demonstrations(
 ) {
     #[cfg(feature = "std")]
     {
-        if crate::parallel::demonstrations(world, thetas, beta, demos, ws, out) {
+        if crate::parallel::demonstrations(world, thetas, beta, demos, out) {
             return;
         }
     }

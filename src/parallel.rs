@@ -38,18 +38,17 @@ pub fn threads() -> usize {
     }
 }
 
-/// Add demonstration log-likelihoods on several threads: the calling
-/// thread takes the first share with the caller's workspace `ws`, each
-/// other thread one share with a workspace on its stack (one spawn fewer
-/// than a thread per share: a scoped spawn and join costs tens of microseconds). Returns
-/// false (and does nothing) when one thread would do; inputs are validated
-/// by the caller.
+/// Add demonstration log-likelihoods on several threads, each with its own
+/// workspace on its stack. Returns false (and does nothing) when one thread
+/// would do; inputs are validated by the caller. The calling thread only
+/// waits: running a share on it instead was tried and made the benchmark
+/// bimodal here (3.5 or 6.8 ms, the spawned thread often staying on the
+/// caller's CPU for the whole update).
 pub(crate) fn demonstrations(
     world: &World,
     thetas: &[Vec4],
     beta: f32,
     demos: &[Trajectory],
-    ws: &mut [Lanes],
     out: &mut [f32],
 ) -> bool {
     let n_threads = threads().min(thetas.len() / MIN_PARALLEL_HYPOTHESES.max(1));
@@ -61,16 +60,11 @@ pub(crate) fn demonstrations(
     let blocks = thetas.len().div_ceil(LANES);
     let per_thread = blocks.div_ceil(n_threads) * LANES;
     std::thread::scope(|scope| {
-        let mut shares = thetas.chunks(per_thread).zip(out.chunks_mut(per_thread));
-        let first = shares.next();
-        for (th, o) in shares {
+        for (th, o) in thetas.chunks(per_thread).zip(out.chunks_mut(per_thread)) {
             scope.spawn(move || {
                 let mut ws = plan::workspace();
                 demonstrations_serial(world, th, beta, demos, &mut ws, o);
             });
-        }
-        if let Some((th, o)) = first {
-            demonstrations_serial(world, th, beta, demos, ws, o);
         }
     });
     true
@@ -176,14 +170,7 @@ mod tests {
         for n in [2, 3, 4] {
             set_threads(n);
             let mut par = std::vec![0.0f32; thetas.len()];
-            assert!(demonstrations(
-                &world,
-                &thetas,
-                1.5,
-                &demos,
-                &mut ws[..],
-                &mut par
-            ));
+            assert!(demonstrations(&world, &thetas, 1.5, &demos, &mut par));
             for (a, b) in serial.iter().zip(&par) {
                 assert_eq!(a.to_bits(), b.to_bits(), "{n} threads");
             }
