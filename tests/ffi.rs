@@ -611,6 +611,22 @@ fn objects_report_not_initialised_wrong_kind_and_moved() {
     assert_eq!(unsafe { bf_learner_summary(f.l(), &mut s) }, bf_status::Ok);
     assert_eq!(s.map_index, 0, "uniform posterior: MAP is the lowest index");
     assert!((s.entropy - 8f32.ln()).abs() < 1e-6);
+    // A NaN in any weight of a stored hypothesis is reported, not used (the
+    // storage is u64 words, so 8-aligned: the hypotheses start at byte 0 or 8).
+    let base = f.storage.as_ptr() as usize;
+    let first = (base.next_multiple_of(16) - base) / 4;
+    let floats = f.storage.as_mut_ptr().cast::<f32>();
+    for lane in 0..4 {
+        let kept = unsafe { *floats.add(first + lane) };
+        unsafe { *floats.add(first + lane) = f32::NAN };
+        assert_eq!(
+            unsafe { bf_learner_summary(f.l(), &mut s) },
+            bf_status::StorageCorrupt,
+            "NaN in lane {lane}"
+        );
+        unsafe { *floats.add(first + lane) = kept };
+    }
+    assert_eq!(unsafe { bf_learner_summary(f.l(), &mut s) }, bf_status::Ok);
     // Worlds are plain data: a copy works.
     let copy_world: bf_world = *f.world;
     assert_eq!(

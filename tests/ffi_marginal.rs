@@ -961,6 +961,19 @@ fn a_copy_reports_moved_and_changed_storage_reports_corrupt() {
     );
     assert_eq!(f.snapshot(), corrupt);
     unsafe { *words.add(entry) = 0.0 };
+    // A NaN in any weight of a stored hypothesis (the first one's four).
+    for lane in 0..4 {
+        let at = pad / 4 + lane;
+        let kept = unsafe { *words.add(at) };
+        unsafe { *words.add(at) = f32::NAN };
+        assert_eq!(
+            unsafe { bf_marginal_summary(&*f.m, &mut s) },
+            bf_status::StorageCorrupt,
+            "NaN in lane {lane}"
+        );
+        unsafe { *words.add(at) = kept };
+    }
+    assert_eq!(unsafe { bf_marginal_summary(&*f.m, &mut s) }, bf_status::Ok);
     // A handle whose grid was changed outside the library.
     let grid_word = f.m().cast::<u64>();
     unsafe { *grid_word.add(5) = u64::MAX };

@@ -115,6 +115,9 @@ pub(crate) struct Bound<'a> {
     pub(crate) h: &'a mut LearnerHandle,
     pub(crate) world: World,
     pub(crate) thetas: &'a [Vec4],
+    /// Largest `|theta_c|`, found while the hypotheses were checked (the
+    /// scale check's bound, so an update does not scan them again).
+    pub(crate) theta_max: f32,
     pub(crate) logw: &'a mut [f32],
     pub(crate) ws: &'a mut [Lanes],
 }
@@ -147,18 +150,16 @@ pub(crate) unsafe fn bind<'a>(learner: *mut bf_learner) -> FfiResult<Bound<'a>> 
     // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
     // not overlapping the learner) and is lent to this learner; length re-checked.
     let r = unsafe { regions(h.storage, h.storage_len, n, world.cells()) };
-    let thetas_ok = r
-        .thetas
-        .iter()
-        .all(|t| t.abs().max_element() <= BF_MAX_MAGNITUDE);
+    let theta_max = super::stored_theta_max(r.thetas)?;
     let logw_ok = r.logw.iter().all(|w| !w.is_nan() && *w != f32::INFINITY);
-    if !thetas_ok || !logw_ok {
+    if !logw_ok {
         return Err(bf_status::StorageCorrupt);
     }
     Ok(Bound {
         h,
         world,
         thetas: r.thetas,
+        theta_max,
         logw: r.logw,
         ws: r.ws,
     })
@@ -205,7 +206,15 @@ impl Bound<'_> {
             .get(k)
             .copied()
             .ok_or(bf_status::BadFeedbackType)?;
-        feedback::add_log_likelihoods(&self.world, self.thetas, beta, obs, self.ws, self.logw)?;
+        feedback::add_with_bound(
+            &self.world,
+            self.thetas,
+            self.theta_max,
+            beta,
+            obs,
+            self.ws,
+            self.logw,
+        )?;
         posterior::normalise(self.logw);
         if let Some(c) = self.h.counts.get_mut(k) {
             *c = c.saturating_add(1);

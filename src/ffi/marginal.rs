@@ -23,7 +23,7 @@ use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
     feedback_type, outside, put, read, slice, slice_mut, span, status, tag, trajectory, write,
-    FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_OPTIONS,
 };
 use crate::feedback::{FeedbackType, Observation};
 use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
@@ -238,12 +238,9 @@ unsafe fn bind<'a>(m: *mut bf_marginal) -> FfiResult<Bound<'a>> {
     // not overlapping the object) and is lent to it; the length is re-checked
     // above for the validated `n`, grid and world.
     let r = unsafe { regions(h.storage, h.storage_len, n, grid.len(), world.cells()) };
-    let thetas_ok = r
-        .thetas
-        .iter()
-        .all(|t| t.abs().max_element() <= BF_MAX_MAGNITUDE);
+    super::stored_theta_max(r.thetas)?;
     let finite = |x: &f32| !x.is_nan() && *x != f32::INFINITY;
-    if !thetas_ok || !r.logw.iter().all(finite) || !r.tables.iter().all(finite) {
+    if !r.logw.iter().all(finite) || !r.tables.iter().all(finite) {
         return Err(bf_status::StorageCorrupt);
     }
     Ok(Bound {

@@ -539,6 +539,22 @@ pub(crate) fn outside<T>(p: *const T, len: usize, held: &[Span]) -> FfiResult<()
 // ---------------------------------------------------------------------------
 // Value checks shared by the entry points.
 
+/// The largest `|theta_c|` of hypotheses read back from an object's
+/// storage, or `StorageCorrupt` when any weight is NaN, infinite or beyond
+/// `BF_MAX_MAGNITUDE` (init accepted none such, so the storage changed).
+/// Every lane is tested: `max_element` alone drops a NaN in some lanes.
+pub(crate) fn stored_theta_max(thetas: &[glam::Vec4]) -> FfiResult<f32> {
+    let mut max = 0.0f32;
+    for t in thetas {
+        let m = t.abs().max_element();
+        if !t.is_finite() || m > BF_MAX_MAGNITUDE {
+            return Err(bf_status::StorageCorrupt);
+        }
+        max = max.max(m);
+    }
+    Ok(max)
+}
+
 /// A beta the library can plan with without overflow: 0, or in
 /// `[BF_BETA_MIN, BF_BETA_MAX]`.
 pub(crate) fn check_beta(beta: f32) -> FfiResult<()> {
