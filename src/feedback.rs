@@ -342,7 +342,7 @@ pub(crate) fn theta_max(thetas: &[Vec4]) -> f32 {
 }
 
 /// [`check_scale`] given [`theta_max`] of the hypotheses.
-fn check_scale_with(
+pub(crate) fn check_scale_with(
     world: &World,
     theta_max: f32,
     beta: f32,

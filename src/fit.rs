@@ -228,6 +228,8 @@ struct Returns {
     diffs: [f32; CACHED_COMPARISONS],
     /// Observations `0..len` are covered (`diffs[i]` is used for comparisons).
     len: usize,
+    /// Every covered observation is a comparison.
+    comparisons_only: bool,
 }
 
 impl Returns {
@@ -235,6 +237,7 @@ impl Returns {
     const NONE: Returns = Returns {
         diffs: [0.0; CACHED_COMPARISONS],
         len: 0,
+        comparisons_only: true,
     };
 
     fn new(world: &World, calibration: &[CalibrationObservation]) -> Returns {
@@ -242,19 +245,18 @@ impl Returns {
         for (d, c) in r.diffs.iter_mut().zip(calibration) {
             if let CalibrationAnswer::Comparison { a, b, preferred } = &c.answer {
                 *d = comparison_difference(world, c.reward, a, b, *preferred);
+            } else {
+                r.comparisons_only = false;
             }
             r.len += 1;
         }
         r
     }
 
-    /// The differences of every observation of `calibration`, when all of
-    /// them are comparisons and all are cached.
+    /// The differences of every observation of `calibration` (the set this
+    /// was built from), when all of them are comparisons and all are cached.
     fn all_comparisons(&self, calibration: &[CalibrationObservation]) -> Option<&[f32]> {
-        let all = calibration.len() == self.len
-            && calibration
-                .iter()
-                .all(|c| matches!(c.answer, CalibrationAnswer::Comparison { .. }));
+        let all = calibration.len() == self.len && self.comparisons_only;
         all.then(|| self.diffs.get(..self.len)).flatten()
     }
 
@@ -1462,9 +1464,10 @@ impl<'a> MarginalLearner<'a> {
         // The overflow bounds of the likelihoods depend on beta monotonically
         // (beta * |return| grows with it, T ln 4 / beta shrinks): checked at
         // both ends of the grid, no row below can fail after others were added.
+        let theta_max = feedback::theta_max(self.thetas);
         for beta in [grid.beta(0), grid.beta(grid.len() - 1)] {
             crate::error::check_beta(beta)?;
-            feedback::check_scale(world, self.thetas, beta, obs)?;
+            feedback::check_scale_with(world, theta_max, beta, obs)?;
         }
         let Some(table) = self.tables.get_mut(k * per_type..(k + 1) * per_type) else {
             return Err(Error::BufferTooSmall {
@@ -1473,15 +1476,11 @@ impl<'a> MarginalLearner<'a> {
             });
         };
         // n >= 1 (checked at construction); max(1) drops chunks_mut's zero-size assert.
+        // Everything add_log_likelihoods would check is checked above: the
+        // observation, the workspace, every grid beta (positive, finite, and
+        // within the scale bound at both ends); each row holds n values.
         for (b, row) in table.chunks_mut(n.max(1)).enumerate() {
-            // The grid betas are positive and finite and both ends pass the
-            // scale check: the first row validates the observation, the
-            // workspace and the row's length for every row.
-            if b == 0 {
-                feedback::add_log_likelihoods(world, self.thetas, grid.beta(b), obs, ws, row)?;
-            } else {
-                feedback::add_validated(world, self.thetas, grid.beta(b), obs, ws, row);
-            }
+            feedback::add_validated(world, self.thetas, grid.beta(b), obs, ws, row);
         }
         if let Some(o) = self.observed.get_mut(k) {
             *o = true;
