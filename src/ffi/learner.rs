@@ -18,13 +18,13 @@ use super::image::{self, Header};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, disjoint,
-    feedback_type, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory,
-    write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE, BF_MAX_OPTIONS,
+    feedback_type, outside, put, reward, slice, slice_mut, span, status, tag, write, FfiResult,
+    Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
 };
 use crate::feedback::{self, Observation};
 use crate::math::{self, Lanes};
 use crate::posterior;
-use crate::world::{Features, World};
+use crate::world::World;
 use core::ffi::c_void;
 use core::mem::size_of;
 use glam::Vec4;
@@ -462,15 +462,12 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations(
     demonstrations: *const bf_trajectory,
     n_demonstrations: usize,
 ) -> bf_status {
-    status((|| {
-        let mut trajs = [crate::world::Trajectory::at(0); super::BF_MAX_DEMONSTRATIONS];
-        // SAFETY: the caller guarantees `n_demonstrations` trajectories.
-        let n = unsafe { super::demonstrations(demonstrations, n_demonstrations, &mut trajs) }?;
-        let trajs = trajs.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `learner`.
-        let mut b = unsafe { bind(learner) }?;
-        b.observe(&Observation::Demonstrations(trajs))
-    })())
+    // SAFETY: the caller guarantees the trajectories and `learner`.
+    status(unsafe {
+        super::observe::demonstrations(demonstrations, n_demonstrations, |o| {
+            bind(learner)?.observe(o)
+        })
+    })
 }
 
 /// Observe a comparison of trajectories `a` and `b`: `preferred` is
@@ -482,18 +479,8 @@ pub unsafe extern "C" fn bf_learner_observe_comparison(
     b: *const bf_trajectory,
     preferred: u32,
 ) -> bf_status {
-    status((|| {
-        let preferred = super::preference(preferred)?;
-        // SAFETY: the caller guarantees both trajectories and their arrays.
-        let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
-        // SAFETY: the caller guarantees `learner`.
-        let mut l = unsafe { bind(learner) }?;
-        l.observe(&Observation::Comparison {
-            a: &ta,
-            b: &tb,
-            preferred,
-        })
-    })())
+    // SAFETY: the caller guarantees both trajectories and `learner`.
+    status(unsafe { super::observe::comparison(a, b, preferred, |o| bind(learner)?.observe(o)) })
 }
 
 /// Observe an e-stop: the person stopped the robot's `trajectory` after
@@ -504,13 +491,8 @@ pub unsafe extern "C" fn bf_learner_observe_estop(
     trajectory: *const bf_trajectory,
     stop: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees the trajectory and its arrays.
-        let t = unsafe { super::trajectory(read(trajectory)?) }?;
-        // SAFETY: the caller guarantees `learner`.
-        let mut l = unsafe { bind(learner) }?;
-        l.observe(&Observation::EStop { traj: &t, stop })
-    })())
+    // SAFETY: the caller guarantees the trajectory and `learner`.
+    status(unsafe { super::observe::estop(trajectory, stop, |o| bind(learner)?.observe(o)) })
 }
 
 /// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
@@ -522,18 +504,10 @@ pub unsafe extern "C" fn bf_learner_observe_choice(
     n_options: usize,
     chosen: usize,
 ) -> bf_status {
-    status((|| {
-        let mut opts = [Features::ZERO; BF_MAX_OPTIONS];
-        // SAFETY: the caller guarantees `n_options` options.
-        let n = unsafe { super::options(options, n_options, &mut opts) }?;
-        let opts = opts.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `learner`.
-        let mut l = unsafe { bind(learner) }?;
-        l.observe(&Observation::Choice {
-            options: opts,
-            chosen,
-        })
-    })())
+    // SAFETY: the caller guarantees `n_options` options and `learner`.
+    status(unsafe {
+        super::observe::choice(options, n_options, chosen, |o| bind(learner)?.observe(o))
+    })
 }
 
 /// Summaries of a posterior (MODEL.md §6).

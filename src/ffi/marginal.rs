@@ -22,14 +22,14 @@ use super::learner::{bf_summary, summary_of};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    feedback_type, outside, put, read, slice, slice_mut, span, status, tag, trajectory, write,
-    FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_OPTIONS,
+    feedback_type, outside, put, read, slice, slice_mut, span, status, tag, write, FfiResult, Span,
+    BF_MAX_HYPOTHESES,
 };
 use crate::feedback::{FeedbackType, Observation};
 use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
 use crate::math::Lanes;
 use crate::posterior;
-use crate::world::{Features, World};
+use crate::world::World;
 use core::ffi::c_void;
 use core::mem::size_of;
 use glam::Vec4;
@@ -626,15 +626,10 @@ pub unsafe extern "C" fn bf_marginal_observe_demonstrations(
     demonstrations: *const bf_trajectory,
     n_demonstrations: usize,
 ) -> bf_status {
-    status((|| {
-        let mut trajs = [crate::world::Trajectory::at(0); super::BF_MAX_DEMONSTRATIONS];
-        // SAFETY: the caller guarantees `n_demonstrations` trajectories.
-        let n = unsafe { super::demonstrations(demonstrations, n_demonstrations, &mut trajs) }?;
-        let trajs = trajs.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `m`.
-        let mut b = unsafe { bind(m) }?;
-        b.observe(&Observation::Demonstrations(trajs))
-    })())
+    // SAFETY: the caller guarantees the trajectories and `m`.
+    status(unsafe {
+        super::observe::demonstrations(demonstrations, n_demonstrations, |o| bind(m)?.observe(o))
+    })
 }
 
 /// Observe a comparison of trajectories `a` and `b`: `preferred` is
@@ -646,18 +641,8 @@ pub unsafe extern "C" fn bf_marginal_observe_comparison(
     b: *const bf_trajectory,
     preferred: u32,
 ) -> bf_status {
-    status((|| {
-        let preferred = super::preference(preferred)?;
-        // SAFETY: the caller guarantees both trajectories and their arrays.
-        let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
-        // SAFETY: the caller guarantees `m`.
-        let mut l = unsafe { bind(m) }?;
-        l.observe(&Observation::Comparison {
-            a: &ta,
-            b: &tb,
-            preferred,
-        })
-    })())
+    // SAFETY: the caller guarantees both trajectories and `m`.
+    status(unsafe { super::observe::comparison(a, b, preferred, |o| bind(m)?.observe(o)) })
 }
 
 /// Observe an e-stop: the person stopped the robot's `trajectory` after
@@ -668,13 +653,8 @@ pub unsafe extern "C" fn bf_marginal_observe_estop(
     trajectory: *const bf_trajectory,
     stop: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees the trajectory and its arrays.
-        let t = unsafe { super::trajectory(read(trajectory)?) }?;
-        // SAFETY: the caller guarantees `m`.
-        let mut l = unsafe { bind(m) }?;
-        l.observe(&Observation::EStop { traj: &t, stop })
-    })())
+    // SAFETY: the caller guarantees the trajectory and `m`.
+    status(unsafe { super::observe::estop(trajectory, stop, |o| bind(m)?.observe(o)) })
 }
 
 /// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
@@ -686,18 +666,8 @@ pub unsafe extern "C" fn bf_marginal_observe_choice(
     n_options: usize,
     chosen: usize,
 ) -> bf_status {
-    status((|| {
-        let mut opts = [Features::ZERO; BF_MAX_OPTIONS];
-        // SAFETY: the caller guarantees `n_options` options.
-        let n = unsafe { super::options(options, n_options, &mut opts) }?;
-        let opts = opts.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `m`.
-        let mut l = unsafe { bind(m) }?;
-        l.observe(&Observation::Choice {
-            options: opts,
-            chosen,
-        })
-    })())
+    // SAFETY: the caller guarantees `n_options` options and `m`.
+    status(unsafe { super::observe::choice(options, n_options, chosen, |o| bind(m)?.observe(o)) })
 }
 
 /// Mean, MAP and entropy of the reward posterior with every type's beta

@@ -680,6 +680,87 @@ pub(crate) unsafe fn demonstrations(
     Ok(given.len())
 }
 
+/// The C form of each observation, converted (shape, codes, then the
+/// arrays, in the order the entry points document) and handed to `observe`
+/// (an object's bind and update, which the world's checks follow). Shared by
+/// every object that observes feedback, so that each entry point is one call.
+pub(crate) mod observe {
+    use super::{
+        bf_features, bf_trajectory, options, preference, read, trajectory, FfiResult,
+        BF_MAX_DEMONSTRATIONS, BF_MAX_OPTIONS,
+    };
+    use crate::feedback::Observation;
+    use crate::world::{Features, Trajectory};
+
+    /// 1..=`BF_MAX_DEMONSTRATIONS` demonstrations as one observation.
+    ///
+    /// # Safety
+    /// `demos` is valid for `n` trajectories, each with its arrays.
+    pub(crate) unsafe fn demonstrations(
+        demos: *const bf_trajectory,
+        n: usize,
+        observe: impl FnOnce(&Observation<'_>) -> FfiResult<()>,
+    ) -> FfiResult<()> {
+        let mut trajs = [Trajectory::at(0); BF_MAX_DEMONSTRATIONS];
+        // SAFETY: forwarded.
+        let n = unsafe { super::demonstrations(demos, n, &mut trajs) }?;
+        observe(&Observation::Demonstrations(trajs.get(..n).unwrap_or(&[])))
+    }
+
+    /// A comparison of `a` and `b`, `preferred` a `BF_PREFER_*`.
+    ///
+    /// # Safety
+    /// `a` and `b` are valid trajectories with their arrays.
+    pub(crate) unsafe fn comparison(
+        a: *const bf_trajectory,
+        b: *const bf_trajectory,
+        preferred: u32,
+        observe: impl FnOnce(&Observation<'_>) -> FfiResult<()>,
+    ) -> FfiResult<()> {
+        let preferred = preference(preferred)?;
+        // SAFETY: forwarded.
+        let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
+        observe(&Observation::Comparison {
+            a: &ta,
+            b: &tb,
+            preferred,
+        })
+    }
+
+    /// An e-stop of `traj` after `stop` transitions.
+    ///
+    /// # Safety
+    /// `traj` is a valid trajectory with its arrays.
+    pub(crate) unsafe fn estop(
+        traj: *const bf_trajectory,
+        stop: usize,
+        observe: impl FnOnce(&Observation<'_>) -> FfiResult<()>,
+    ) -> FfiResult<()> {
+        // SAFETY: forwarded.
+        let t = unsafe { trajectory(read(traj)?) }?;
+        observe(&Observation::EStop { traj: &t, stop })
+    }
+
+    /// A general choice of option `chosen` among `n` options.
+    ///
+    /// # Safety
+    /// `opts` is valid for `n` options.
+    pub(crate) unsafe fn choice(
+        opts: *const bf_features,
+        n: usize,
+        chosen: usize,
+        observe: impl FnOnce(&Observation<'_>) -> FfiResult<()>,
+    ) -> FfiResult<()> {
+        let mut copied = [Features::ZERO; BF_MAX_OPTIONS];
+        // SAFETY: forwarded.
+        let n = unsafe { options(opts, n, &mut copied) }?;
+        observe(&Observation::Choice {
+            options: copied.get(..n).unwrap_or(&[]),
+            chosen,
+        })
+    }
+}
+
 /// Object tags: the first word of every object. A zeroed object has none.
 pub(crate) mod tag {
     /// "bfWORLD1".
