@@ -40,6 +40,7 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
 fn main() {
     let json = std::env::args().any(|a| a == "--json");
     let record = std::env::args().any(|a| a == "--record");
+    let dump_path = std::env::args().skip_while(|a| a != "--dump").nth(1);
     eprintln!("path: {}", path_description());
     let mut colours = [0u8; 100];
     random_colours(1, &mut colours);
@@ -290,6 +291,22 @@ fn main() {
         }),
     ));
 
+    if let Some(path) = dump_path {
+        let inputs = DumpInputs {
+            colours: &colours,
+            thetas: &thetas,
+            demo: &demo,
+            other: &other,
+            demo_cal: &demo_cal,
+            comp_cal: &comp_cal,
+            pool: &pool,
+            pairs: &pairs,
+            full: &full,
+        };
+        let (comp, estops, demos) = (&comp, &estop_eigs, &demo_results);
+        dump(&path, &world, &inputs, [comp, estops], demos, &mut ws[..]);
+    }
+
     if record {
         let commit = std::process::Command::new("git")
             .args(["rev-parse", "--short", "HEAD"])
@@ -330,6 +347,106 @@ fn main() {
             println!("{k:<28} {v:>12.4}");
         }
     }
+}
+
+/// The benchmark's inputs, for `--dump`.
+struct DumpInputs<'a> {
+    colours: &'a [u8],
+    thetas: &'a [Vec4],
+    demo: &'a Trajectory,
+    other: &'a Trajectory,
+    demo_cal: &'a [CalibrationObservation],
+    comp_cal: &'a [CalibrationObservation],
+    pool: &'a [Trajectory],
+    pairs: &'a [[u16; 2]],
+    full: &'a [Trajectory],
+}
+
+/// `--dump PATH`: write every benchmark input and the library's results on
+/// them as JSON, so that another implementation (`tools/numpy_reference.py`)
+/// can time the same work and check that it computes the same values.
+fn dump(
+    path: &str,
+    world: &World,
+    inputs: &DumpInputs<'_>,
+    [eig_comps, eig_estops]: [&[f32]; 2],
+    eig_demos: &[DemoEig],
+    ws: &mut [betafit::Lanes],
+) {
+    use betafit::fit::{Bound, CalibrationAnswer};
+    use serde_json::{json, Value};
+    let traj = |t: &Trajectory| json!({"states": t.states(), "actions": t.actions()});
+    let trajs = |ts: &[Trajectory]| Value::Array(ts.iter().map(traj).collect());
+    let reward = |r: Vec4| json!(r.to_array());
+    let calibration = |cal: &[CalibrationObservation]| -> Value {
+        let rows = cal.iter().map(|c| match &c.answer {
+            CalibrationAnswer::Demonstration(d) => json!({"reward": reward(c.reward), "demo": traj(d)}),
+            CalibrationAnswer::Comparison { a, b, preferred } => json!({
+                "reward": reward(c.reward),
+                "a": traj(a),
+                "b": traj(b),
+                "preferred_a": *preferred == Preference::A,
+            }),
+            _ => unreachable!("the benchmark calibrates demonstrations and comparisons"),
+        });
+        Value::Array(rows.collect())
+    };
+    let mut logw = vec![0.0f32; inputs.thetas.len()];
+    let mut after = |obs: &Observation<'_>, ws: &mut [betafit::Lanes]| -> Vec<f32> {
+        let mut post = Posterior::uniform(inputs.thetas, &mut logw).unwrap();
+        post.update(world, 1.0, obs, ws).unwrap();
+        post.log_weights().to_vec()
+    };
+    let demos = [*inputs.demo];
+    let demo_logw = after(&Observation::Demonstrations(&demos), ws);
+    let comparison = Observation::Comparison {
+        a: inputs.demo,
+        b: inputs.other,
+        preferred: Preference::A,
+    };
+    let comp_logw = after(&comparison, ws);
+    let estop_logw = after(
+        &Observation::EStop {
+            traj: inputs.demo,
+            stop: 12,
+        },
+        ws,
+    );
+    let fit = |cal: &[CalibrationObservation], ws: &mut [betafit::Lanes]| {
+        let f = fit_mle(world, cal, BetaRange::DEFAULT, ws).unwrap();
+        let bound = f.bound.map(|b| match b {
+            Bound::Lower => "lower",
+            Bound::Upper => "upper",
+        });
+        json!({"beta": f.beta, "log_likelihood": f.log_likelihood, "bound": bound})
+    };
+    let doc = json!({
+        "about": "inputs and results of examples/bench.rs (MODEL.md §11 configuration); see tools/numpy_reference.py",
+        "world": {"width": 10, "height": 10, "eps": 0.1, "horizon": world.horizon(), "goal": 99, "goal_reward": 0.0},
+        "colours": inputs.colours,
+        "thetas": inputs.thetas.iter().map(|t| t.to_array()).collect::<Vec<_>>(),
+        "beta": 1.0,
+        "demo": traj(inputs.demo),
+        "other": traj(inputs.other),
+        "estop_stop": 12,
+        "demo_update_logw": demo_logw,
+        "comparison_update_logw": comp_logw,
+        "estop_update_logw": estop_logw,
+        "demo_cal": calibration(inputs.demo_cal),
+        "comp_cal": calibration(inputs.comp_cal),
+        "fit_demos": fit(inputs.demo_cal, ws),
+        "fit_comparisons": fit(inputs.comp_cal, ws),
+        "pool": trajs(inputs.pool),
+        "pairs": inputs.pairs,
+        "eig_comparisons": eig_comps,
+        "estop_trajectories": trajs(inputs.full),
+        "eig_estops": eig_estops,
+        "demo_samples": 8,
+        "eig_demos": eig_demos.iter().map(|d| d.eig).collect::<Vec<_>>(),
+        "eig_demos_std_error": eig_demos.iter().map(|d| d.std_error).collect::<Vec<_>>(),
+    });
+    std::fs::write(path, serde_json::to_string(&doc).unwrap()).expect("cannot write the dump");
+    eprintln!("wrote {path}");
 }
 
 /// Which threads and SIMD copy the `std` build uses for demonstration updates.
