@@ -9,17 +9,17 @@
 //! `PolicyCache` (the build is `policy_cache_build_ms`, not included).
 
 use betafit::active::{
-    blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
-    eig_estops, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
+    blocks_needed, eig_comparisons, eig_demonstrations, eig_estops, Belief, HypBlock,
 };
 use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
-use betafit::posterior::{super_fibonacci, Posterior};
-use betafit::rng::SplitMix64;
-use betafit::sim::{Query, SimulatedHuman};
-use betafit::world::random_colours;
-use betafit::{plan, sample, Preference, Trajectory, Vec4, World, LANES};
+use betafit::posterior::Posterior;
+use betafit::{plan, Preference, Trajectory, Vec4, World};
 use std::time::Instant;
+
+#[path = "shared/bench_inputs.rs"]
+mod bench_inputs;
+use bench_inputs::{inputs, DemoBuffers, Inputs};
 
 /// Median milliseconds of `f` over repeats lasting at least ~0.3 s (>= 5).
 fn median_ms(mut f: impl FnMut()) -> f64 {
@@ -42,39 +42,21 @@ fn main() {
     let record = std::env::args().any(|a| a == "--record");
     let dump_path = std::env::args().skip_while(|a| a != "--dump").nth(1);
     eprintln!("path: {}", path_description());
-    let mut colours = [0u8; 100];
-    random_colours(1, &mut colours);
-    let world = World::paper(&colours);
-    let mut thetas = vec![Vec4::ZERO; 1000];
-    super_fibonacci(&mut thetas);
-    let mut logw = vec![0.0f32; 1000];
     let mut ws = Box::new(plan::workspace());
-    let mut table = vec![0.0f32; plan::value_table_len(&world)];
-    let mut rng = SplitMix64::new(7);
-    let truth = thetas[123];
-    let demo = loop {
-        let d = sample::demonstration(
-            &world,
-            &plan::Agent::new(truth, 1.0),
-            0,
-            &mut ws[..],
-            &mut table,
-            &mut rng,
-        )
-        .unwrap();
-        if d.len() == 25 {
-            break d;
-        }
-    };
-    let other = sample::demonstration(
-        &world,
-        &plan::Agent::new(thetas[7], 1.0),
-        0,
-        &mut ws[..],
-        &mut table,
-        &mut rng,
-    )
-    .unwrap();
+    let Inputs {
+        world,
+        thetas,
+        uniform,
+        demo,
+        other,
+        demo_cal,
+        comp_cal,
+        pool,
+        pairs,
+        full,
+        mut rng,
+    } = inputs(&mut ws[..]);
+    let mut logw = vec![0.0f32; 1000];
     let mut results: Vec<(&str, f64)> = Vec::new();
 
     let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
@@ -180,31 +162,6 @@ fn main() {
     ));
 
     // Beta fitting (§7a): 4 calibration rewards x 5 answers of a person with beta = 1.
-    let person = SimulatedHuman::rational(truth, [1.0; 4]).unwrap();
-    let rewards = [thetas[11], thetas[222], thetas[433], thetas[644]];
-    let mut demo_cal: Vec<CalibrationObservation> = Vec::new();
-    let mut comp_cal: Vec<CalibrationObservation> = Vec::new();
-    for (r, &reward) in rewards.iter().enumerate() {
-        for j in 0..5 {
-            let d = Query::Demonstration {
-                start: (r * 5 + j) * 4,
-            };
-            demo_cal.push(
-                person
-                    .calibrate(&world, reward, &d, &mut ws[..], &mut table, &mut rng)
-                    .unwrap(),
-            );
-            let c = Query::Comparison {
-                a: &demo,
-                b: &other,
-            };
-            comp_cal.push(
-                person
-                    .calibrate(&world, reward, &c, &mut ws[..], &mut table, &mut rng)
-                    .unwrap(),
-            );
-        }
-    }
     results.push((
         "fit_demos_20_ms",
         median_ms(|| {
@@ -235,41 +192,11 @@ fn main() {
     // Expected information gain (MODEL.md §9) under the uniform prior over the
     // 1000 hypotheses, beta = 1; the belief is prepared once (it is shared by
     // every type in a round).
-    let uniform = vec![-(1000f32).ln(); 1000];
     let mut blocks = vec![HypBlock::EMPTY; blocks_needed(1000)];
     let belief = Belief::rewards(&thetas, &uniform, &mut blocks).unwrap();
     let starts: Vec<u16> = (0..100).collect();
-    let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
-    let mut samples = vec![DemoSample::EMPTY; 800];
-    let mut steps = vec![0u16; 800 * world.horizon()];
-    let mut demo_results = vec![DemoEig::default(); 100];
-    let mut scratch = DemoScratch {
-        lanes: &mut lanes,
-        samples: &mut samples,
-        steps: &mut steps,
-        results: &mut demo_results,
-    };
-    let mut pool = vec![Trajectory::at(0); 400];
-    generate_trajectories(
-        &world,
-        &belief,
-        1.0,
-        None,
-        &mut scratch,
-        &mut rng,
-        &mut pool,
-    )
-    .unwrap();
-    let full: Vec<Trajectory> = pool
-        .iter()
-        .filter(|t| t.len() == 25)
-        .take(50)
-        .copied()
-        .collect();
-    assert_eq!(full.len(), 50, "not enough trajectories of 25 steps");
+    let mut buffers = DemoBuffers::new(&world);
     let mut estop_eigs = vec![0.0f32; full.len()];
-    let mut pairs = vec![[0u16; 2]; 100];
-    consecutive_pairs(200, &mut pairs);
     let mut comp = vec![0.0f32; 100];
     results.push((
         "eig_comparisons_100_ms",
@@ -287,13 +214,14 @@ fn main() {
     results.push((
         "eig_demos_100x8_ms",
         median_ms(|| {
+            let mut scratch = buffers.scratch();
             eig_demonstrations(&world, &belief, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap();
         }),
     ));
 
     if let Some(path) = dump_path {
         let inputs = DumpInputs {
-            colours: &colours,
+            colours: world.colours(),
             thetas: &thetas,
             demo: &demo,
             other: &other,
@@ -303,8 +231,7 @@ fn main() {
             pairs: &pairs,
             full: &full,
         };
-        let (comp, estops, demos) = (&comp, &estop_eigs, &demo_results);
-        dump(&path, &world, &inputs, [comp, estops], demos, &mut ws[..]);
+        dump(&path, &world, &inputs, &uniform, &mut ws[..]);
     }
 
     if record {
@@ -369,8 +296,7 @@ fn dump(
     path: &str,
     world: &World,
     inputs: &DumpInputs<'_>,
-    [eig_comps, eig_estops]: [&[f32]; 2],
-    eig_demos: &[DemoEig],
+    uniform: &[f32],
     ws: &mut [betafit::Lanes],
 ) {
     use betafit::fit::{Bound, CalibrationAnswer};
@@ -380,7 +306,9 @@ fn dump(
     let reward = |r: Vec4| json!(r.to_array());
     let calibration = |cal: &[CalibrationObservation]| -> Value {
         let rows = cal.iter().map(|c| match &c.answer {
-            CalibrationAnswer::Demonstration(d) => json!({"reward": reward(c.reward), "demo": traj(d)}),
+            CalibrationAnswer::Demonstration(d) => {
+                json!({"reward": reward(c.reward), "demo": traj(d)})
+            }
             CalibrationAnswer::Comparison { a, b, preferred } => json!({
                 "reward": reward(c.reward),
                 "a": traj(a),
@@ -420,6 +348,36 @@ fn dump(
         });
         json!({"beta": f.beta, "log_likelihood": f.log_likelihood, "bound": bound})
     };
+    // The EIGs under the uniform belief; the demonstrations' from a generator
+    // of their own, so that the file is the same on every run.
+    let mut blocks = vec![HypBlock::EMPTY; blocks_needed(inputs.thetas.len())];
+    let belief = Belief::rewards(inputs.thetas, uniform, &mut blocks).unwrap();
+    let mut eig_comps = vec![0.0f32; inputs.pairs.len()];
+    eig_comparisons(
+        world,
+        &belief,
+        1.0,
+        inputs.pool,
+        inputs.pairs,
+        &mut eig_comps,
+    )
+    .unwrap();
+    let mut eig_estops_ = vec![0.0f32; inputs.full.len()];
+    eig_estops(world, &belief, 1.0, inputs.full, &mut eig_estops_).unwrap();
+    let starts: Vec<u16> = (0..100).collect();
+    let mut buffers = DemoBuffers::new(world);
+    let mut rng = betafit::rng::SplitMix64::new(11);
+    eig_demonstrations(
+        world,
+        &belief,
+        1.0,
+        &starts,
+        8,
+        &mut buffers.scratch(),
+        &mut rng,
+    )
+    .unwrap();
+    let eig_demos = &buffers.results;
     let doc = json!({
         "about": "inputs and results of examples/bench.rs (MODEL.md §11 configuration); see tools/numpy_reference.py",
         "world": {"width": 10, "height": 10, "eps": 0.1, "horizon": world.horizon(), "goal": 99, "goal_reward": 0.0},
@@ -440,7 +398,7 @@ fn dump(
         "pairs": inputs.pairs,
         "eig_comparisons": eig_comps,
         "estop_trajectories": trajs(inputs.full),
-        "eig_estops": eig_estops,
+        "eig_estops": eig_estops_,
         "demo_samples": 8,
         "eig_demos": eig_demos.iter().map(|d| d.eig).collect::<Vec<_>>(),
         "eig_demos_std_error": eig_demos.iter().map(|d| d.std_error).collect::<Vec<_>>(),

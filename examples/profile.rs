@@ -8,16 +8,16 @@
 //! measured loop).
 
 use betafit::active::{
-    blocks_needed, consecutive_pairs, demo_lanes_len, eig_comparisons, eig_demonstrations,
-    eig_estops, generate_trajectories, Belief, DemoEig, DemoSample, DemoScratch, HypBlock,
+    blocks_needed, eig_comparisons, eig_demonstrations, eig_estops, Belief, HypBlock,
 };
 use betafit::feedback::Observation;
-use betafit::fit::{fit_mle, BetaRange, CalibrationObservation};
-use betafit::posterior::{super_fibonacci, Posterior};
-use betafit::rng::SplitMix64;
-use betafit::sim::{Query, SimulatedHuman};
-use betafit::world::random_colours;
-use betafit::{plan, sample, Preference, Trajectory, Vec4, World, LANES};
+use betafit::fit::{fit_mle, BetaRange};
+use betafit::posterior::Posterior;
+use betafit::{plan, Preference};
+
+#[path = "shared/bench_inputs.rs"]
+mod bench_inputs;
+use bench_inputs::{inputs, DemoBuffers, Inputs};
 
 /// The measured loop, kept out of line so that callgrind can count it alone:
 /// `--toggle-collect='*run_ops*'`.
@@ -40,100 +40,29 @@ fn main() {
         .unwrap_or("demo")
         .to_string();
     let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let mut colours = [0u8; 100];
-    random_colours(1, &mut colours);
-    let world = World::paper(&colours);
-    let mut thetas = vec![Vec4::ZERO; 1000];
-    super_fibonacci(&mut thetas);
-    let mut logw = vec![0.0f32; 1000];
     let mut ws = Box::new(plan::workspace());
-    let mut table = vec![0.0f32; plan::value_table_len(&world)];
-    let mut rng = SplitMix64::new(7);
-    let truth = thetas[123];
-    let demo = loop {
-        let d = sample::demonstration(
-            &world,
-            &plan::Agent::new(truth, 1.0),
-            0,
-            &mut ws[..],
-            &mut table,
-            &mut rng,
-        )
-        .unwrap();
-        if d.len() == 25 {
-            break d;
-        }
-    };
-    let other = sample::demonstration(
-        &world,
-        &plan::Agent::new(thetas[7], 1.0),
-        0,
-        &mut ws[..],
-        &mut table,
-        &mut rng,
-    )
-    .unwrap();
+    let Inputs {
+        world,
+        thetas,
+        uniform,
+        demo,
+        other,
+        demo_cal,
+        comp_cal,
+        pool,
+        pairs,
+        full,
+        mut rng,
+        ..
+    } = inputs(&mut ws[..]);
+    let mut logw = vec![0.0f32; 1000];
     let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
     let demos = [demo];
-    let person = SimulatedHuman::rational(truth, [1.0; 4]).unwrap();
-    let rewards = [thetas[11], thetas[222], thetas[433], thetas[644]];
-    let mut demo_cal: Vec<CalibrationObservation> = Vec::new();
-    let mut comp_cal: Vec<CalibrationObservation> = Vec::new();
-    for (r, &reward) in rewards.iter().enumerate() {
-        for j in 0..5 {
-            let d = Query::Demonstration {
-                start: (r * 5 + j) * 4,
-            };
-            demo_cal.push(
-                person
-                    .calibrate(&world, reward, &d, &mut ws[..], &mut table, &mut rng)
-                    .unwrap(),
-            );
-            let c = Query::Comparison {
-                a: &demo,
-                b: &other,
-            };
-            comp_cal.push(
-                person
-                    .calibrate(&world, reward, &c, &mut ws[..], &mut table, &mut rng)
-                    .unwrap(),
-            );
-        }
-    }
-    let uniform = vec![-(1000f32).ln(); 1000];
     let mut blocks = vec![HypBlock::EMPTY; blocks_needed(1000)];
     let belief = Belief::rewards(&thetas, &uniform, &mut blocks).unwrap();
     let starts: Vec<u16> = (0..100).collect();
-    let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
-    let mut samples = vec![DemoSample::EMPTY; 800];
-    let mut steps = vec![0u16; 800 * world.horizon()];
-    let mut demo_results = vec![DemoEig::default(); 100];
-    let mut scratch = DemoScratch {
-        lanes: &mut lanes,
-        samples: &mut samples,
-        steps: &mut steps,
-        results: &mut demo_results,
-    };
-    let mut pool = vec![Trajectory::at(0); 400];
-    generate_trajectories(
-        &world,
-        &belief,
-        1.0,
-        None,
-        &mut scratch,
-        &mut rng,
-        &mut pool,
-    )
-    .unwrap();
-    let full: Vec<Trajectory> = pool
-        .iter()
-        .filter(|t| t.len() == 25)
-        .take(50)
-        .copied()
-        .collect();
+    let mut buffers = DemoBuffers::new(&world);
     let mut estop_eigs = vec![0.0f32; full.len()];
-    let mut pairs = vec![[0u16; 2]; 100];
-    consecutive_pairs(200, &mut pairs);
     let mut comp = vec![0.0f32; 100];
     #[cfg(feature = "std")]
     if op == "demo1t" {
@@ -200,6 +129,7 @@ fn main() {
             std::hint::black_box(&estop_eigs);
         }
         "eig_demos" => {
+            let mut scratch = buffers.scratch();
             eig_demonstrations(&world, &belief, 1.0, &starts, 8, &mut scratch, &mut rng).unwrap()
         }
         other => panic!("unknown operation {other}"),
