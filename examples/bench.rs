@@ -7,6 +7,8 @@
 //! stderr. `demo_update_1t_ms` is always one thread on the portable pass.
 //! `demo_update_cached_ms` is the same update through a built
 //! `PolicyCache` (the build is `policy_cache_build_ms`, not included).
+//! `--dump PATH` writes the inputs and the library's results on them as JSON
+//! instead of timing anything (for `tools/numpy_reference.py`).
 
 use betafit::active::{
     blocks_needed, eig_comparisons, eig_demonstrations, eig_estops, Belief, HypBlock,
@@ -14,7 +16,7 @@ use betafit::active::{
 use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
 use betafit::posterior::Posterior;
-use betafit::{plan, Preference, Trajectory, Vec4, World};
+use betafit::{plan, Preference, Trajectory, Vec4};
 use std::time::Instant;
 
 #[path = "shared/bench_inputs.rs"]
@@ -43,6 +45,11 @@ fn main() {
     let dump_path = std::env::args().skip_while(|a| a != "--dump").nth(1);
     eprintln!("path: {}", path_description());
     let mut ws = Box::new(plan::workspace());
+    let inputs = inputs(&mut ws[..]);
+    if let Some(path) = dump_path {
+        dump(&path, &inputs, &mut ws[..]);
+        return;
+    }
     let Inputs {
         world,
         thetas,
@@ -55,8 +62,9 @@ fn main() {
         pairs,
         full,
         mut rng,
-    } = inputs(&mut ws[..]);
+    } = inputs;
     let mut logw = vec![0.0f32; 1000];
+
     let mut results: Vec<(&str, f64)> = Vec::new();
 
     let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
@@ -219,21 +227,6 @@ fn main() {
         }),
     ));
 
-    if let Some(path) = dump_path {
-        let inputs = DumpInputs {
-            colours: world.colours(),
-            thetas: &thetas,
-            demo: &demo,
-            other: &other,
-            demo_cal: &demo_cal,
-            comp_cal: &comp_cal,
-            pool: &pool,
-            pairs: &pairs,
-            full: &full,
-        };
-        dump(&path, &world, &inputs, &uniform, &mut ws[..]);
-    }
-
     if record {
         let commit = std::process::Command::new("git")
             .args(["rev-parse", "--short", "HEAD"])
@@ -276,31 +269,13 @@ fn main() {
     }
 }
 
-/// The benchmark's inputs, for `--dump`.
-struct DumpInputs<'a> {
-    colours: &'a [u8],
-    thetas: &'a [Vec4],
-    demo: &'a Trajectory,
-    other: &'a Trajectory,
-    demo_cal: &'a [CalibrationObservation],
-    comp_cal: &'a [CalibrationObservation],
-    pool: &'a [Trajectory],
-    pairs: &'a [[u16; 2]],
-    full: &'a [Trajectory],
-}
-
 /// `--dump PATH`: write every benchmark input and the library's results on
 /// them as JSON, so that another implementation (`tools/numpy_reference.py`)
 /// can time the same work and check that it computes the same values.
-fn dump(
-    path: &str,
-    world: &World,
-    inputs: &DumpInputs<'_>,
-    uniform: &[f32],
-    ws: &mut [betafit::Lanes],
-) {
+fn dump(path: &str, inputs: &Inputs, ws: &mut [betafit::Lanes]) {
     use betafit::fit::{Bound, CalibrationAnswer};
     use serde_json::{json, Value};
+    let world = &inputs.world;
     let traj = |t: &Trajectory| json!({"states": t.states(), "actions": t.actions()});
     let trajs = |ts: &[Trajectory]| Value::Array(ts.iter().map(traj).collect());
     let reward = |r: Vec4| json!(r.to_array());
@@ -321,21 +296,21 @@ fn dump(
     };
     let mut logw = vec![0.0f32; inputs.thetas.len()];
     let mut after = |obs: &Observation<'_>, ws: &mut [betafit::Lanes]| -> Vec<f32> {
-        let mut post = Posterior::uniform(inputs.thetas, &mut logw).unwrap();
+        let mut post = Posterior::uniform(&inputs.thetas, &mut logw).unwrap();
         post.update(world, 1.0, obs, ws).unwrap();
         post.log_weights().to_vec()
     };
-    let demos = [*inputs.demo];
+    let demos = [inputs.demo];
     let demo_logw = after(&Observation::Demonstrations(&demos), ws);
     let comparison = Observation::Comparison {
-        a: inputs.demo,
-        b: inputs.other,
+        a: &inputs.demo,
+        b: &inputs.other,
         preferred: Preference::A,
     };
     let comp_logw = after(&comparison, ws);
     let estop_logw = after(
         &Observation::EStop {
-            traj: inputs.demo,
+            traj: &inputs.demo,
             stop: 12,
         },
         ws,
@@ -351,19 +326,19 @@ fn dump(
     // The EIGs under the uniform belief; the demonstrations' from a generator
     // of their own, so that the file is the same on every run.
     let mut blocks = vec![HypBlock::EMPTY; blocks_needed(inputs.thetas.len())];
-    let belief = Belief::rewards(inputs.thetas, uniform, &mut blocks).unwrap();
+    let belief = Belief::rewards(&inputs.thetas, &inputs.uniform, &mut blocks).unwrap();
     let mut eig_comps = vec![0.0f32; inputs.pairs.len()];
     eig_comparisons(
         world,
         &belief,
         1.0,
-        inputs.pool,
-        inputs.pairs,
+        &inputs.pool,
+        &inputs.pairs,
         &mut eig_comps,
     )
     .unwrap();
     let mut eig_estops_ = vec![0.0f32; inputs.full.len()];
-    eig_estops(world, &belief, 1.0, inputs.full, &mut eig_estops_).unwrap();
+    eig_estops(world, &belief, 1.0, &inputs.full, &mut eig_estops_).unwrap();
     let starts: Vec<u16> = (0..100).collect();
     let mut buffers = DemoBuffers::new(world);
     let mut rng = betafit::rng::SplitMix64::new(11);
@@ -381,23 +356,23 @@ fn dump(
     let doc = json!({
         "about": "inputs and results of examples/bench.rs (MODEL.md §11 configuration); see tools/numpy_reference.py",
         "world": {"width": 10, "height": 10, "eps": 0.1, "horizon": world.horizon(), "goal": 99, "goal_reward": 0.0},
-        "colours": inputs.colours,
+        "colours": world.colours(),
         "thetas": inputs.thetas.iter().map(|t| t.to_array()).collect::<Vec<_>>(),
         "beta": 1.0,
-        "demo": traj(inputs.demo),
-        "other": traj(inputs.other),
+        "demo": traj(&inputs.demo),
+        "other": traj(&inputs.other),
         "estop_stop": 12,
         "demo_update_logw": demo_logw,
         "comparison_update_logw": comp_logw,
         "estop_update_logw": estop_logw,
-        "demo_cal": calibration(inputs.demo_cal),
-        "comp_cal": calibration(inputs.comp_cal),
-        "fit_demos": fit(inputs.demo_cal, ws),
-        "fit_comparisons": fit(inputs.comp_cal, ws),
-        "pool": trajs(inputs.pool),
-        "pairs": inputs.pairs,
+        "demo_cal": calibration(&inputs.demo_cal),
+        "comp_cal": calibration(&inputs.comp_cal),
+        "fit_demos": fit(&inputs.demo_cal, ws),
+        "fit_comparisons": fit(&inputs.comp_cal, ws),
+        "pool": trajs(&inputs.pool),
+        "pairs": &inputs.pairs,
         "eig_comparisons": eig_comps,
-        "estop_trajectories": trajs(inputs.full),
+        "estop_trajectories": trajs(&inputs.full),
         "eig_estops": eig_estops_,
         "demo_samples": 8,
         "eig_demos": eig_demos.iter().map(|d| d.eig).collect::<Vec<_>>(),

@@ -13,7 +13,8 @@ contiguous last axis, preallocated buffers and in-place ufuncs), first checks th
 computes what the library computed on the same inputs (the dump holds both), then prints
 the median milliseconds of each key, measured as `examples/bench.rs` measures (three
 warm-up calls, then repeats for at least 0.3 s and at least 5 times). `--json` prints one
-JSON object instead of the table.
+JSON object instead of the table; `--check` only checks (CI runs it: a second
+implementation of MODEL.md agreeing with the library on the benchmark's inputs).
 """
 import json
 import math
@@ -471,6 +472,8 @@ def main():
                 f"gap {gap / se_gap:.2f} standard errors")
     if not ok:
         sys.exit("the NumPy reference does not compute what the library computed")
+    if "--check" in sys.argv:
+        return
 
     rng = np.random.default_rng(7)
     results = {
