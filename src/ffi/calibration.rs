@@ -14,10 +14,11 @@
 //! that writes into it breaks the contract (unlike a learner's, a record is
 //! not plain data that could be re-validated).
 
+use super::object::{self, query, Lent, Object};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
-    put, read, reward, slice, span, status, tag, trajectory, write, FfiResult, Span,
+    put, put_outside, read, reward, slice, span, status, tag, trajectory, write, FfiResult, Span,
 };
 use crate::feedback::FeedbackType;
 use crate::fit::{
@@ -76,10 +77,7 @@ pub struct bf_calibration {
 /// The Rust side of a `bf_calibration`.
 #[repr(C)]
 struct CalibrationHandle {
-    magic: u64,
-    this: usize,
-    storage: *mut u8,
-    storage_len: usize,
+    lent: Lent,
     capacity: u32,
     count: u32,
     kind: u32,
@@ -100,7 +98,7 @@ const fn storage_bytes(capacity: usize, cells: usize) -> usize {
 }
 
 /// A validated calibration: handle, world, the records' base and the workspace.
-struct Bound_<'a> {
+pub(crate) struct Bound_<'a> {
     h: &'a mut CalibrationHandle,
     world: World,
     records: *mut CalibrationObservation,
@@ -114,33 +112,24 @@ struct Bound_<'a> {
 /// that nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
-    let addr = cal as usize;
     // SAFETY: forwarded; `CalibrationHandle` is plain data that fits (asserted).
     let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
-    tag::check(h.magic, tag::CALIBRATION)?;
-    if h.this != addr {
-        return Err(bf_status::Moved);
-    }
-    let world = h.world.world().map_err(|_| bf_status::StorageCorrupt)?;
+    h.lent.check(tag::CALIBRATION, cal)?;
+    let world = h.world.stored()?;
     let capacity = h.capacity as usize;
     let kind_ok = (h.count == 0 && h.kind == NO_KIND) || super::feedback_type(h.kind).is_ok();
     if capacity == 0 || capacity > BF_MAX_CALIBRATION || h.count > h.capacity || !kind_ok {
         return Err(bf_status::StorageCorrupt);
     }
-    if h.storage.is_null()
-        || h.storage.align_offset(8) != 0
-        || h.storage_len < storage_bytes(capacity, world.cells())
-    {
-        return Err(bf_status::StorageCorrupt);
-    }
-    let pad = h.storage.align_offset(16).min(BF_CALIBRATION_STORAGE_SLACK);
+    let storage = h.lent.storage(storage_bytes(capacity, world.cells()))?;
+    let pad = storage.align_offset(16).min(BF_CALIBRATION_STORAGE_SLACK);
     // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
-    // disjoint from the handle) and is lent to this calibration; its length is
-    // re-checked above, so `pad + capacity records + 3 S lanes` is inside it,
-    // the records start 16-aligned and the workspace 4-aligned (416 c is a
-    // multiple of 16).
+    // disjoint from the handle) and is lent to this calibration; non-null,
+    // alignment and length are re-checked by `Lent::storage`, so `pad +
+    // capacity records + 3 S lanes` is inside it, the records start 16-aligned
+    // and the workspace 4-aligned (416 c is a multiple of 16).
     let (records, ws) = unsafe {
-        let base = h.storage.add(pad);
+        let base = storage.add(pad);
         let ws = base.add(BF_CALIBRATION_STORAGE_PER_RECORD * capacity);
         (
             base.cast::<CalibrationObservation>(),
@@ -155,14 +144,24 @@ unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
     })
 }
 
+impl Object for bf_calibration {
+    type Bound<'a> = Bound_<'a>;
+
+    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound_<'a>> {
+        // SAFETY: forwarded.
+        unsafe { bind(p) }
+    }
+
+    fn held(b: &Bound_<'_>) -> [Span; 2] {
+        b.held()
+    }
+}
+
 impl<'a> Bound_<'a> {
     /// The bytes the calibration holds: its struct and its storage. No
     /// caller buffer of a call on it may share one (`super::outside`).
     fn held(&self) -> [Span; 2] {
-        [
-            (self.h.this, size_of::<bf_calibration>()),
-            (self.h.storage as usize, self.h.storage_len),
-        ]
+        self.h.lent.held::<bf_calibration>()
     }
 
     /// The world, the records added so far, and the workspace.
@@ -211,9 +210,9 @@ pub unsafe extern "C" fn bf_calibration_storage_size(
         if capacity == 0 || capacity > BF_MAX_CALIBRATION {
             return Err(bf_status::Capacity);
         }
-        outside(out_bytes, 1, &[span(world, 1)])?;
+        let bytes = storage_bytes(capacity, w.cells());
         // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, storage_bytes(capacity, w.cells())) }
+        unsafe { put_outside(out_bytes, &[span(world, 1)], bytes) }
     })())
 }
 
@@ -236,22 +235,19 @@ pub unsafe extern "C" fn bf_calibration_init(
         if capacity == 0 || capacity > BF_MAX_CALIBRATION {
             return Err(bf_status::Capacity);
         }
-        let storage = storage.cast::<u8>();
-        check_ptr(storage.cast::<u64>())?;
-        if storage_len < storage_bytes(capacity, w.cells()) {
-            return Err(bf_status::BufferTooSmall);
-        }
-        outside(cal, 1, &[span(storage, storage_len)])?;
+        let held = object::lend(
+            cal,
+            storage,
+            storage_len,
+            storage_bytes(capacity, w.cells()),
+        )?;
         // The world must survive the writes below.
-        outside(world, 1, &[span(cal, 1), span(storage, storage_len)])?;
+        outside(world, 1, &held)?;
         // SAFETY: checked non-null and aligned; the caller guarantees writable
         // `bf_calibration` memory.
         let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
         *h = CalibrationHandle {
-            magic: tag::CALIBRATION,
-            this: cal as usize,
-            storage,
-            storage_len,
+            lent: Lent::new(tag::CALIBRATION, cal, storage.cast::<u8>(), storage_len),
             capacity: capacity as u32,
             count: 0,
             kind: NO_KIND,
@@ -280,13 +276,8 @@ pub unsafe extern "C" fn bf_calibration_count(
     cal: *const bf_calibration,
     out: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `cal`; nothing is written through it.
-        let b = unsafe { bind(cal.cast_mut()) }?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, b.h.count as usize) }
-    })())
+    // SAFETY: the caller guarantees `cal` and `out`.
+    status(unsafe { query(cal, out, |b| Ok(b.h.count as usize)) })
 }
 
 /// Add a demonstration given while optimising the known reward `theta`.
@@ -478,17 +469,16 @@ pub unsafe extern "C" fn bf_calibration_feedback(
     cal: *const bf_calibration,
     out: *mut bf_feedback,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `cal`; nothing is written through it.
-        let b = unsafe { bind(cal.cast_mut()) }?;
-        if b.h.count == 0 {
-            return Err(bf_status::EmptyCalibration);
-        }
-        let k: FeedbackType = super::feedback_type(b.h.kind)?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, k.index() as u32) }
-    })())
+    // SAFETY: the caller guarantees `cal` and `out`.
+    status(unsafe {
+        query(cal, out, |b| {
+            if b.h.count == 0 {
+                return Err(bf_status::EmptyCalibration);
+            }
+            let k: FeedbackType = super::feedback_type(b.h.kind)?;
+            Ok(k.index() as u32)
+        })
+    })
 }
 
 /// The default grid's betas and the set's §7b log-posterior over them
@@ -519,14 +509,13 @@ pub unsafe extern "C" fn bf_calibration_select_scratch_size(
     status((|| {
         // SAFETY: the caller guarantees `offers`.
         let o = unsafe { read(offers) }?;
-        // SAFETY: the caller guarantees `cal`; nothing is written through it.
-        let b = unsafe { bind(cal.cast_mut()) }?;
-        // SAFETY: the caller guarantees the offered arrays.
-        let off = unsafe { super::selection::offered(o, &b.world) }?;
-        let bytes = off.bytes(BF_BETA_GRID_POINTS, &b.world)?;
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
+        let bytes = |b: &Bound_<'_>| {
+            // SAFETY: the caller guarantees the offered arrays.
+            let off = unsafe { super::selection::offered(o, &b.world) }?;
+            off.bytes(BF_BETA_GRID_POINTS, &b.world)
+        };
+        // SAFETY: the caller guarantees `cal` and `out_bytes`.
+        unsafe { query(cal, out_bytes, bytes) }
     })())
 }
 

@@ -15,11 +15,12 @@
 //! has room to spare (`BF_LEARNER_WORDS`), so it can grow without an ABI change.
 
 use super::image::{self, Header};
+use super::object::{self, query, Lent, Object};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, disjoint,
-    feedback_type, outside, put, reward, slice, slice_mut, span, status, tag, write, FfiResult,
-    Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
+    feedback_type, out_array, outside, put, put_outside, reward, slice, slice_mut, span, status,
+    tag, write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
 };
 use crate::feedback::{self, Observation};
 use crate::math::{self, Lanes};
@@ -59,10 +60,7 @@ pub struct bf_learner {
 /// value, and every call re-validates it.
 #[repr(C)]
 pub(crate) struct LearnerHandle {
-    magic: u64,
-    this: usize,
-    pub(crate) storage: *mut u8,
-    pub(crate) storage_len: usize,
+    lent: Lent,
     n: u32,
     _pad: u32,
     pub(crate) betas: [f32; 4],
@@ -129,27 +127,19 @@ pub(crate) struct Bound<'a> {
 /// that nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 pub(crate) unsafe fn bind<'a>(learner: *mut bf_learner) -> FfiResult<Bound<'a>> {
-    let addr = learner as usize;
     // SAFETY: forwarded; `LearnerHandle` is plain data that fits (asserted).
     let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
-    tag::check(h.magic, tag::LEARNER)?;
-    if h.this != addr {
-        return Err(bf_status::Moved);
-    }
-    let world = h.world.world().map_err(|_| bf_status::StorageCorrupt)?;
+    h.lent.check(tag::LEARNER, learner)?;
+    let world = h.world.stored()?;
     let n = h.n as usize;
     if n == 0 || n > BF_MAX_HYPOTHESES || h.betas.iter().any(|&b| check_beta(b).is_err()) {
         return Err(bf_status::StorageCorrupt);
     }
-    if h.storage.is_null()
-        || h.storage.align_offset(8) != 0
-        || h.storage_len < storage_bytes(n, world.cells())
-    {
-        return Err(bf_status::StorageCorrupt);
-    }
+    let storage = h.lent.storage(storage_bytes(n, world.cells()))?;
     // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
-    // not overlapping the learner) and is lent to this learner; length re-checked.
-    let r = unsafe { regions(h.storage, h.storage_len, n, world.cells()) };
+    // not overlapping the learner) and is lent to this learner; non-null,
+    // alignment and length re-checked by `Lent::storage`.
+    let r = unsafe { regions(storage, h.lent.storage_len, n, world.cells()) };
     let theta_max = super::stored_theta_max(r.thetas)?;
     let logw_ok = r.logw.iter().all(|w| !w.is_nan() && *w != f32::INFINITY);
     if !logw_ok {
@@ -175,14 +165,24 @@ pub(crate) unsafe fn bind_ref<'a>(learner: *const bf_learner) -> FfiResult<Bound
     unsafe { bind(learner.cast_mut()) }
 }
 
+impl Object for bf_learner {
+    type Bound<'a> = Bound<'a>;
+
+    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
+        // SAFETY: forwarded.
+        unsafe { bind(p) }
+    }
+
+    fn held(b: &Bound<'_>) -> [Span; 2] {
+        b.held()
+    }
+}
+
 impl Bound<'_> {
     /// The bytes the learner holds: its struct and its storage. No caller
     /// buffer of a call on it may share one (`super::outside`).
     pub(crate) fn held(&self) -> [Span; 2] {
-        [
-            (self.h.this, size_of::<bf_learner>()),
-            (self.h.storage as usize, self.h.storage_len),
-        ]
+        self.h.lent.held::<bf_learner>()
     }
 
     fn header(&self) -> Header {
@@ -215,18 +215,85 @@ impl Bound<'_> {
             self.ws,
             self.logw,
         )?;
+        self.taken(k);
+        Ok(())
+    }
+
+    /// Finish an observation of type `k` whose log-likelihoods were added to
+    /// the posterior: normalise it and count the observation.
+    pub(crate) fn taken(&mut self, k: usize) {
         posterior::normalise(self.logw);
         if let Some(c) = self.h.counts.get_mut(k) {
             *c = c.saturating_add(1);
         }
-        Ok(())
     }
 }
 
-/// Where the hypotheses of a new learner come from.
-enum Source<'a> {
+/// Where the hypotheses of a new learner or marginal learner come from.
+pub(crate) enum Source<'a> {
+    /// The super-Fibonacci spiral of this many points.
     Fibonacci(usize),
+    /// The caller's, 4 floats each.
     Given(&'a [f32]),
+}
+
+impl Source<'_> {
+    /// The caller's `len` floats at `p`; `HypothesisCount` before they are
+    /// read when there are more than `4 BF_MAX_HYPOTHESES`.
+    ///
+    /// # Safety
+    /// `p` is valid for `len` floats (see [`slice`]).
+    pub(crate) unsafe fn given(p: *const f32, len: usize) -> FfiResult<Self> {
+        if len > 4 * BF_MAX_HYPOTHESES {
+            return Err(bf_status::HypothesisCount);
+        }
+        // SAFETY: forwarded.
+        Ok(Source::Given(unsafe { slice(p, len) }?))
+    }
+
+    /// The number of hypotheses, checked: whole 4-vectors
+    /// (`LengthMismatch`), 1..=`BF_MAX_HYPOTHESES` of them, each weight
+    /// within `BF_MAX_MAGNITUDE`.
+    pub(crate) fn count(&self) -> FfiResult<usize> {
+        let n = match self {
+            Source::Fibonacci(n) => *n,
+            Source::Given(v) => {
+                if !v.len().is_multiple_of(4) {
+                    return Err(bf_status::LengthMismatch);
+                }
+                v.len() / 4
+            }
+        };
+        super::hypothesis_count(n)?;
+        if let Source::Given(v) = self {
+            for &x in *v {
+                super::check_magnitude(x)?;
+            }
+        }
+        Ok(n)
+    }
+
+    /// Given hypotheses are read after the init's writes begin: they must
+    /// not share a byte with the new object or its storage (`held`).
+    pub(crate) fn outside(&self, held: &[Span]) -> FfiResult<()> {
+        match self {
+            Source::Fibonacci(_) => Ok(()),
+            Source::Given(v) => outside(v.as_ptr(), v.len(), held),
+        }
+    }
+
+    /// Fill `thetas` (of the counted length) with the hypotheses.
+    pub(crate) fn fill(&self, thetas: &mut [Vec4]) {
+        match self {
+            Source::Fibonacci(_) => posterior::super_fibonacci(thetas),
+            Source::Given(v) => {
+                let (points, _) = v.as_chunks::<4>();
+                for (t, p) in thetas.iter_mut().zip(points) {
+                    *t = Vec4::from_array(*p);
+                }
+            }
+        }
+    }
 }
 
 /// # Safety
@@ -241,60 +308,24 @@ unsafe fn init(
     check_ptr(learner)?;
     // SAFETY: the caller guarantees `world`.
     let w = unsafe { world_of(world) }?;
-    let n = match source {
-        Source::Fibonacci(n) => n,
-        Source::Given(v) => {
-            if !v.len().is_multiple_of(4) {
-                return Err(bf_status::LengthMismatch);
-            }
-            v.len() / 4
-        }
-    };
-    if n == 0 || n > BF_MAX_HYPOTHESES {
-        return Err(bf_status::HypothesisCount);
-    }
-    if let Source::Given(v) = source {
-        for &x in v {
-            super::check_magnitude(x)?;
-        }
-    }
-    let storage = storage.cast::<u8>();
-    check_ptr(storage.cast::<u64>())?;
-    let need = storage_bytes(n, w.cells());
-    if storage_len < need {
-        return Err(bf_status::BufferTooSmall);
-    }
-    let lent = [span(storage, storage_len)];
-    outside(learner, 1, &lent)?;
+    let n = source.count()?;
+    let held = object::lend(learner, storage, storage_len, storage_bytes(n, w.cells()))?;
     // The inputs must survive the writes below: not in the learner or its storage.
-    let held = [span(learner, 1), lent[0]];
     outside(world, 1, &held)?;
-    if let Source::Given(v) = source {
-        outside(v.as_ptr(), v.len(), &held)?;
-    }
+    source.outside(&held)?;
     // Everything is valid: fill the storage, then the handle.
-    // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
-    // (checked), lent to the learner by the caller, disjoint from the learner
-    // and from the given hypotheses (checked).
+    let storage = storage.cast::<u8>();
+    // SAFETY: `storage` is non-null, 8-aligned, `storage_bytes(n, S) <=
+    // storage_len` bytes (checked by `lend`), lent to the learner by the
+    // caller, disjoint from the learner and from the given hypotheses (checked).
     let r = unsafe { regions(storage, storage_len, n, w.cells()) };
-    match source {
-        Source::Fibonacci(_) => posterior::super_fibonacci(r.thetas),
-        Source::Given(v) => {
-            let (points, _) = v.as_chunks::<4>();
-            for (t, p) in r.thetas.iter_mut().zip(points) {
-                *t = Vec4::from_array(*p);
-            }
-        }
-    }
+    source.fill(r.thetas);
     r.logw.fill(-math::ln(n as f32));
     // SAFETY: `learner` checked non-null and aligned; the caller guarantees it
     // is writable memory of a `bf_learner`.
     let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
     *h = LearnerHandle {
-        magic: tag::LEARNER,
-        this: learner as usize,
-        storage,
-        storage_len,
+        lent: Lent::new(tag::LEARNER, learner, storage, storage_len),
         n: n as u32,
         _pad: 0,
         betas: [1.0; 4],
@@ -315,12 +346,10 @@ pub unsafe extern "C" fn bf_learner_storage_size(
     status((|| {
         // SAFETY: the caller guarantees `world`.
         let w = unsafe { world_of(world) }?;
-        if n_hypotheses == 0 || n_hypotheses > BF_MAX_HYPOTHESES {
-            return Err(bf_status::HypothesisCount);
-        }
-        outside(out_bytes, 1, &[span(world, 1)])?;
+        super::hypothesis_count(n_hypotheses)?;
+        let bytes = storage_bytes(n_hypotheses, w.cells());
         // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, storage_bytes(n_hypotheses, w.cells())) }
+        unsafe { put_outside(out_bytes, &[span(world, 1)], bytes) }
     })())
 }
 
@@ -362,13 +391,10 @@ pub unsafe extern "C" fn bf_learner_init_hypotheses(
     storage_len: usize,
 ) -> bf_status {
     status((|| {
-        if hypotheses_len > 4 * BF_MAX_HYPOTHESES {
-            return Err(bf_status::HypothesisCount);
-        }
         // SAFETY: the caller guarantees `hypotheses_len` floats.
-        let v = unsafe { slice(hypotheses, hypotheses_len) }?;
+        let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
         // SAFETY: forwarded contract.
-        unsafe { init(learner, world, Source::Given(v), storage, storage_len) }
+        unsafe { init(learner, world, source, storage, storage_len) }
     })())
 }
 
@@ -401,12 +427,12 @@ pub unsafe extern "C" fn bf_learner_get_beta(
 ) -> bf_status {
     status((|| {
         let k = feedback_type(feedback)?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        let beta = b.h.betas.get(k.index()).copied().unwrap_or(1.0);
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, beta) }
+        // SAFETY: the caller guarantees `learner` and `out`.
+        unsafe {
+            query(learner, out, |b| {
+                Ok(b.h.betas.get(k.index()).copied().unwrap_or(1.0))
+            })
+        }
     })())
 }
 
@@ -419,12 +445,12 @@ pub unsafe extern "C" fn bf_learner_observation_count(
 ) -> bf_status {
     status((|| {
         let k = feedback_type(feedback)?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        let c = b.h.counts.get(k.index()).copied().unwrap_or(0);
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, c) }
+        // SAFETY: the caller guarantees `learner` and `out`.
+        unsafe {
+            query(learner, out, |b| {
+                Ok(b.h.counts.get(k.index()).copied().unwrap_or(0))
+            })
+        }
     })())
 }
 
@@ -434,13 +460,8 @@ pub unsafe extern "C" fn bf_learner_hypothesis_count(
     learner: *const bf_learner,
     out: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, b.thetas.len()) }
-    })())
+    // SAFETY: the caller guarantees `learner` and `out`.
+    status(unsafe { query(learner, out, |b| Ok(b.thetas.len())) })
 }
 
 /// Observe one demonstration (the person's own trajectory from its start).
@@ -531,13 +552,8 @@ pub unsafe extern "C" fn bf_learner_summary(
     learner: *const bf_learner,
     out: *mut bf_summary,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, summary_of(b.thetas, b.logw)) }
-    })())
+    // SAFETY: the caller guarantees `learner` and `out`.
+    status(unsafe { query(learner, out, |b| Ok(summary_of(b.thetas, b.logw))) })
 }
 
 /// The summary of a posterior over `thetas` with normalised `logw`.
@@ -561,13 +577,8 @@ pub unsafe extern "C" fn bf_learner_log_weights(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        if out_len < b.logw.len() {
-            return Err(bf_status::BufferTooSmall);
-        }
-        check_ptr(out)?;
-        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { slice_mut(out, b.logw.len()) }?;
+        let out = unsafe { out_array(out, out_len, b.logw.len(), &b.held()) }?;
         out.copy_from_slice(b.logw);
         Ok(())
     })())
@@ -583,14 +594,8 @@ pub unsafe extern "C" fn bf_learner_hypotheses(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind_ref(learner) }?;
-        let n = b.thetas.len();
-        if out_len < 4 * n {
-            return Err(bf_status::BufferTooSmall);
-        }
-        check_ptr(out)?;
-        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { slice_mut(out, 4 * n) }?;
+        let out = unsafe { out_array(out, out_len, 4 * b.thetas.len(), &b.held()) }?;
         let (points, _) = out.as_chunks_mut::<4>();
         for (p, t) in points.iter_mut().zip(b.thetas) {
             *p = t.to_array();
@@ -698,13 +703,8 @@ pub unsafe extern "C" fn bf_learner_image_size(
     learner: *const bf_learner,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, image::image_len(b.logw.len())) }
-    })())
+    // SAFETY: the caller guarantees `learner` and `out_bytes`.
+    status(unsafe { query(learner, out_bytes, |b| Ok(image::image_len(b.logw.len()))) })
 }
 
 /// Write a versioned, CRC-32-checked image of the learner's state (betas,

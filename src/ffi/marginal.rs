@@ -18,17 +18,17 @@
 //! `bf_marginal_log_weights` only read them.
 
 use super::calibration::{bf_beta_bayes, BF_BETA_GRID_POINTS};
-use super::learner::{bf_summary, summary_of};
+use super::learner::{bf_summary, summary_of, Source};
+use super::object::{self, query, Lent, Object};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    feedback_type, outside, put, read, slice, slice_mut, span, status, tag, write, FfiResult, Span,
-    BF_MAX_HYPOTHESES,
+    feedback_type, out_array, outside, put, put_outside, read, span, status, tag, write, FfiResult,
+    Span, BF_MAX_HYPOTHESES,
 };
 use crate::feedback::{FeedbackType, Observation};
 use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
 use crate::math::Lanes;
-use crate::posterior;
 use crate::world::World;
 use core::ffi::c_void;
 use core::mem::size_of;
@@ -127,10 +127,7 @@ pub struct bf_marginal {
 /// value, and every call re-validates it.
 #[repr(C)]
 struct MarginalHandle {
-    magic: u64,
-    this: usize,
-    storage: *mut u8,
-    storage_len: usize,
+    lent: Lent,
     n: u32,
     _pad: u32,
     grid: bf_beta_grid,
@@ -198,7 +195,7 @@ unsafe fn regions<'a>(
 }
 
 /// A validated marginal learner: its handle, world, grid and storage regions.
-struct Bound<'a> {
+pub(crate) struct Bound<'a> {
     h: &'a mut MarginalHandle,
     world: World,
     grid: BetaGrid,
@@ -215,29 +212,23 @@ struct Bound<'a> {
 /// nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 unsafe fn bind<'a>(m: *mut bf_marginal) -> FfiResult<Bound<'a>> {
-    let addr = m as usize;
     // SAFETY: forwarded; `MarginalHandle` is plain data that fits (asserted).
     let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
-    tag::check(h.magic, tag::MARGINAL)?;
-    if h.this != addr {
-        return Err(bf_status::Moved);
-    }
-    let world = h.world.world().map_err(|_| bf_status::StorageCorrupt)?;
+    h.lent.check(tag::MARGINAL, m)?;
+    let world = h.world.stored()?;
     let grid = grid_of(&h.grid).map_err(|_| bf_status::StorageCorrupt)?;
     let n = h.n as usize;
     if n == 0 || n > BF_MAX_HYPOTHESES {
         return Err(bf_status::StorageCorrupt);
     }
-    if h.storage.is_null()
-        || h.storage.align_offset(8) != 0
-        || h.storage_len < storage_bytes(n, grid.len(), world.cells())
-    {
-        return Err(bf_status::StorageCorrupt);
-    }
+    let storage = h
+        .lent
+        .storage(storage_bytes(n, grid.len(), world.cells()))?;
     // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
-    // not overlapping the object) and is lent to it; the length is re-checked
-    // above for the validated `n`, grid and world.
-    let r = unsafe { regions(h.storage, h.storage_len, n, grid.len(), world.cells()) };
+    // not overlapping the object) and is lent to it; non-null, alignment and
+    // length are re-checked by `Lent::storage` for the validated `n`, grid
+    // and world.
+    let r = unsafe { regions(storage, h.lent.storage_len, n, grid.len(), world.cells()) };
     super::stored_theta_max(r.thetas)?;
     let finite = |x: &f32| !x.is_nan() && *x != f32::INFINITY;
     if !r.logw.iter().all(finite) || !r.tables.iter().all(finite) {
@@ -263,6 +254,19 @@ unsafe fn bind_ref<'a>(m: *const bf_marginal) -> FfiResult<Bound<'a>> {
     unsafe { bind(m.cast_mut()) }
 }
 
+impl Object for bf_marginal {
+    type Bound<'a> = Bound<'a>;
+
+    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
+        // SAFETY: forwarded.
+        unsafe { bind(p) }
+    }
+
+    fn held(b: &Bound<'_>) -> [Span; 2] {
+        b.held()
+    }
+}
+
 /// Which types have data, from the observation counts.
 fn observed(counts: &[u32; 4]) -> [bool; FeedbackType::COUNT] {
     counts.map(|c| c > 0)
@@ -272,10 +276,7 @@ impl Bound<'_> {
     /// The bytes the marginal learner holds: its struct and its storage. No
     /// caller buffer of a call on it may share one (`super::outside`).
     fn held(&self) -> [Span; 2] {
-        [
-            (self.h.this, size_of::<bf_marginal>()),
-            (self.h.storage as usize, self.h.storage_len),
-        ]
+        self.h.lent.held::<bf_marginal>()
     }
 
     /// The core learner over the stored tables.
@@ -315,12 +316,6 @@ impl Bound<'_> {
     }
 }
 
-/// Where the hypotheses of a new marginal learner come from.
-enum Source<'a> {
-    Fibonacci(usize),
-    Given(&'a [f32]),
-}
-
 /// # Safety
 /// See [`bf_marginal_init`].
 unsafe fn init(
@@ -334,53 +329,22 @@ unsafe fn init(
     check_ptr(m)?;
     // SAFETY: the caller guarantees `world`.
     let w = unsafe { world_of(world) }?;
-    let n = match source {
-        Source::Fibonacci(n) => n,
-        Source::Given(v) => {
-            if !v.len().is_multiple_of(4) {
-                return Err(bf_status::LengthMismatch);
-            }
-            v.len() / 4
-        }
-    };
-    if n == 0 || n > BF_MAX_HYPOTHESES {
-        return Err(bf_status::HypothesisCount);
-    }
-    if let Source::Given(v) = source {
-        for &x in v {
-            check_magnitude(x)?;
-        }
-    }
+    let n = source.count()?;
     let g = grid_of(grid)?;
-    let storage = storage.cast::<u8>();
-    check_ptr(storage.cast::<u64>())?;
     let need = storage_bytes(n, g.len(), w.cells());
-    if storage_len < need {
-        return Err(bf_status::BufferTooSmall);
-    }
-    let lent = [span(storage, storage_len)];
-    outside(m, 1, &lent)?;
+    let held = object::lend(m, storage, storage_len, need)?;
     // The inputs must survive the writes below: not in the object or its storage.
-    let held = [span(m, 1), lent[0]];
     outside(world, 1, &held)?;
     outside(grid, 1, &held)?;
-    if let Source::Given(v) = source {
-        outside(v.as_ptr(), v.len(), &held)?;
-    }
+    source.outside(&held)?;
     // Everything is valid: fill the storage, then the handle.
+    let storage = storage.cast::<u8>();
     // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
-    // (checked), lent to the object by the caller, disjoint from the object
-    // and from the given hypotheses (checked); n, B and S are within bounds.
+    // (checked by `lend`), lent to the object by the caller, disjoint from the
+    // object and from the given hypotheses (checked); n, B and S are within
+    // bounds.
     let r = unsafe { regions(storage, storage_len, n, g.len(), w.cells()) };
-    match source {
-        Source::Fibonacci(_) => posterior::super_fibonacci(r.thetas),
-        Source::Given(v) => {
-            let (points, _) = v.as_chunks::<4>();
-            for (t, p) in r.thetas.iter_mut().zip(points) {
-                *t = Vec4::from_array(*p);
-            }
-        }
-    }
+    source.fill(r.thetas);
     // Cannot fail: hypotheses, grid and table length were validated above.
     let learner = MarginalLearner::new(r.thetas, g, r.tables)?;
     learner.reward_posterior(r.logw)?;
@@ -388,10 +352,7 @@ unsafe fn init(
     // writable memory of a `bf_marginal`.
     let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
     *h = MarginalHandle {
-        magic: tag::MARGINAL,
-        this: m as usize,
-        storage,
-        storage_len,
+        lent: Lent::new(tag::MARGINAL, m, storage, storage_len),
         n: n as u32,
         _pad: 0,
         grid: *grid,
@@ -414,9 +375,7 @@ pub unsafe extern "C" fn bf_marginal_storage_size(
     status((|| {
         // SAFETY: the caller guarantees `world`.
         let w = unsafe { world_of(world) }?;
-        if n_hypotheses == 0 || n_hypotheses > BF_MAX_HYPOTHESES {
-            return Err(bf_status::HypothesisCount);
-        }
+        super::hypothesis_count(n_hypotheses)?;
         if grid_points < 2 {
             return Err(bf_status::BetaGridPoints);
         }
@@ -424,9 +383,8 @@ pub unsafe extern "C" fn bf_marginal_storage_size(
             return Err(bf_status::Capacity);
         }
         let bytes = storage_bytes(n_hypotheses, grid_points, w.cells());
-        outside(out_bytes, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
+        unsafe { put_outside(out_bytes, &[span(world, 1)], bytes) }
     })())
 }
 
@@ -526,13 +484,10 @@ unsafe fn init_given(
     storage: *mut c_void,
     storage_len: usize,
 ) -> FfiResult<()> {
-    if hypotheses_len > 4 * BF_MAX_HYPOTHESES {
-        return Err(bf_status::HypothesisCount);
-    }
     // SAFETY: the caller guarantees `hypotheses_len` floats.
-    let v = unsafe { slice(hypotheses, hypotheses_len) }?;
+    let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
     // SAFETY: forwarded contract.
-    unsafe { init(m, world, Source::Given(v), grid, storage, storage_len) }
+    unsafe { init(m, world, source, grid, storage, storage_len) }
 }
 
 /// The beta grid of a marginal learner.
@@ -541,13 +496,8 @@ pub unsafe extern "C" fn bf_marginal_grid(
     m: *const bf_marginal,
     out: *mut bf_beta_grid,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind_ref(m) }?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, b.h.grid) }
-    })())
+    // SAFETY: the caller guarantees `m` and `out`.
+    status(unsafe { query(m, out, |b| Ok(b.h.grid)) })
 }
 
 /// The grid's betas `beta_0 < ... < beta_{B-1}` into `out[..B]` (`out_len >= B`).
@@ -560,14 +510,8 @@ pub unsafe extern "C" fn bf_marginal_grid_betas(
     status((|| {
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
-        let points = b.grid.len();
-        if out_len < points {
-            return Err(bf_status::BufferTooSmall);
-        }
-        check_ptr(out)?;
-        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { slice_mut(out, points) }?;
+        let out = unsafe { out_array(out, out_len, b.grid.len(), &b.held()) }?;
         for (i, o) in out.iter_mut().enumerate() {
             *o = b.grid.beta(i);
         }
@@ -581,13 +525,8 @@ pub unsafe extern "C" fn bf_marginal_hypothesis_count(
     m: *const bf_marginal,
     out: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind_ref(m) }?;
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, b.thetas.len()) }
-    })())
+    // SAFETY: the caller guarantees `m` and `out`.
+    status(unsafe { query(m, out, |b| Ok(b.thetas.len())) })
 }
 
 /// How many observations of one type the marginal learner has taken.
@@ -599,12 +538,12 @@ pub unsafe extern "C" fn bf_marginal_observation_count(
 ) -> bf_status {
     status((|| {
         let k = feedback_type(feedback)?;
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind_ref(m) }?;
-        let c = b.h.counts.get(k.index()).copied().unwrap_or(0);
-        outside(out, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, c) }
+        // SAFETY: the caller guarantees `m` and `out`.
+        unsafe {
+            query(m, out, |b| {
+                Ok(b.h.counts.get(k.index()).copied().unwrap_or(0))
+            })
+        }
     })())
 }
 
@@ -677,14 +616,8 @@ pub unsafe extern "C" fn bf_marginal_summary(
     m: *const bf_marginal,
     out: *mut bf_summary,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind_ref(m) }?;
-        outside(out, 1, &b.held())?;
-        let s = summary_of(b.thetas, b.logw);
-        // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, s) }
-    })())
+    // SAFETY: the caller guarantees `m` and `out`.
+    status(unsafe { query(m, out, |b| Ok(summary_of(b.thetas, b.logw))) })
 }
 
 /// Copy the reward posterior's normalised log-weights into `out[..N]`
@@ -698,13 +631,8 @@ pub unsafe extern "C" fn bf_marginal_log_weights(
     status((|| {
         // SAFETY: the caller guarantees `m`.
         let b = unsafe { bind_ref(m) }?;
-        if out_len < b.logw.len() {
-            return Err(bf_status::BufferTooSmall);
-        }
-        check_ptr(out)?;
-        outside(out, out_len, &b.held())?;
         // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { slice_mut(out, b.logw.len()) }?;
+        let out = unsafe { out_array(out, out_len, b.logw.len(), &b.held()) }?;
         out.copy_from_slice(b.logw);
         Ok(())
     })())
@@ -757,16 +685,10 @@ pub unsafe extern "C" fn bf_marginal_beta_log_probs(
         let kind = feedback_type(feedback)?;
         // SAFETY: the caller guarantees `m`.
         let mut b = unsafe { bind_ref(m) }?;
-        let points = b.grid.len();
-        if out_len < points {
-            return Err(bf_status::BufferTooSmall);
-        }
-        check_ptr(out)?;
-        outside(out, out_len, &b.held())?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { out_array(out, out_len, b.grid.len(), &b.held()) }?;
         let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
         let p = b.beta_marginal(kind, &mut buf)?;
-        // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { slice_mut(out, points) }?;
         // zip, not copy_from_slice: the lengths agree, and no length assert remains.
         for (o, l) in out.iter_mut().zip(p.log_probs()) {
             *o = *l;

@@ -32,6 +32,8 @@ pub mod crc32;
 pub(crate) mod image;
 pub mod learner;
 pub mod marginal;
+/// cbindgen:ignore
+pub(crate) mod object;
 pub mod person;
 pub mod policy_cache;
 pub mod selection;
@@ -536,6 +538,40 @@ pub(crate) fn outside<T>(p: *const T, len: usize, held: &[Span]) -> FfiResult<()
     disjoint(&[span(p, len)], held)
 }
 
+/// Write an out-parameter that must not share a byte with `held` ([`outside`],
+/// then [`put`]): the last step of most calls that answer with one value.
+///
+/// # Safety
+/// As [`put`].
+#[inline]
+pub(crate) unsafe fn put_outside<T>(out: *mut T, held: &[Span], value: T) -> FfiResult<()> {
+    outside(out, 1, held)?;
+    // SAFETY: forwarded contract of `put`.
+    unsafe { put(out, value) }
+}
+
+/// A caller output array `out[..out_len]` of which the call fills the first
+/// `need` values: long enough (`BufferTooSmall`), non-null and aligned even
+/// when `need` is 0, and outside `held` as a whole, checked in that order.
+///
+/// # Safety
+/// `out` is NULL or valid for `out_len` writable values that nothing else
+/// accesses during the call.
+pub(crate) unsafe fn out_array<'a, T>(
+    out: *mut T,
+    out_len: usize,
+    need: usize,
+    held: &[Span],
+) -> FfiResult<&'a mut [T]> {
+    if out_len < need {
+        return Err(bf_status::BufferTooSmall);
+    }
+    check_ptr(out)?;
+    outside(out, out_len, held)?;
+    // SAFETY: forwarded; `need <= out_len`.
+    unsafe { slice_mut(out, need) }
+}
+
 // ---------------------------------------------------------------------------
 // Value checks shared by the entry points.
 
@@ -563,6 +599,15 @@ pub(crate) fn check_beta(beta: f32) -> FfiResult<()> {
         Ok(())
     } else {
         Err(bf_status::BadBeta)
+    }
+}
+
+/// A number of hypotheses in 1..=`BF_MAX_HYPOTHESES`.
+pub(crate) fn hypothesis_count(n: usize) -> FfiResult<()> {
+    if n == 0 || n > BF_MAX_HYPOTHESES {
+        Err(bf_status::HypothesisCount)
+    } else {
+        Ok(())
     }
 }
 
@@ -784,6 +829,17 @@ pub(crate) mod tag {
             Err(super::bf_status::WrongKind)
         } else {
             Err(super::bf_status::NotInitialised)
+        }
+    }
+
+    /// [`check`] for an object that remembers its address: `Moved` when the
+    /// address `this` it was initialised at is not `addr`, where it is now.
+    pub fn check_at(found: u64, want: u64, this: usize, addr: usize) -> super::FfiResult<()> {
+        check(found, want)?;
+        if this != addr {
+            Err(super::bf_status::Moved)
+        } else {
+            Ok(())
         }
     }
 }

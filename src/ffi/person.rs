@@ -10,8 +10,8 @@
 use super::world::{world_of, WorldRaw};
 use super::{
     bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    disjoint, outside, put, read, reward, slice, slice_mut, span, status, tag, trajectory, write,
-    FfiResult, Span, BF_MAX_OPTIONS,
+    disjoint, outside, put, put_outside, read, reward, slice, slice_mut, span, status, tag,
+    trajectory, write, FfiResult, Span, BF_MAX_OPTIONS,
 };
 use crate::feedback::Preference;
 use crate::math::LANES;
@@ -217,9 +217,8 @@ pub unsafe extern "C" fn bf_person_scratch_len(
     status((|| {
         // SAFETY: the caller guarantees `world`.
         let w = unsafe { world_of(world) }?;
-        outside(out_floats, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out_floats`.
-        unsafe { put(out_floats, scratch_len(&w)) }
+        unsafe { put_outside(out_floats, &[span(world, 1)], scratch_len(&w)) }
     })())
 }
 

@@ -14,14 +14,14 @@
 
 use super::image;
 use super::learner::{bf_learner, bind, Bound};
+use super::object::query;
 use super::world::WorldRaw;
 use super::{
-    bf_status, bf_trajectory, check_ptr, disjoint, outside, put, read, slice, slice_mut, span,
-    status, tag, trajectory, write, BF_MAX_DEMONSTRATIONS,
+    bf_status, bf_trajectory, check_ptr, disjoint, read, slice, slice_mut, span, status, tag,
+    write, BF_MAX_DEMONSTRATIONS,
 };
 use crate::feedback::FeedbackType;
 use crate::policy_cache::{policy_cache_len, PolicyCache};
-use crate::posterior;
 use crate::world::Trajectory;
 use core::mem::size_of;
 
@@ -71,14 +71,9 @@ pub unsafe extern "C" fn bf_policy_cache_len(
     learner: *const bf_learner,
     out_len: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`; the call only reads it.
-        let b = unsafe { super::learner::bind_ref(learner) }?;
-        let len = policy_cache_len(&b.world, b.thetas.len());
-        outside(out_len, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_len`.
-        unsafe { put(out_len, len) }
-    })())
+    let len = |b: &Bound<'_>| Ok(policy_cache_len(&b.world, b.thetas.len()));
+    // SAFETY: the caller guarantees `learner` and `out_len`; the call only reads them.
+    status(unsafe { query(learner, out_len, len) })
 }
 
 /// Build a policy cache for the learner's hypotheses, world and current
@@ -145,29 +140,16 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
     n_demonstrations: usize,
 ) -> bf_status {
     status((|| {
-        if n_demonstrations > BF_MAX_DEMONSTRATIONS {
-            return Err(bf_status::Capacity);
-        }
-        if n_demonstrations == 0 {
-            return Err(bf_status::Parameter);
-        }
-        // SAFETY: the caller guarantees `n_demonstrations` trajectories.
-        let demos = unsafe { slice(demonstrations, n_demonstrations) }?;
         let mut trajs = [Trajectory::at(0); BF_MAX_DEMONSTRATIONS];
-        for (t, d) in trajs.iter_mut().zip(demos) {
-            // SAFETY: the caller guarantees each trajectory's arrays.
-            *t = unsafe { trajectory(d) }?;
-        }
-        let trajs = trajs.get(..demos.len()).unwrap_or(&[]);
+        // SAFETY: the caller guarantees `n_demonstrations` trajectories with their arrays.
+        let n = unsafe { super::demonstrations(demonstrations, n_demonstrations, &mut trajs) }?;
+        let trajs = trajs.get(..n).unwrap_or(&[]);
         // SAFETY: the caller guarantees `cache` (read only; copied before the
         // learner is bound).
         let h = *unsafe { read(cache.cast::<CacheHandle>()) }?;
-        tag::check(h.magic, tag::POLICY_CACHE)?;
-        if h.this != cache as usize {
-            return Err(bf_status::Moved);
-        }
+        tag::check_at(h.magic, tag::POLICY_CACHE, h.this, cache as usize)?;
         // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind(learner) }?;
+        let mut b = unsafe { bind(learner) }?;
         // Read while the posterior is written: not the learner's bytes.
         disjoint(&[span(cache, 1), span(h.table, h.table_len)], &b.held())?;
         let beta = demo_beta(&b);
@@ -188,10 +170,7 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
         let table = unsafe { slice(h.table, h.table_len) }?;
         let pc = PolicyCache::from_parts(b.world, b.thetas, beta, h.worst, table);
         pc.add_log_likelihoods(&b.world, b.thetas, beta, trajs, b.logw)?;
-        posterior::normalise(b.logw);
-        if let Some(n) = b.h.counts.get_mut(FeedbackType::Demonstration.index()) {
-            *n = n.saturating_add(1);
-        }
+        b.taken(FeedbackType::Demonstration.index());
         Ok(())
     })())
 }

@@ -8,6 +8,7 @@
 //! function says how many bytes. The learner is never changed.
 
 use super::learner::{bf_learner, bind_ref, Bound};
+use super::object::query;
 use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, outside, overlaps, put, slice, slice_mut, span,
     status, trajectory, FfiResult, Span,
@@ -26,14 +27,10 @@ pub unsafe extern "C" fn bf_learner_selection_scratch_size(
     learner: *const bf_learner,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        let bytes = BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len());
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
-    })())
+    let bytes =
+        |b: &Bound<'_>| Ok(BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len()));
+    // SAFETY: the caller guarantees `learner` and `out_bytes`.
+    status(unsafe { query(learner, out_bytes, bytes) })
 }
 
 /// Scratch bytes per block of 8 hypotheses for query selection.
@@ -334,14 +331,9 @@ pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
     samples: usize,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        let bytes = demo_selection_bytes(&b, n_starts, samples)?;
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
-    })())
+    let bytes = |b: &Bound<'_>| demo_selection_bytes(b, n_starts, samples);
+    // SAFETY: the caller guarantees `learner` and `out_bytes`.
+    status(unsafe { query(learner, out_bytes, bytes) })
 }
 
 /// Choose the start state whose demonstration has the largest estimated
@@ -473,14 +465,9 @@ pub unsafe extern "C" fn bf_learner_generate_scratch_size(
     n_trajectories: usize,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        let bytes = generate_bytes(&b, n_trajectories)?;
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
-    })())
+    let bytes = |b: &Bound<'_>| generate_bytes(b, n_trajectories);
+    // SAFETY: the caller guarantees `learner` and `out_bytes`.
+    status(unsafe { query(learner, out_bytes, bytes) })
 }
 
 /// Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
@@ -876,13 +863,12 @@ pub unsafe extern "C" fn bf_learner_select_scratch_size(
     status((|| {
         // SAFETY: the caller guarantees `offers`.
         let o = unsafe { super::read(offers) }?;
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        // SAFETY: the caller guarantees the offered arrays.
-        let bytes = unsafe { offered(o, &b.world) }?.bytes(b.thetas.len(), &b.world)?;
-        outside(out_bytes, 1, &b.held())?;
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put(out_bytes, bytes) }
+        let bytes = |b: &Bound<'_>| {
+            // SAFETY: the caller guarantees the offered arrays.
+            unsafe { offered(o, &b.world) }?.bytes(b.thetas.len(), &b.world)
+        };
+        // SAFETY: the caller guarantees `learner` and `out_bytes`.
+        unsafe { query(learner, out_bytes, bytes) }
     })())
 }
 

@@ -1,7 +1,7 @@
 //! Worlds, trajectories' features and hypothesis spaces.
 
 use super::{
-    bf_features, bf_status, bf_trajectory, check_magnitude, outside, put, read, slice, slice_mut,
+    bf_features, bf_status, bf_trajectory, check_magnitude, put_outside, read, slice, slice_mut,
     span, status, tag, write, FfiResult,
 };
 use crate::world::{World, WorldConfig, MAX_CELLS};
@@ -88,6 +88,12 @@ impl WorldRaw {
             horizon: self.horizon.into(),
             goal_reward: self.goal_reward,
         })?)
+    }
+
+    /// The world an object stored at its `_init`: `StorageCorrupt` when it
+    /// no longer validates (the object was overwritten since).
+    pub fn stored(&self) -> FfiResult<World> {
+        self.world().map_err(|_| bf_status::StorageCorrupt)
     }
 
     /// The bytes that identify the configuration (for image checks).
@@ -244,9 +250,8 @@ pub unsafe extern "C" fn bf_world_get_info(
             eps: w.eps(),
             goal_reward: w.goal_reward(),
         };
-        outside(out, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, info) }
+        unsafe { put_outside(out, &[span(world, 1)], info) }
     })())
 }
 
@@ -287,9 +292,8 @@ pub unsafe extern "C" fn bf_world_features(
             phi: f.phi.to_array(),
             goal: f.goal,
         };
-        outside(out, 1, &[span(world, 1)])?;
         // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, f) }
+        unsafe { put_outside(out, &[span(world, 1)], f) }
     })())
 }
 
@@ -302,9 +306,7 @@ pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> b
             return Err(bf_status::LengthMismatch);
         }
         let n = len / 4;
-        if n == 0 || n > super::BF_MAX_HYPOTHESES {
-            return Err(bf_status::HypothesisCount);
-        }
+        super::hypothesis_count(n)?;
         // SAFETY: the caller guarantees `len` writable floats.
         let out = unsafe { slice_mut(out, len) }?;
         let (points, _) = out.as_chunks_mut::<4>();
