@@ -427,6 +427,27 @@ pub struct bf_beta_bayes {
     pub quantile: f32,
 }
 
+/// A quantile level `q` in [0, 1] (`Parameter` otherwise).
+pub(crate) fn check_quantile(q: f32) -> FfiResult<()> {
+    if (0.0..=1.0).contains(&q) {
+        Ok(())
+    } else {
+        Err(bf_status::Parameter)
+    }
+}
+
+/// The C form of a beta posterior: its summary and its `q` quantile.
+pub(crate) fn beta_bayes(p: &BetaPosterior<'_>, q: f32) -> FfiResult<bf_beta_bayes> {
+    let s = p.summary();
+    Ok(bf_beta_bayes {
+        median: s.median,
+        q05: s.q05,
+        q95: s.q95,
+        q,
+        quantile: p.quantile(q)?,
+    })
+}
+
 /// Bayesian beta (MODEL.md §7b) on the default grid (`BF_BETA_GRID_POINTS`
 /// points over `[0.001, 1000]`, normal prior on `log beta`, mean 0, sd 2):
 /// median, 5 % / 95 % quantiles and the `q` quantile (`q` in [0, 1]). Always
@@ -439,24 +460,15 @@ pub unsafe extern "C" fn bf_calibration_fit_bayes(
     out: *mut bf_beta_bayes,
 ) -> bf_status {
     status((|| {
-        if !(0.0..=1.0).contains(&q) {
-            return Err(bf_status::Parameter);
-        }
+        check_quantile(q)?;
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
         let b = unsafe { bind(cal) }?;
         outside(out, 1, &b.held())?;
         let (world, set, ws) = b.split();
         let mut logp = [0.0f32; BF_BETA_GRID_POINTS];
-        let p: BetaPosterior<'_> = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
-        let s = p.summary();
-        let value = bf_beta_bayes {
-            median: s.median,
-            q05: s.q05,
-            q95: s.q95,
-            q,
-            quantile: p.quantile(q)?,
-        };
+        let p = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
+        let value = beta_bayes(&p, q)?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, value) }
     })())

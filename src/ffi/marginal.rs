@@ -17,7 +17,7 @@
 //! every observation, so that `bf_marginal_summary` and
 //! `bf_marginal_log_weights` only read them.
 
-use super::calibration::{bf_beta_bayes, BF_BETA_GRID_POINTS};
+use super::calibration::{beta_bayes, bf_beta_bayes, check_quantile, BF_BETA_GRID_POINTS};
 use super::learner::{bf_summary, summary_of, Source};
 use super::object::{self, query, Lent, Object};
 use super::world::{bf_world, world_of, WorldRaw};
@@ -650,23 +650,13 @@ pub unsafe extern "C" fn bf_marginal_beta(
 ) -> bf_status {
     status((|| {
         let kind = feedback_type(feedback)?;
-        if !(0.0..=1.0).contains(&q) {
-            return Err(bf_status::Parameter);
-        }
+        check_quantile(q)?;
         check_ptr(out)?;
         // SAFETY: the caller guarantees `m`.
         let mut b = unsafe { bind_ref(m) }?;
         outside(out, 1, &b.held())?;
         let mut buf = [0.0f32; BF_MAX_BETA_GRID_POINTS];
-        let p = b.beta_marginal(kind, &mut buf)?;
-        let s = p.summary();
-        let value = bf_beta_bayes {
-            median: s.median,
-            q05: s.q05,
-            q95: s.q95,
-            q,
-            quantile: p.quantile(q)?,
-        };
+        let value = beta_bayes(&b.beta_marginal(kind, &mut buf)?, q)?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, value) }
     })())

@@ -557,6 +557,7 @@ pub(crate) unsafe fn put_outside<T>(out: *mut T, held: &[Span], value: T) -> Ffi
 /// # Safety
 /// `out` is NULL or valid for `out_len` writable values that nothing else
 /// accesses during the call.
+#[inline]
 pub(crate) unsafe fn out_array<'a, T>(
     out: *mut T,
     out_len: usize,
