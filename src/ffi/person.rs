@@ -119,15 +119,27 @@ impl Bound<'_> {
     fn held(&self) -> [Span; 1] {
         [span((&raw const *self.h).cast::<bf_person>(), 1)]
     }
+}
 
-    /// Run a sampler on a copy of the random stream; keep the advanced
-    /// stream only if the sampler succeeded.
-    fn sample<T>(&mut self, f: impl FnOnce(&mut SplitMix64) -> FfiResult<T>) -> FfiResult<T> {
-        let mut rng = self.h.rng;
-        let v = f(&mut rng)?;
-        self.h.rng = rng;
-        Ok(v)
-    }
+/// The person's answer to a design, written to `out` (outside the person):
+/// `f` samples it from the world, the person's model and a copy of the
+/// random stream, which is kept only if `f` succeeded.
+///
+/// # Safety
+/// `person` as [`bind`]; `out` is NULL or writable for one `T`.
+unsafe fn answer<T>(
+    person: *mut bf_person,
+    out: *mut T,
+    f: impl FnOnce(&World, &SimulatedHuman, &mut SplitMix64) -> FfiResult<T>,
+) -> FfiResult<()> {
+    // SAFETY: forwarded.
+    let p = unsafe { bind(person) }?;
+    outside(out, 1, &p.held())?;
+    let mut rng = p.h.rng;
+    let v = f(&p.world, &p.human, &mut rng)?;
+    p.h.rng = rng;
+    // SAFETY: forwarded contract of `out`.
+    unsafe { put(out, v) }
 }
 
 /// Initialise a person on a copy of `world` with true reward `theta`, true
@@ -303,17 +315,15 @@ pub unsafe extern "C" fn bf_person_compare(
         check_ptr(preferred)?;
         // SAFETY: the caller guarantees both trajectories and their arrays.
         let (ta, tb) = unsafe { (trajectory(read(a)?)?, trajectory(read(b)?)?) };
-        // SAFETY: the caller guarantees `person`.
-        let mut p = unsafe { bind(person) }?;
-        outside(preferred, 1, &p.held())?;
-        let (world, human) = (p.world, p.human);
-        let pref = p.sample(|rng| Ok(human.comparison(&world, &ta, &tb, rng)?))?;
-        let v = match pref {
-            Preference::A => super::BF_PREFER_A,
-            Preference::B => super::BF_PREFER_B,
-        };
-        // SAFETY: checked non-null; the caller guarantees it is writable.
-        unsafe { put(preferred, v) }
+        // SAFETY: the caller guarantees `person` and `preferred`.
+        unsafe {
+            answer(person, preferred, |world, human, rng| {
+                Ok(match human.comparison(world, &ta, &tb, rng)? {
+                    Preference::A => super::BF_PREFER_A,
+                    Preference::B => super::BF_PREFER_B,
+                })
+            })
+        }
     })())
 }
 
@@ -330,13 +340,12 @@ pub unsafe extern "C" fn bf_person_estop(
         check_ptr(stop)?;
         // SAFETY: the caller guarantees the trajectory and its arrays.
         let t = unsafe { super::trajectory(read(trajectory)?) }?;
-        // SAFETY: the caller guarantees `person`.
-        let mut p = unsafe { bind(person) }?;
-        outside(stop, 1, &p.held())?;
-        let (world, human) = (p.world, p.human);
-        let s = p.sample(|rng| Ok(human.estop(&world, &t, rng)?))?;
-        // SAFETY: checked non-null; the caller guarantees it is writable.
-        unsafe { put(stop, s) }
+        // SAFETY: the caller guarantees `person` and `stop`.
+        unsafe {
+            answer(person, stop, |world, human, rng| {
+                Ok(human.estop(world, &t, rng)?)
+            })
+        }
     })())
 }
 
@@ -355,13 +364,12 @@ pub unsafe extern "C" fn bf_person_choose(
         // SAFETY: the caller guarantees `n_options` options.
         let n = unsafe { super::options(options, n_options, &mut opts) }?;
         let opts = opts.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `person`.
-        let mut p = unsafe { bind(person) }?;
-        outside(chosen, 1, &p.held())?;
-        let (world, human) = (p.world, p.human);
-        let j = p.sample(|rng| Ok(human.choice(&world, opts, rng)?))?;
-        // SAFETY: checked non-null; the caller guarantees it is writable.
-        unsafe { put(chosen, j) }
+        // SAFETY: the caller guarantees `person` and `chosen`.
+        unsafe {
+            answer(person, chosen, |world, human, rng| {
+                Ok(human.choice(world, opts, rng)?)
+            })
+        }
     })())
 }
 

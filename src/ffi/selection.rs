@@ -211,6 +211,24 @@ impl Scratch {
         let storage = self.take(blocks, HypBlock::EMPTY)?;
         Ok(active::Belief::rewards(b.thetas, b.logw, storage)?)
     }
+
+    /// The demonstration estimator's sampler for `samples` trajectories from
+    /// each of `n_starts` starts on `world`, in the next regions (those
+    /// [`sampler_bytes`] counts after the belief).
+    fn sampler<'a>(
+        &mut self,
+        world: &World,
+        n_starts: usize,
+        samples: usize,
+    ) -> FfiResult<DemoScratch<'a>> {
+        let k = demo_samples(n_starts, samples)?;
+        Ok(DemoScratch {
+            lanes: self.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
+            samples: self.take(k, DemoSample::EMPTY)?,
+            steps: self.take(k * world.horizon(), 0u16)?,
+            results: self.take(n_starts, DemoEig::default())?,
+        })
+    }
 }
 
 /// Offers of nothing (every pointer NULL, every count 0).
@@ -384,7 +402,6 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         if starts_in.iter().any(|&s| s as usize >= b.world.cells()) {
             return Err(bf_status::StartOutOfRange);
         }
-        let k = demo_samples(n_starts, samples)?;
         let needed = demo_selection_bytes(&b, n_starts, samples)?;
         // SAFETY: the caller lends `scratch_len` bytes of scratch.
         let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
@@ -392,12 +409,7 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         sc.disjoint_from(eigs, eigs_len)?;
         sc.disjoint_from(out, 1)?;
         let belief = sc.belief(&b)?;
-        let mut ds = DemoScratch {
-            lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
-            samples: sc.take(k, DemoSample::EMPTY)?,
-            steps: sc.take(k * b.world.horizon(), 0u16)?,
-            results: sc.take(n_starts, DemoEig::default())?,
-        };
+        let mut ds = sc.sampler(&b.world, n_starts, samples)?;
         let offers = [Offer::new(Candidates::Demonstrations {
             starts: starts_in,
             samples,
@@ -774,13 +786,7 @@ fn score_demonstrations(
     if off.starts.is_empty() {
         return Ok(());
     }
-    let k = demo_samples(off.starts.len(), off.samples)?;
-    let mut ds = DemoScratch {
-        lanes: sc.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
-        samples: sc.take(k, DemoSample::EMPTY)?,
-        steps: sc.take(k * world.horizon(), 0u16)?,
-        results: sc.take(off.starts.len(), DemoEig::default())?,
-    };
+    let mut ds = sc.sampler(world, off.starts.len(), off.samples)?;
     let mut rng = SplitMix64::new(seed);
     let (starts, m, beta) = (off.starts, off.samples, betas[0]);
     active::eig_demonstrations(world, belief, beta, starts, m, &mut ds, &mut rng)?;
