@@ -426,13 +426,10 @@ pub unsafe extern "C" fn bf_learner_get_beta(
     out: *mut f32,
 ) -> bf_status {
     status((|| {
-        let k = feedback_type(feedback)?;
+        let k = feedback_type(feedback)?.index();
+        let beta = |b: &Bound<'_>| Ok(b.h.betas.get(k).copied().unwrap_or(1.0));
         // SAFETY: the caller guarantees `learner` and `out`.
-        unsafe {
-            query(learner, out, |b| {
-                Ok(b.h.betas.get(k.index()).copied().unwrap_or(1.0))
-            })
-        }
+        unsafe { query(learner, out, beta) }
     })())
 }
 
@@ -444,13 +441,10 @@ pub unsafe extern "C" fn bf_learner_observation_count(
     out: *mut u32,
 ) -> bf_status {
     status((|| {
-        let k = feedback_type(feedback)?;
+        let k = feedback_type(feedback)?.index();
+        let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
         // SAFETY: the caller guarantees `learner` and `out`.
-        unsafe {
-            query(learner, out, |b| {
-                Ok(b.h.counts.get(k.index()).copied().unwrap_or(0))
-            })
-        }
+        unsafe { query(learner, out, count) }
     })())
 }
 

@@ -537,13 +537,10 @@ pub unsafe extern "C" fn bf_marginal_observation_count(
     out: *mut u32,
 ) -> bf_status {
     status((|| {
-        let k = feedback_type(feedback)?;
+        let k = feedback_type(feedback)?.index();
+        let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
         // SAFETY: the caller guarantees `m` and `out`.
-        unsafe {
-            query(m, out, |b| {
-                Ok(b.h.counts.get(k.index()).copied().unwrap_or(0))
-            })
-        }
+        unsafe { query(m, out, count) }
     })())
 }
 
