@@ -14,7 +14,7 @@
 //! that writes into it breaks the contract (unlike a learner's, a record is
 //! not plain data that could be re-validated).
 
-use super::object::{self, query, Lent, Object};
+use super::object::{self, query, Held, Lent};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
@@ -144,26 +144,13 @@ unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
     })
 }
 
-impl Object for bf_calibration {
-    type Bound<'a> = Bound_<'a>;
-
-    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound_<'a>> {
-        // SAFETY: forwarded.
-        unsafe { bind(p) }
-    }
-
-    fn held(b: &Bound_<'_>) -> [Span; 2] {
-        b.held()
+impl Held for Bound_<'_> {
+    fn held(&self) -> [Span; 2] {
+        self.h.lent.held::<bf_calibration>()
     }
 }
 
 impl<'a> Bound_<'a> {
-    /// The bytes the calibration holds: its struct and its storage. No
-    /// caller buffer of a call on it may share one (`super::outside`).
-    fn held(&self) -> [Span; 2] {
-        self.h.lent.held::<bf_calibration>()
-    }
-
     /// The world, the records added so far, and the workspace.
     fn split(self) -> (World, &'a [CalibrationObservation], &'a mut [Lanes]) {
         // SAFETY: the first `count <= capacity` records were written by `add`
@@ -276,8 +263,8 @@ pub unsafe extern "C" fn bf_calibration_count(
     cal: *const bf_calibration,
     out: *mut usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `cal` and `out`.
-    status(unsafe { query(cal, out, |b| Ok(b.h.count as usize)) })
+    // SAFETY: the caller guarantees `cal` (nothing is written through it) and `out`.
+    status(unsafe { query(bind(cal.cast_mut()), out, |b| Ok(b.h.count as usize)) })
 }
 
 /// Add a demonstration given while optimising the known reward `theta`.
@@ -481,9 +468,9 @@ pub unsafe extern "C" fn bf_calibration_feedback(
     cal: *const bf_calibration,
     out: *mut bf_feedback,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `cal` and `out`.
+    // SAFETY: the caller guarantees `cal` (nothing is written through it) and `out`.
     status(unsafe {
-        query(cal, out, |b| {
+        query(bind(cal.cast_mut()), out, |b| {
             if b.h.count == 0 {
                 return Err(bf_status::EmptyCalibration);
             }
@@ -526,8 +513,9 @@ pub unsafe extern "C" fn bf_calibration_select_scratch_size(
             let off = unsafe { super::selection::offered(o, &b.world) }?;
             off.bytes(BF_BETA_GRID_POINTS, &b.world)
         };
-        // SAFETY: the caller guarantees `cal` and `out_bytes`.
-        unsafe { query(cal, out_bytes, bytes) }
+        // SAFETY: the caller guarantees `cal` (nothing is written through it) and
+        // `out_bytes`.
+        unsafe { query(bind(cal.cast_mut()), out_bytes, bytes) }
     })())
 }
 

@@ -15,7 +15,7 @@
 //! has room to spare (`BF_LEARNER_WORDS`), so it can grow without an ABI change.
 
 use super::image::{self, Header};
-use super::object::{self, query, Lent, Object};
+use super::object::{self, query, Held, Lent};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, disjoint,
@@ -165,26 +165,13 @@ pub(crate) unsafe fn bind_ref<'a>(learner: *const bf_learner) -> FfiResult<Bound
     unsafe { bind(learner.cast_mut()) }
 }
 
-impl Object for bf_learner {
-    type Bound<'a> = Bound<'a>;
-
-    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
-        // SAFETY: forwarded.
-        unsafe { bind(p) }
-    }
-
-    fn held(b: &Bound<'_>) -> [Span; 2] {
-        b.held()
+impl Held for Bound<'_> {
+    fn held(&self) -> [Span; 2] {
+        self.h.lent.held::<bf_learner>()
     }
 }
 
 impl Bound<'_> {
-    /// The bytes the learner holds: its struct and its storage. No caller
-    /// buffer of a call on it may share one (`super::outside`).
-    pub(crate) fn held(&self) -> [Span; 2] {
-        self.h.lent.held::<bf_learner>()
-    }
-
     fn header(&self) -> Header {
         Header {
             n: self.h.n,
@@ -429,7 +416,7 @@ pub unsafe extern "C" fn bf_learner_get_beta(
         let k = feedback_type(feedback)?.index();
         let beta = |b: &Bound<'_>| Ok(b.h.betas.get(k).copied().unwrap_or(1.0));
         // SAFETY: the caller guarantees `learner` and `out`.
-        unsafe { query(learner, out, beta) }
+        unsafe { query(bind_ref(learner), out, beta) }
     })())
 }
 
@@ -444,7 +431,7 @@ pub unsafe extern "C" fn bf_learner_observation_count(
         let k = feedback_type(feedback)?.index();
         let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
         // SAFETY: the caller guarantees `learner` and `out`.
-        unsafe { query(learner, out, count) }
+        unsafe { query(bind_ref(learner), out, count) }
     })())
 }
 
@@ -455,7 +442,7 @@ pub unsafe extern "C" fn bf_learner_hypothesis_count(
     out: *mut usize,
 ) -> bf_status {
     // SAFETY: the caller guarantees `learner` and `out`.
-    status(unsafe { query(learner, out, |b| Ok(b.thetas.len())) })
+    status(unsafe { query(bind_ref(learner), out, |b| Ok(b.thetas.len())) })
 }
 
 /// Observe one demonstration (the person's own trajectory from its start).
@@ -547,7 +534,7 @@ pub unsafe extern "C" fn bf_learner_summary(
     out: *mut bf_summary,
 ) -> bf_status {
     // SAFETY: the caller guarantees `learner` and `out`.
-    status(unsafe { query(learner, out, |b| Ok(summary_of(b.thetas, b.logw))) })
+    status(unsafe { query(bind_ref(learner), out, |b| Ok(summary_of(b.thetas, b.logw))) })
 }
 
 /// The summary of a posterior over `thetas` with normalised `logw`.
@@ -697,8 +684,9 @@ pub unsafe extern "C" fn bf_learner_image_size(
     learner: *const bf_learner,
     out_bytes: *mut usize,
 ) -> bf_status {
+    let len = |b: &Bound<'_>| Ok(image::image_len(b.logw.len()));
     // SAFETY: the caller guarantees `learner` and `out_bytes`.
-    status(unsafe { query(learner, out_bytes, |b| Ok(image::image_len(b.logw.len()))) })
+    status(unsafe { query(bind_ref(learner), out_bytes, len) })
 }
 
 /// Write a versioned, CRC-32-checked image of the learner's state (betas,

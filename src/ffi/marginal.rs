@@ -19,7 +19,7 @@
 
 use super::calibration::{beta_bayes, bf_beta_bayes, check_quantile, BF_BETA_GRID_POINTS};
 use super::learner::{bf_summary, summary_of, Source};
-use super::object::{self, query, Lent, Object};
+use super::object::{self, query, Held, Lent};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
@@ -254,31 +254,18 @@ unsafe fn bind_ref<'a>(m: *const bf_marginal) -> FfiResult<Bound<'a>> {
     unsafe { bind(m.cast_mut()) }
 }
 
-impl Object for bf_marginal {
-    type Bound<'a> = Bound<'a>;
-
-    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
-        // SAFETY: forwarded.
-        unsafe { bind(p) }
-    }
-
-    fn held(b: &Bound<'_>) -> [Span; 2] {
-        b.held()
-    }
-}
-
 /// Which types have data, from the observation counts.
 fn observed(counts: &[u32; 4]) -> [bool; FeedbackType::COUNT] {
     counts.map(|c| c > 0)
 }
 
-impl Bound<'_> {
-    /// The bytes the marginal learner holds: its struct and its storage. No
-    /// caller buffer of a call on it may share one (`super::outside`).
+impl Held for Bound<'_> {
     fn held(&self) -> [Span; 2] {
         self.h.lent.held::<bf_marginal>()
     }
+}
 
+impl Bound<'_> {
     /// The core learner over the stored tables.
     fn learner(&mut self) -> FfiResult<MarginalLearner<'_>> {
         Ok(MarginalLearner::resume(
@@ -497,7 +484,7 @@ pub unsafe extern "C" fn bf_marginal_grid(
     out: *mut bf_beta_grid,
 ) -> bf_status {
     // SAFETY: the caller guarantees `m` and `out`.
-    status(unsafe { query(m, out, |b| Ok(b.h.grid)) })
+    status(unsafe { query(bind_ref(m), out, |b| Ok(b.h.grid)) })
 }
 
 /// The grid's betas `beta_0 < ... < beta_{B-1}` into `out[..B]` (`out_len >= B`).
@@ -526,7 +513,7 @@ pub unsafe extern "C" fn bf_marginal_hypothesis_count(
     out: *mut usize,
 ) -> bf_status {
     // SAFETY: the caller guarantees `m` and `out`.
-    status(unsafe { query(m, out, |b| Ok(b.thetas.len())) })
+    status(unsafe { query(bind_ref(m), out, |b| Ok(b.thetas.len())) })
 }
 
 /// How many observations of one type the marginal learner has taken.
@@ -540,7 +527,7 @@ pub unsafe extern "C" fn bf_marginal_observation_count(
         let k = feedback_type(feedback)?.index();
         let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
         // SAFETY: the caller guarantees `m` and `out`.
-        unsafe { query(m, out, count) }
+        unsafe { query(bind_ref(m), out, count) }
     })())
 }
 
@@ -614,7 +601,7 @@ pub unsafe extern "C" fn bf_marginal_summary(
     out: *mut bf_summary,
 ) -> bf_status {
     // SAFETY: the caller guarantees `m` and `out`.
-    status(unsafe { query(m, out, |b| Ok(summary_of(b.thetas, b.logw))) })
+    status(unsafe { query(bind_ref(m), out, |b| Ok(summary_of(b.thetas, b.logw))) })
 }
 
 /// Copy the reward posterior's normalised log-weights into `out[..N]`

@@ -80,37 +80,29 @@ pub(crate) fn lend<O>(
     Ok([span(obj, 1), lent])
 }
 
-/// A C object type with its validating bind, so that [`query`] is written
-/// once for all of them.
-pub(crate) trait Object {
-    /// The validated Rust view of the object.
-    type Bound<'a>;
-
-    /// Validate the object at `p` and everything it holds, and form its view.
-    ///
-    /// # Safety
-    /// As the object module's `bind`.
-    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Self::Bound<'a>>;
-
-    /// The bytes the object holds (its struct and its storage).
-    fn held(b: &Self::Bound<'_>) -> [Span; 2];
+/// The validated view of an object (learner, marginal learner, calibration
+/// set) knows the bytes the object holds, so that [`query`] is written once
+/// for all of them.
+pub(crate) trait Held {
+    /// The bytes the object holds: its struct and its storage. No caller
+    /// buffer of a call on it may share one ([`outside`]).
+    fn held(&self) -> [Span; 2];
 }
 
-/// A read-only query of an object: bind it, compute the `answer` from its
-/// view, and write the answer to `out`, outside what the object holds. A
-/// failing `answer` wins over a misplaced `out`; nothing is written on error.
+/// A read-only query of an object: from its `bound` view (the result of its
+/// bind), compute the `answer` and write it to `out`, outside what the
+/// object holds. A failing bind, then a failing `answer`, win over a
+/// misplaced `out`; nothing is written on error.
 ///
 /// # Safety
-/// `obj` as the object's `bind`; `out` NULL or writable for one `T`.
-pub(crate) unsafe fn query<O: Object, T>(
-    obj: *const O,
+/// `out` is NULL or writable for one `T` (as [`super::put`]).
+pub(crate) unsafe fn query<B: Held, T>(
+    bound: FfiResult<B>,
     out: *mut T,
-    answer: impl FnOnce(&O::Bound<'_>) -> FfiResult<T>,
+    answer: impl FnOnce(&B) -> FfiResult<T>,
 ) -> FfiResult<()> {
-    // SAFETY: forwarded; a bind forms the view without writing through the
-    // pointer, and `answer` only gets a shared view, so nothing is written.
-    let b = unsafe { O::bind(obj.cast_mut()) }?;
+    let b = bound?;
     let value = answer(&b)?;
     // SAFETY: forwarded contract of `out`.
-    unsafe { put_outside(out, &O::held(&b), value) }
+    unsafe { put_outside(out, &b.held(), value) }
 }

@@ -13,8 +13,8 @@
 //! hypotheses for the CRC (`16 N` bytes) besides the `N L` cached floats.
 
 use super::image;
-use super::learner::{bf_learner, bind, Bound};
-use super::object::query;
+use super::learner::{bf_learner, bind, bind_ref, Bound};
+use super::object::{query, Held};
 use super::world::WorldRaw;
 use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, read, slice, slice_mut, span, status, tag,
@@ -73,7 +73,7 @@ pub unsafe extern "C" fn bf_policy_cache_len(
 ) -> bf_status {
     let len = |b: &Bound<'_>| Ok(policy_cache_len(&b.world, b.thetas.len()));
     // SAFETY: the caller guarantees `learner` and `out_len`; the call only reads them.
-    status(unsafe { query(learner, out_len, len) })
+    status(unsafe { query(bind_ref(learner), out_len, len) })
 }
 
 /// Build a policy cache for the learner's hypotheses, world and current

@@ -8,7 +8,7 @@
 //! function says how many bytes. The learner is never changed.
 
 use super::learner::{bf_learner, bind_ref, Bound};
-use super::object::query;
+use super::object::{query, Held};
 use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, outside, overlaps, put, slice, slice_mut, span,
     status, trajectory, FfiResult, Span,
@@ -30,7 +30,7 @@ pub unsafe extern "C" fn bf_learner_selection_scratch_size(
     let bytes =
         |b: &Bound<'_>| Ok(BF_SELECTION_SCRATCH_PER_BLOCK * active::blocks_needed(b.thetas.len()));
     // SAFETY: the caller guarantees `learner` and `out_bytes`.
-    status(unsafe { query(learner, out_bytes, bytes) })
+    status(unsafe { query(bind_ref(learner), out_bytes, bytes) })
 }
 
 /// Scratch bytes per block of 8 hypotheses for query selection.
@@ -351,7 +351,7 @@ pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
 ) -> bf_status {
     let bytes = |b: &Bound<'_>| demo_selection_bytes(b, n_starts, samples);
     // SAFETY: the caller guarantees `learner` and `out_bytes`.
-    status(unsafe { query(learner, out_bytes, bytes) })
+    status(unsafe { query(bind_ref(learner), out_bytes, bytes) })
 }
 
 /// Choose the start state whose demonstration has the largest estimated
@@ -479,7 +479,7 @@ pub unsafe extern "C" fn bf_learner_generate_scratch_size(
 ) -> bf_status {
     let bytes = |b: &Bound<'_>| generate_bytes(b, n_trajectories);
     // SAFETY: the caller guarantees `learner` and `out_bytes`.
-    status(unsafe { query(learner, out_bytes, bytes) })
+    status(unsafe { query(bind_ref(learner), out_bytes, bytes) })
 }
 
 /// Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
@@ -874,7 +874,7 @@ pub unsafe extern "C" fn bf_learner_select_scratch_size(
             unsafe { offered(o, &b.world) }?.bytes(b.thetas.len(), &b.world)
         };
         // SAFETY: the caller guarantees `learner` and `out_bytes`.
-        unsafe { query(learner, out_bytes, bytes) }
+        unsafe { query(bind_ref(learner), out_bytes, bytes) }
     })())
 }
 
