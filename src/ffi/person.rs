@@ -123,7 +123,7 @@ impl Bound<'_> {
 
 /// The person's answer to a design, written to `out` (outside the person):
 /// `f` samples it from the world, the person's model and a copy of the
-/// random stream, which is kept only if `f` succeeded.
+/// random stream, which is kept only once the answer is written.
 ///
 /// # Safety
 /// `person` as [`bind`]; `out` is NULL or writable for one `T`.
@@ -137,9 +137,10 @@ unsafe fn answer<T>(
     outside(out, 1, &p.held())?;
     let mut rng = p.h.rng;
     let v = f(&p.world, &p.human, &mut rng)?;
-    p.h.rng = rng;
     // SAFETY: forwarded contract of `out`.
-    unsafe { put(out, v) }
+    unsafe { put(out, v) }?;
+    p.h.rng = rng;
+    Ok(())
 }
 
 /// Initialise a person on a copy of `world` with true reward `theta`, true
