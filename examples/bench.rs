@@ -294,27 +294,67 @@ fn dump(path: &str, inputs: &Inputs, ws: &mut [betafit::Lanes]) {
         });
         Value::Array(rows.collect())
     };
-    let mut logw = vec![0.0f32; inputs.thetas.len()];
-    let mut after = |obs: &Observation<'_>, ws: &mut [betafit::Lanes]| -> Vec<f32> {
-        let mut post = Posterior::uniform(&inputs.thetas, &mut logw).unwrap();
-        post.update(world, 1.0, obs, ws).unwrap();
-        post.log_weights().to_vec()
-    };
-    let demos = [inputs.demo];
-    let demo_logw = after(&Observation::Demonstrations(&demos), ws);
-    let comparison = Observation::Comparison {
-        a: &inputs.demo,
-        b: &inputs.other,
-        preferred: Preference::A,
-    };
-    let comp_logw = after(&comparison, ws);
-    let estop_logw = after(
-        &Observation::EStop {
+    // The updates and EIGs of one (beta, prior): the benchmark's own case, and
+    // one with another beta and a non-uniform prior, so that a check on the
+    // dump sees beta's factors and the weights at work.
+    let case = |beta: f32, prior: &[f32], ws: &mut [betafit::Lanes]| -> Value {
+        let mut after = |obs: &Observation<'_>| -> Vec<f32> {
+            let mut logw = prior.to_vec();
+            let mut post = Posterior::with_prior(&inputs.thetas, &mut logw).unwrap();
+            post.update(world, beta, obs, ws).unwrap();
+            post.log_weights().to_vec()
+        };
+        let demos = [inputs.demo];
+        let demo_logw = after(&Observation::Demonstrations(&demos));
+        let comp_logw = after(&Observation::Comparison {
+            a: &inputs.demo,
+            b: &inputs.other,
+            preferred: Preference::A,
+        });
+        let estop_logw = after(&Observation::EStop {
             traj: &inputs.demo,
             stop: 12,
-        },
-        ws,
-    );
+        });
+        let mut blocks = vec![HypBlock::EMPTY; blocks_needed(inputs.thetas.len())];
+        let belief = Belief::rewards(&inputs.thetas, prior, &mut blocks).unwrap();
+        let mut comps = vec![0.0f32; inputs.pairs.len()];
+        eig_comparisons(
+            world,
+            &belief,
+            beta,
+            &inputs.pool,
+            &inputs.pairs,
+            &mut comps,
+        )
+        .unwrap();
+        let mut estops = vec![0.0f32; inputs.full.len()];
+        eig_estops(world, &belief, beta, &inputs.full, &mut estops).unwrap();
+        // The demonstrations' EIG from a generator of its own, so that the
+        // file is the same on every run.
+        let starts: Vec<u16> = (0..world.cells() as u16).collect();
+        let mut buffers = DemoBuffers::new(world);
+        let mut rng = betafit::rng::SplitMix64::new(11);
+        let mut scratch = buffers.scratch();
+        eig_demonstrations(world, &belief, beta, &starts, 8, &mut scratch, &mut rng).unwrap();
+        json!({
+            "beta": beta,
+            "prior_logw": prior,
+            "demo_update_logw": demo_logw,
+            "comparison_update_logw": comp_logw,
+            "estop_update_logw": estop_logw,
+            "eig_comparisons": comps,
+            "eig_estops": estops,
+            "eig_demos": buffers.results.iter().map(|d| d.eig).collect::<Vec<_>>(),
+            "eig_demos_std_error": buffers.results.iter().map(|d| d.std_error).collect::<Vec<_>>(),
+        })
+    };
+    let bench_case = case(1.0, &inputs.uniform, ws);
+    let mut prior = inputs.uniform.clone();
+    let mut post = Posterior::with_prior(&inputs.thetas, &mut prior).unwrap();
+    let demos = [inputs.other];
+    post.update(world, 0.5, &Observation::Demonstrations(&demos), ws)
+        .unwrap();
+    let other_case = case(2.5, &prior, ws);
     let fit = |cal: &[CalibrationObservation], ws: &mut [betafit::Lanes]| {
         let f = fit_mle(world, cal, BetaRange::DEFAULT, ws).unwrap();
         let bound = f.bound.map(|b| match b {
@@ -323,60 +363,30 @@ fn dump(path: &str, inputs: &Inputs, ws: &mut [betafit::Lanes]) {
         });
         json!({"beta": f.beta, "log_likelihood": f.log_likelihood, "bound": bound})
     };
-    // The EIGs under the uniform belief; the demonstrations' from a generator
-    // of their own, so that the file is the same on every run.
-    let mut blocks = vec![HypBlock::EMPTY; blocks_needed(inputs.thetas.len())];
-    let belief = Belief::rewards(&inputs.thetas, &inputs.uniform, &mut blocks).unwrap();
-    let mut eig_comps = vec![0.0f32; inputs.pairs.len()];
-    eig_comparisons(
-        world,
-        &belief,
-        1.0,
-        &inputs.pool,
-        &inputs.pairs,
-        &mut eig_comps,
-    )
-    .unwrap();
-    let mut eig_estops_ = vec![0.0f32; inputs.full.len()];
-    eig_estops(world, &belief, 1.0, &inputs.full, &mut eig_estops_).unwrap();
-    let starts: Vec<u16> = (0..100).collect();
-    let mut buffers = DemoBuffers::new(world);
-    let mut rng = betafit::rng::SplitMix64::new(11);
-    eig_demonstrations(
-        world,
-        &belief,
-        1.0,
-        &starts,
-        8,
-        &mut buffers.scratch(),
-        &mut rng,
-    )
-    .unwrap();
-    let eig_demos = &buffers.results;
     let doc = json!({
         "about": "inputs and results of examples/bench.rs (MODEL.md §11 configuration); see tools/numpy_reference.py",
-        "world": {"width": 10, "height": 10, "eps": 0.1, "horizon": world.horizon(), "goal": 99, "goal_reward": 0.0},
+        "world": {
+            "width": world.width(),
+            "height": world.height(),
+            "eps": world.eps(),
+            "horizon": world.horizon(),
+            "goal": world.goal(),
+            "goal_reward": world.goal_reward(),
+        },
         "colours": world.colours(),
         "thetas": inputs.thetas.iter().map(|t| t.to_array()).collect::<Vec<_>>(),
-        "beta": 1.0,
         "demo": traj(&inputs.demo),
         "other": traj(&inputs.other),
         "estop_stop": 12,
-        "demo_update_logw": demo_logw,
-        "comparison_update_logw": comp_logw,
-        "estop_update_logw": estop_logw,
+        "cases": [bench_case, other_case],
         "demo_cal": calibration(&inputs.demo_cal),
         "comp_cal": calibration(&inputs.comp_cal),
         "fit_demos": fit(&inputs.demo_cal, ws),
         "fit_comparisons": fit(&inputs.comp_cal, ws),
         "pool": trajs(&inputs.pool),
         "pairs": &inputs.pairs,
-        "eig_comparisons": eig_comps,
         "estop_trajectories": trajs(&inputs.full),
-        "eig_estops": eig_estops_,
         "demo_samples": 8,
-        "eig_demos": eig_demos.iter().map(|d| d.eig).collect::<Vec<_>>(),
-        "eig_demos_std_error": eig_demos.iter().map(|d| d.std_error).collect::<Vec<_>>(),
     });
     std::fs::write(path, serde_json::to_string(&doc).unwrap()).expect("cannot write the dump");
     eprintln!("wrote {path}");

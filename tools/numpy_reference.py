@@ -5,12 +5,14 @@ machine". This is that implementation, so the ratio can be measured here rather 
 quoted from another machine:
 
     cargo build --release --features std --example bench
-    target/release/examples/bench --json --dump /tmp/bench-dump.json
+    target/release/examples/bench --dump /tmp/bench-dump.json
     python3 tools/numpy_reference.py /tmp/bench-dump.json
 
-It follows MODEL.md with the array layout NumPy is fastest at (float32, hypotheses as the
-contiguous last axis, preallocated buffers and in-place ufuncs), first checks that it
-computes what the library computed on the same inputs (the dump holds both), then prints
+It follows MODEL.md with the array layout NumPy is fastest at (float32, the hypotheses as
+the contiguous last axis of the planning arrays, preallocated buffers and in-place
+ufuncs). It first checks that it computes what the library computed on the same inputs,
+for the benchmark's beta and uniform prior and for a second beta with a non-uniform prior
+(the dump holds both), then prints
 the median milliseconds of each key, measured as `examples/bench.rs` measures (three
 warm-up calls, then repeats for at least 0.3 s and at least 5 times). `--json` prints one
 JSON object instead of the table; `--check` only checks (CI runs it: a second
@@ -102,6 +104,7 @@ class SoftPlanner:
             u *= w.c_all
             q *= w.c_own
             q += u[:, None, :]  # Q_t(s, a)
+            q[w.goal] = v[w.goal]  # absorbing goal: every action returns with reward 0
             np.maximum(q[:, 0], q[:, 1], out=m)
             np.maximum(m, q[:, 2], out=m)
             np.maximum(m, q[:, 3], out=m)
@@ -341,17 +344,24 @@ def eig_comparisons(world, thetas, w, beta, pool, pairs):
 
 
 def eig_estops(world, thetas, w, beta, trajs):
-    pf = prefix_features(world, trajs)  # (K, T+1, 5), all of length T
+    pf = prefix_features(world, trajs)  # (K, T+1, 5): stop times 0..T
     k, t1 = pf.shape[:2]
     x = beta * returns(world, thetas, pf.reshape(k * t1, 5)).reshape(-1, k, t1)
+    short = trajs.lens < t1 - 1
+    if short.any():  # stop times beyond a trajectory's length are not outcomes
+        x[:, np.arange(t1)[None, :] > trajs.lens[:, None]] = -np.inf
     x -= x.max(axis=-1, keepdims=True)
     p = np.exp(x)
     z = p.sum(axis=-1, keepdims=True)
     p /= z
     x -= np.log(z)  # log P(t)
-    h_each = -np.tensordot(w, (p * x).sum(axis=-1), axes=1)
+    with np.errstate(invalid="ignore"):
+        px = p * x
+    if short.any():
+        px[np.isnan(px)] = 0.0  # 0 log 0
+    h_each = -np.tensordot(w, px.sum(axis=-1), axes=1)
     mix = np.tensordot(w, p, axes=1)
-    h_mix = -(mix * np.log(mix)).sum(axis=-1)
+    h_mix = -(mix * np.log(np.where(mix > 0, mix, 1.0))).sum(axis=-1)
     return np.maximum(h_mix - h_each, 0.0)
 
 
@@ -429,9 +439,6 @@ def main():
     world = World(d["world"], d["colours"])
     thetas = np.array(d["thetas"], F32)
     n = len(thetas)
-    beta = F32(d["beta"])
-    logw = np.full(n, -math.log(n), F32)
-    w = np.exp(logw)
     planner = SoftPlanner(world, n)
     T = world.T
     demo, pair, stop = Trajs([d["demo"]], T), Trajs([d["demo"], d["other"]], T), d["estop_stop"]
@@ -442,13 +449,33 @@ def main():
     starts = np.arange(world.S)
 
     ok = True
-    diff = np.abs(demo_update(world, planner, thetas, logw, beta, demo) - d["demo_update_logw"]).max()
-    ok &= check("demo_update", diff < 2e-3, f"max |log w - library| = {diff:.2e}")
-    got = comparison_update(world, thetas, logw, beta, pair, True)
-    diff = np.abs(got - d["comparison_update_logw"]).max()
-    ok &= check("comparison_update", diff < 1e-5, f"max |log w - library| = {diff:.2e}")
-    diff = np.abs(estop_update(world, thetas, logw, beta, demo, stop) - d["estop_update_logw"]).max()
-    ok &= check("estop_update", diff < 1e-5, f"max |log w - library| = {diff:.2e}")
+    for c in d["cases"]:
+        beta, logw = F32(c["beta"]), np.array(c["prior_logw"], F32)
+        w = np.exp(logw)
+        print(f"beta = {c['beta']}, prior entropy {-(w * logw).sum():.3f} nats:", file=sys.stderr)
+        got = demo_update(world, planner, thetas, logw, beta, demo)
+        diff = np.abs(got - c["demo_update_logw"]).max()
+        ok &= check("demo_update", diff < 2e-4, f"max |log w - library| = {diff:.2e}")
+        got = comparison_update(world, thetas, logw, beta, pair, True)
+        diff = np.abs(got - c["comparison_update_logw"]).max()
+        ok &= check("comparison_update", diff < 3e-5, f"max |log w - library| = {diff:.2e}")
+        got = estop_update(world, thetas, logw, beta, demo, stop)
+        diff = np.abs(got - c["estop_update_logw"]).max()
+        ok &= check("estop_update", diff < 3e-5, f"max |log w - library| = {diff:.2e}")
+        diff = np.abs(eig_comparisons(world, thetas, w, beta, pool, pairs) - c["eig_comparisons"]).max()
+        ok &= check("eig_comparisons", diff < 1e-5, f"max |EIG - library| = {diff:.2e} nats")
+        diff = np.abs(eig_estops(world, thetas, w, beta, estop_trajs) - c["eig_estops"]).max()
+        ok &= check("eig_estops", diff < 1e-5, f"max |EIG - library| = {diff:.2e} nats")
+        # Monte Carlo, two independent estimates: their means over the starts within
+        # 4 standard errors, and start by start a mean squared z-score near 1
+        eig, se = demo_eig(thetas, logw, beta, starts, m, np.random.default_rng(1))
+        lib_eig, lib_se = np.array(c["eig_demos"]), np.array(c["eig_demos_std_error"])
+        gap = abs(eig.mean() - lib_eig.mean())
+        se_gap = math.sqrt((se**2).sum() + (lib_se**2).sum()) / len(eig)
+        z2 = float(np.mean((eig - lib_eig) ** 2 / np.maximum(se**2 + lib_se**2, 1e-8)))
+        ok &= check("eig_demos", gap < 4 * se_gap and z2 < 2.5,
+                    f"mean EIG {eig.mean():.4f} (library {lib_eig.mean():.4f}), "
+                    f"gap {gap / se_gap:.2f} standard errors, mean z^2 per start {z2:.2f}")
     for name, obj in [("fit_demos", demo_fit), ("fit_comparisons", comp_fit)]:
         b, f, bound = fit_mle(obj, 3)
         lib = d[name]
@@ -459,22 +486,14 @@ def main():
                 and max(abs(f - lib["log_likelihood"]), abs(f - f_lib_beta)) < 1e-6 * abs(f))
         ok &= check(name, same, f"beta {b:.5f} (library {lib['beta']:.5f}), "
                     f"f {f:.5f} (library {lib['log_likelihood']:.5f}), bound {bound}")
-    diff = np.abs(eig_comparisons(world, thetas, w, beta, pool, pairs) - d["eig_comparisons"]).max()
-    ok &= check("eig_comparisons", diff < 1e-5, f"max |EIG - library| = {diff:.2e} nats")
-    diff = np.abs(eig_estops(world, thetas, w, beta, estop_trajs) - d["eig_estops"]).max()
-    ok &= check("eig_estops", diff < 1e-5, f"max |EIG - library| = {diff:.2e} nats")
-    # Monte Carlo: the mean over the 100 starts of two independent estimates
-    eig, se = demo_eig(thetas, logw, beta, starts, m, np.random.default_rng(1))
-    lib_eig, lib_se = np.array(d["eig_demos"]), np.array(d["eig_demos_std_error"])
-    gap = abs(eig.mean() - lib_eig.mean())
-    se_gap = math.sqrt((se**2).sum() + (lib_se**2).sum()) / len(eig)
-    ok &= check("eig_demos", gap < 4 * se_gap, f"mean EIG {eig.mean():.4f} (library {lib_eig.mean():.4f}), "
-                f"gap {gap / se_gap:.2f} standard errors")
     if not ok:
         sys.exit("the NumPy reference does not compute what the library computed")
     if "--check" in sys.argv:
         return
 
+    bench = d["cases"][0]
+    beta, logw = F32(bench["beta"]), np.array(bench["prior_logw"], F32)
+    w = np.exp(logw)
     rng = np.random.default_rng(7)
     results = {
         "demo_update_ms": median_ms(lambda: demo_update(world, planner, thetas, logw, beta, demo)),
