@@ -13,10 +13,8 @@ use betafit::world::{Features, Trajectory, World, WorldConfig};
 use betafit::Vec4;
 use std::ptr;
 
-const W: u32 = 4;
-const H: u32 = 3;
-const CELLS: usize = (W * H) as usize;
-const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
+mod common;
+use common::*;
 
 fn config(colours: &[u8]) -> bf_world_config {
     bf_world_config {
@@ -42,11 +40,6 @@ fn core_world() -> World {
         goal_reward: 0.0,
     })
     .unwrap()
-}
-
-fn zeroed<T>() -> T {
-    // SAFETY: every bf_ object is an array of u64 words; all-zero is a valid value.
-    unsafe { std::mem::zeroed() }
 }
 
 /// A learner with its own storage, heap-pinned so that it never moves.
@@ -131,21 +124,6 @@ impl Fixture {
         );
         assert_eq!(written, len);
         img
-    }
-}
-
-/// Path right along the top row, then down the last column, to the goal.
-const PATH: [u16; 6] = [0, 1, 2, 3, 7, 11];
-const MOVES: [u8; 5] = [3, 3, 3, 1, 1];
-const PATH_B: [u16; 6] = [0, 4, 8, 9, 10, 11];
-const MOVES_B: [u8; 5] = [1, 1, 3, 3, 3];
-
-fn traj(cells: &[u16], actions: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: cells.as_ptr(),
-        n_cells: cells.len(),
-        actions: actions.as_ptr(),
-        n_actions: actions.len(),
     }
 }
 

@@ -17,30 +17,14 @@ use betafit::ffi::*;
 use std::mem::{align_of, size_of};
 use std::ptr;
 
-const W: u32 = 4;
-const H: u32 = 3;
-const CELLS: usize = (W * H) as usize;
+mod common;
+use common::*;
+
 const HORIZON: usize = 8;
-const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
 /// Hypotheses: even, so that every storage size is a multiple of 8.
 const N: usize = 8;
 /// Room after the lent storage for buffers placed past (or straddling) its end.
 const TAIL: usize = 64 * 1024;
-
-/// Path right along the top row, then down the last column, to the goal.
-const PATH: [u16; 6] = [0, 1, 2, 3, 7, 11];
-const MOVES: [u8; 5] = [3, 3, 3, 1, 1];
-const PATH_B: [u16; 6] = [0, 4, 8, 9, 10, 11];
-const MOVES_B: [u8; 5] = [1, 1, 3, 3, 3];
-
-fn traj(cells: &[u16], actions: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: cells.as_ptr(),
-        n_cells: cells.len(),
-        actions: actions.as_ptr(),
-        n_actions: actions.len(),
-    }
-}
 
 fn ta() -> bf_trajectory {
     traj(&PATH, &MOVES)

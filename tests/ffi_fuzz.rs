@@ -7,6 +7,9 @@
 use betafit::ffi::*;
 use proptest::prelude::*;
 
+mod common;
+use common::*;
+
 const CELLS: usize = 9;
 
 #[derive(Clone, Debug)]
@@ -104,16 +107,6 @@ fn op() -> impl Strategy<Value = Op> {
         )
             .prop_map(|(st, a, e, c, costs)| Op::SelectAll(st, a, e, c, costs)),
     ]
-}
-
-/// Walk arrays as a bf_trajectory (lengths as given, even when inconsistent).
-fn traj(c: &[u16], a: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: c.as_ptr(),
-        n_cells: c.len(),
-        actions: a.as_ptr(),
-        n_actions: a.len(),
-    }
 }
 
 fn snapshot(l: &bf_learner, storage: &[u64]) -> (Vec<u64>, Vec<u64>) {

@@ -12,6 +12,9 @@ use betafit::ffi::*;
 use betafit::world::{World, WorldConfig};
 use proptest::prelude::*;
 
+mod common;
+use common::*;
+
 const CELLS: usize = 9;
 const HORIZON: usize = 10;
 const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 0, 1, 2, 3, 0];
@@ -148,15 +151,6 @@ fn realise(world: &World, w: &WalkSpec) -> (Vec<u16>, Vec<u8>) {
         _ => {}
     }
     (cells, actions)
-}
-
-fn traj(c: &[u16], a: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: c.as_ptr(),
-        n_cells: c.len(),
-        actions: a.as_ptr(),
-        n_actions: a.len(),
-    }
 }
 
 fn options() -> impl Strategy<Value = Vec<[f32; 5]>> {

@@ -13,15 +13,8 @@ use betafit::Vec4;
 use rand_core::RngCore;
 use std::ptr;
 
-const W: u32 = 4;
-const H: u32 = 3;
-const CELLS: usize = (W * H) as usize;
-const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
-
-fn zeroed<T>() -> T {
-    // SAFETY: every bf_ object is an array of u64 words; all-zero is a valid value.
-    unsafe { std::mem::zeroed() }
-}
+mod common;
+use common::*;
 
 /// The small world, as a C object and as the core's.
 fn small_world() -> (Box<bf_world>, World) {

@@ -12,6 +12,9 @@ use betafit::sim::SimulatedHuman;
 use betafit::world::{Features, Trajectory, World};
 use betafit::{Preference, Vec4, LANES};
 
+mod common;
+use common::*;
+
 const THETA: [f32; 4] = [0.9, -0.6, 0.3, -1.2];
 const BETAS: [f32; 4] = [2.0, 1.5, 3.0, 0.7];
 const SEED: u64 = 0x5eed_0fbe;
@@ -21,11 +24,6 @@ fn colours() -> [u8; 100] {
     let mut c = [0u8; 100];
     betafit::world::random_colours(11, &mut c);
     c
-}
-
-fn zeroed<T>() -> T {
-    // SAFETY: every bf_ object is an array of u64 words; all-zero is a valid value.
-    unsafe { std::mem::zeroed() }
 }
 
 fn c_world() -> bf_world {

@@ -4,17 +4,11 @@
 
 use betafit::ffi::*;
 
-const W: u32 = 4;
-const H: u32 = 3;
-const CELLS: usize = (W * H) as usize;
-const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
+mod common;
+use common::*;
+
 const OTHER: [u8; CELLS] = [1, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
 const HORIZON: usize = 8;
-
-fn zeroed<T>() -> T {
-    // SAFETY: every bf_ object is an array of u64 words; all-zero is a valid value.
-    unsafe { std::mem::zeroed() }
-}
 
 /// A learner with its own storage, heap-pinned so that it never moves.
 struct Fixture {
@@ -106,19 +100,8 @@ impl Fixture {
     }
 }
 
-const PATH: [u16; 6] = [0, 1, 2, 3, 7, 11];
-const MOVES: [u8; 5] = [3, 3, 3, 1, 1];
 const PATH_B: [u16; 4] = [0, 4, 8, 9];
 const MOVES_B: [u8; 3] = [1, 1, 3];
-
-fn traj(cells: &[u16], actions: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: cells.as_ptr(),
-        n_cells: cells.len(),
-        actions: actions.as_ptr(),
-        n_actions: actions.len(),
-    }
-}
 
 fn bits(xs: &[f32]) -> Vec<u32> {
     xs.iter().map(|x| x.to_bits()).collect()

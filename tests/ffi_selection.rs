@@ -12,11 +12,10 @@ use betafit::world::{Trajectory, World, WorldConfig};
 use betafit::{Vec4, LANES};
 use std::ptr;
 
-const W: u32 = 4;
-const H: u32 = 3;
-const CELLS: usize = (W * H) as usize;
+mod common;
+use common::*;
+
 const HORIZON: usize = 6;
-const COLOURS: [u8; CELLS] = [0, 1, 2, 3, 1, 2, 3, 0, 2, 3, 0, 1];
 const N: usize = 37;
 
 fn core_world() -> World {
@@ -117,15 +116,6 @@ impl Fixture {
         let words: &[u64] =
             unsafe { std::slice::from_raw_parts(self.l().cast(), BF_LEARNER_WORDS) };
         (words.to_vec(), self.storage.clone())
-    }
-}
-
-fn traj(cells: &[u16], actions: &[u8]) -> bf_trajectory {
-    bf_trajectory {
-        cells: cells.as_ptr(),
-        n_cells: cells.len(),
-        actions: actions.as_ptr(),
-        n_actions: actions.len(),
     }
 }
 
