@@ -8,7 +8,7 @@
 //! `log pi_t(.|s)` at the cells it needs without any table over time.
 
 use crate::error::{check_beta, check_discount, Error};
-use crate::math::{self, load, per_lane, store, Block, Lanes, Quads, LANES};
+use crate::math::{self, load, per_lane, store, Block, KernelBlock, Lanes, Quads, LANES};
 use crate::world::{
     Trajectory, World, ACTIONS, COLOURS, MAX_CELLS, MAX_HEIGHT, MAX_HORIZON, MAX_WIDTH,
 };
@@ -661,7 +661,7 @@ where
 /// The backward pass with its hot loops on the SIMD block type `B` (see
 /// [`math::Block`]): the same bits for every `B`.
 #[inline(always)]
-fn backward_rows_in<B: Block, F>(
+fn backward_rows_in<B: KernelBlock, F>(
     world: &World,
     params: &LaneParams,
     spec: &PlanSpec,
@@ -700,7 +700,7 @@ where
     let gamma = spec.gamma;
     let goal_reward = world.goal_reward();
     // The move table (2 KiB, a division per cell to build) only for the
-    // unfactored update, which most passes never reach.
+    // optimism update, which most passes never reach.
     let mut moves: Option<[[u16; ACTIONS]; MAX_CELLS]> = None;
     let colours = world.colours();
     let eps = world.eps();
@@ -762,12 +762,15 @@ where
                     z.exp_in_range().store(en);
                 }
             } else if unbiased {
-                for ((yn, vn), &k) in bk.iter_mut().zip(va).zip(kinds) {
+                for (((yn, en), vn), &k) in cells {
                     let y = rewards[usize::from(k & 7)].add(gamma_b.mul(B::load(vn)));
                     y.store(yn);
                     let z = bc1.mul(y);
                     z_max = z_max.max(z);
                     z_min = z_min.min(z);
+                    // Kept for the local-shift update (a shifted factored
+                    // update recomputes E from `backup`).
+                    z.store(en);
                 }
             } else {
                 for (((yn, en), vn), &k) in cells {
@@ -779,6 +782,8 @@ where
                     if fuse {
                         // Lanes out of range are recomputed with a shift below.
                         z.exp_in_range().store(en);
+                    } else {
+                        z.store(en);
                     }
                 }
             }
@@ -808,27 +813,41 @@ where
         if segments(cur, w, h).next().is_none() {
             continue;
         }
-        if factorable && spread_ok {
-            let shift = if needs_shift { zmax } else { ZERO };
-            let shift_b = B::load(&shift);
-            if needs_shift || !fused {
-                for (_, x0, x1, base) in segments(next, w, h) {
-                    let (lo, hi) = (base + x0, (base + x1).min(s));
-                    let ex = expo.get_mut(lo..hi).unwrap_or_default();
-                    for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
-                        // z - shift lies in [-60, 0], or z in [-80, 80].
-                        bc1.mul(B::load(y)).sub(shift_b).exp_in_range().store(e);
+        if factorable {
+            let (inv_beta, c2) = (B::load(&params.inv_beta), B::splat(c2));
+            if spread_ok {
+                let shift = if needs_shift { zmax } else { ZERO };
+                let shift = B::load(&shift);
+                if needs_shift || !fused {
+                    for (_, x0, x1, base) in segments(next, w, h) {
+                        let (lo, hi) = (base + x0, (base + x1).min(s));
+                        let ex = expo.get_mut(lo..hi).unwrap_or_default();
+                        for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
+                            // z - shift lies in [-60, 0], or z in [-80, 80].
+                            bc1.mul(B::load(y)).sub(shift).exp_in_range().store(e);
+                        }
                     }
                 }
+                let rule = Factored {
+                    shift,
+                    inv_beta,
+                    c2,
+                };
+                stencil_rows::<B, _>((w, h), expo, backup, value, cur, rule);
+            } else {
+                if fused {
+                    // `expo` holds E: take z again.
+                    for (_, x0, x1, base) in segments(next, w, h) {
+                        let (lo, hi) = (base + x0, (base + x1).min(s));
+                        let ex = expo.get_mut(lo..hi).unwrap_or_default();
+                        for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
+                            bc1.mul(B::load(y)).store(e);
+                        }
+                    }
+                }
+                let rule = LocalShift { inv_beta, c2 };
+                stencil_rows::<B, _>((w, h), expo, backup, value, cur, rule);
             }
-            factored_rows::<B>(
-                (w, h),
-                expo,
-                backup,
-                value,
-                cur,
-                (shift_b, B::load(&params.inv_beta), B::splat(c2)),
-            );
             if let Some(v) = value
                 .get_mut(goal)
                 .filter(|_| rows.contains(t, world, goal))
@@ -859,32 +878,82 @@ where
     Ok(())
 }
 
-/// The factored update on the cells of `spans`: with `E = exp(z - shift)` and
-/// `Y` known one move around, `V = (ln sum_a E(m_a) + shift) / beta + c2 sum_b
-/// Y(m_b)`, the four-move sums taken as a row stencil (a move off the grid
-/// lands on the cell itself), so no index is computed per cell. The goal's
-/// entry is not meaningful and is overwritten by the caller.
+/// How one cell's `V_t` follows from the four-move neighbours of the
+/// per-cell buffer (`expo`) and of `Y` (`backup`).
+trait CellRule<B: Block>: Copy {
+    /// `V_t` of a cell whose moves reach `e[b]` and `y[b]` (up, down, left, right).
+    fn value(self, e: [&Lanes; ACTIONS], y: [&Lanes; ACTIONS]) -> B;
+}
+
+/// Four-move sum of one buffer.
 #[inline(always)]
-fn factored_rows<B: Block>(
+fn sum4<B: Block>(v: [&Lanes; ACTIONS]) -> B {
+    (B::load(v[0]).add(B::load(v[1]))).add(B::load(v[2]).add(B::load(v[3])))
+}
+
+/// The factored update: the buffer holds `E = exp(z - shift)`, so
+/// `V = (ln sum_a E(m_a) + shift) / beta + c2 sum_b Y(m_b)`: one exponential
+/// per cell, shared by the four cells that move onto it.
+#[derive(Clone, Copy)]
+struct Factored<B> {
+    shift: B,
+    inv_beta: B,
+    c2: B,
+}
+
+impl<B: Block> CellRule<B> for Factored<B> {
+    #[inline(always)]
+    fn value(self, e: [&Lanes; ACTIONS], y: [&Lanes; ACTIONS]) -> B {
+        let lg = sum4::<B>(e).ln().add(self.shift);
+        lg.mul(self.inv_beta).add(sum4::<B>(y).mul(self.c2))
+    }
+}
+
+/// The update when `z` spans too much for one shift per lane: the buffer
+/// holds `z = beta c1 Y` itself, and each cell subtracts its own largest
+/// neighbour, `V = (m + ln sum_a exp(z(m_a) - m)) / beta + c2 sum_b Y(m_b)`
+/// with `m = max_a z(m_a)`. The sum is taken in pairs, `(1 + exp(-|z_0 -
+/// z_1|))` and the same for moves 2 and 3, the pair with the lower maximum
+/// scaled by `exp` of the maxima's difference: three exponentials per cell,
+/// none above 1, so nothing overflows and the sum lies in `[1, 4]`. (A term
+/// below `exp(-87)` is taken as `exp(-87)`, which adds nothing in f32 to a
+/// sum of at least 1.)
+#[derive(Clone, Copy)]
+struct LocalShift<B> {
+    inv_beta: B,
+    c2: B,
+}
+
+impl<B: KernelBlock> CellRule<B> for LocalShift<B> {
+    #[inline(always)]
+    fn value(self, z: [&Lanes; ACTIONS], y: [&Lanes; ACTIONS]) -> B {
+        let z = z.map(|v| B::load(v));
+        let below = |v: B| v.max(B::splat(-87.0)).exp_in_range();
+        let (m01, m23) = (z[0].max(z[1]), z[2].max(z[3]));
+        let one = B::splat(1.0);
+        let e01 = one.add(below(z[0].min(z[1]).sub(m01)));
+        let e23 = one.add(below(z[2].min(z[3]).sub(m23)));
+        let m = m01.max(m23);
+        let x = below(m01.min(m23).sub(m));
+        let s = m01.select_ge(m23, e01.add(e23.mul(x)), e23.add(e01.mul(x)));
+        let lg = s.ln().add(m);
+        lg.mul(self.inv_beta).add(sum4::<B>(y).mul(self.c2))
+    }
+}
+
+/// `V_t` on the cells of `spans` by `rule`, from `buf` and `Y` known one move
+/// around, the four-move neighbours taken as a row stencil (a move off the
+/// grid lands on the cell itself), so no index is computed per cell. The
+/// goal's entry is not meaningful and is overwritten by the caller.
+#[inline(always)]
+fn stencil_rows<B: Block, R: CellRule<B>>(
     (w, h): (usize, usize),
-    expo: &[Lanes],
+    buf: &[Lanes],
     backup: &[Lanes],
     value: &mut [Lanes],
     spans: &[Span; MAX_HEIGHT],
-    k: (B, B, B),
+    rule: R,
 ) {
-    #[inline(always)]
-    fn sum4<B: Block>(u: &Lanes, d: &Lanes, l: &Lanes, r: &Lanes) -> B {
-        (B::load(u).add(B::load(d))).add(B::load(l).add(B::load(r)))
-    }
-    /// One cell from the four-move neighbours of E and of Y.
-    #[inline(always)]
-    fn one<B: Block>(k: (B, B, B), e: [&Lanes; 4], y: [&Lanes; 4]) -> B {
-        let (shift, inv_beta, c2) = k;
-        let lg = sum4::<B>(e[0], e[1], e[2], e[3]).ln().add(shift);
-        lg.mul(inv_beta)
-            .add(sum4::<B>(y[0], y[1], y[2], y[3]).mul(c2))
-    }
     fn row_of(a: &[Lanes], y: usize, w: usize) -> &[Lanes] {
         a.get(y * w..(y + 1) * w).unwrap_or_default()
     }
@@ -895,14 +964,14 @@ fn factored_rows<B: Block>(
         a.get(from..).unwrap_or_default()
     }
     for (y, x0, x1, base) in segments(spans, w, h) {
-        let (re, ry) = (row_of(expo, y, w), row_of(backup, y, w));
+        let (re, ry) = (row_of(buf, y, w), row_of(backup, y, w));
         let (ue, uy) = if y > 0 {
-            (row_of(expo, y - 1, w), row_of(backup, y - 1, w))
+            (row_of(buf, y - 1, w), row_of(backup, y - 1, w))
         } else {
             (re, ry)
         };
         let (de, dy) = if y + 1 < h {
-            (row_of(expo, y + 1, w), row_of(backup, y + 1, w))
+            (row_of(buf, y + 1, w), row_of(backup, y + 1, w))
         } else {
             (re, ry)
         };
@@ -910,8 +979,7 @@ fn factored_rows<B: Block>(
         if w == 1 {
             if let Some(o) = out.first_mut() {
                 let (xe, xy) = (at(re, 0), at(ry, 0));
-                one(
-                    k,
+                rule.value(
                     [at(ue, 0), at(de, 0), xe, xe],
                     [at(uy, 0), at(dy, 0), xy, xy],
                 )
@@ -931,13 +999,12 @@ fn factored_rows<B: Block>(
                 .zip(tail(uy, i0).iter().zip(tail(dy, i0)))
                 .zip(tail(ry, i0 - 1).iter().zip(tail(ry, i0 + 1)));
             for ((((o, (ue, de)), (le, rie)), (uy, dy)), (ly, riy)) in interior {
-                one(k, [ue, de, le, rie], [uy, dy, ly, riy]).store(o);
+                rule.value([ue, de, le, rie], [uy, dy, ly, riy]).store(o);
             }
         }
         // Edges: a move off the grid stays on the cell itself.
         if x0 == 0 {
-            let v = one(
-                k,
+            let v = rule.value(
                 [at(ue, 0), at(de, 0), at(re, 0), at(re, 1)],
                 [at(uy, 0), at(dy, 0), at(ry, 0), at(ry, 1)],
             );
@@ -947,8 +1014,7 @@ fn factored_rows<B: Block>(
         }
         let last = w - 1;
         if x1 == w {
-            let v = one(
-                k,
+            let v = rule.value(
                 [at(ue, last), at(de, last), at(re, last - 1), at(re, last)],
                 [at(uy, last), at(dy, last), at(ry, last - 1), at(ry, last)],
             );
@@ -1300,6 +1366,93 @@ mod tests {
         assert_eq!(gr[1], 2.0);
     }
 
+    /// `V_0` of every cell by soft value iteration in f64, straight from
+    /// MODEL.md §4: `Q(s, a) = sum_b P(b | a) (R(m_b) + gamma V'(m_b))` with
+    /// the backup of `spec`, and the goal's self-loop earning 0.
+    fn soft_v0_f64(w: &World, theta: Vec4, beta: f64, spec: &PlanSpec) -> std::vec::Vec<f64> {
+        let s = w.cells();
+        let reward = |n: usize| -> f64 {
+            if n == w.goal() {
+                f64::from(w.goal_reward())
+            } else {
+                f64::from(theta[usize::from(w.colours()[n] & 3)])
+            }
+        };
+        let gamma = f64::from(spec.gamma);
+        let backup = |r: f64, v: f64| match spec.bias {
+            Bias::Extremal(alpha) => {
+                let alpha = f64::from(alpha);
+                r.max((1.0 - alpha) * r + alpha * gamma * v)
+            }
+            _ => r + gamma * v,
+        };
+        let mut v = std::vec![0.0f64; s];
+        for _ in 0..w.horizon() {
+            let next = v.clone();
+            for (c, vc) in v.iter_mut().enumerate() {
+                let q: [f64; 4] = if c == w.goal() {
+                    [backup(0.0, next[c]); 4]
+                } else {
+                    let m = w.moves(c);
+                    core::array::from_fn(|a| {
+                        (0..4)
+                            .map(|b| {
+                                f64::from(w.move_prob(a, b)) * backup(reward(m[b]), next[m[b]])
+                            })
+                            .sum()
+                    })
+                };
+                let mx = q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let lse: f64 = q.iter().map(|x| (beta * (x - mx)).exp()).sum::<f64>().ln();
+                *vc = mx + lse / beta;
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn wide_spread_passes_match_f64_value_iteration() {
+        // A block whose beta * c1 * Y spans more than FACTORED_SPREAD takes
+        // the per-cell shift (three exponentials per cell); mixing beta =
+        // 0.5 with 1000 sends the low lanes through it too, and a block of
+        // low betas stays factored. Every lane against f64 value iteration.
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(5, &mut colours);
+        let w = World::paper(&colours);
+        let thetas: [Vec4; 8] = core::array::from_fn(|i| {
+            Vec4::new(0.3 * i as f32 - 1.0, 0.5, -0.25 * i as f32, 0.8).normalize()
+        });
+        let blocks: [[f32; 8]; 3] = [
+            [0.5, 2.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 5.0],
+            [0.001, 0.01, 0.1, 0.3, 0.5, 1.0, 1.5, 2.0],
+            [1000.0; 8],
+        ];
+        let specs = [
+            PlanSpec::UNBIASED,
+            PlanSpec::new(0.8, Bias::Extremal(0.5)).unwrap(),
+        ];
+        let mut ws = std::boxed::Box::new(workspace());
+        for spec in &specs {
+            for betas in &blocks {
+                let params = LaneParams::new(&thetas, betas).unwrap();
+                soft_backward_portable(&w, &params, spec, &mut ws[..], |_, _| {}).unwrap();
+                for (l, (&theta, &beta)) in thetas.iter().zip(betas).enumerate() {
+                    let want = soft_v0_f64(&w, theta, f64::from(beta), spec);
+                    for (c, &vw) in want.iter().enumerate() {
+                        let got = f64::from(ws[c][l]);
+                        // f32 rounding of Y (~25 steps of |V| <= 30) plus
+                        // the log-sum-exp's, relative to the value's size.
+                        let tol = 2e-5 * vw.abs().max(1.0);
+                        assert!(
+                            (got - vw).abs() <= tol,
+                            "beta {beta} lane {l} cell {c}: {got} vs {vw}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn dispatched_pass_equals_the_portable_pass_bit_for_bit() {
         let mut colours = [0u8; 100];
@@ -1307,7 +1460,8 @@ mod tests {
         let w = World::paper(&colours);
         let thetas: [Vec4; 8] =
             core::array::from_fn(|i| Vec4::new(1.0, -0.5, 0.25 * i as f32, -1.0).normalize());
-        for beta in [0.001f32, 0.7, 30.0] {
+        // 30 and 1000 take the per-cell shift, the others the factored form.
+        for beta in [0.001f32, 0.7, 30.0, 1000.0] {
             let params = LaneParams::new(&thetas, &[beta]).unwrap();
             let mut a = std::boxed::Box::new(workspace());
             let mut b = std::boxed::Box::new(workspace());
