@@ -510,22 +510,46 @@ fn demo_reward_pass(
     let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
         return acc;
     };
+    let demos = || {
+        calibration
+            .iter()
+            .skip(i)
+            .filter_map(move |e| match &e.answer {
+                CalibrationAnswer::Demonstration(d) if same_reward(e.reward, r) => Some(d),
+                _ => None,
+            })
+    };
     // Plan only the rows these demonstrations' log-policies need.
     let mut rows = plan::RowSpans::empty();
-    let demos = calibration.iter().skip(i).filter_map(|e| match &e.answer {
-        CalibrationAnswer::Demonstration(d) if same_reward(e.reward, r) => Some(d),
-        _ => None,
-    });
-    rows.add_all(world, demos);
+    rows.add_all(world, demos());
     let spec = &PlanSpec::UNBIASED;
+    // log pi_t(a_t | s_t) = beta (Q_t(s_t, a_t) - V_t(s_t)): no exponential.
+    // At time t the view holds Y_t (for Q_t) and V_{t+1}, so Q_t waits
+    // here for V_t, which the next visit (or, for t = 0, the finished pass)
+    // shows; demonstrations beyond the first PENDING_DEMOS of this reward
+    // take the log-sum-exp of `log_policy`.
+    let mut q_wait = [[0.0f32; LANES]; PENDING_DEMOS];
+    let mut held: heapless::Vec<&Trajectory, PENDING_DEMOS> = heapless::Vec::new();
+    for d in demos().take(PENDING_DEMOS) {
+        let _ = held.push(d);
+    }
+    let beta = params.beta();
     let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
-        for e in calibration.iter().skip(i) {
-            let CalibrationAnswer::Demonstration(d) = &e.answer else {
-                continue;
-            };
-            if t >= d.len() || !same_reward(e.reward, r) {
+        for (d, q) in held.iter().zip(q_wait.iter_mut()) {
+            if t >= d.len() {
                 continue;
             }
+            let (s, _, a) = d.step(t);
+            if t + 1 < d.len() {
+                let v = view.next_value(d.step(t + 1).0);
+                for l in 0..LANES {
+                    acc[l] += beta[l] * (q[l] - v[l]);
+                }
+            }
+            *q = view.q_action(s, a & 3);
+        }
+        let more = held.len() == PENDING_DEMOS;
+        for d in demos().skip(PENDING_DEMOS).filter(|d| more && t < d.len()) {
             let (s, _, a) = d.step(t);
             let la = view.log_policy(s)[a & 3];
             for l in 0..LANES {
@@ -533,8 +557,21 @@ fn demo_reward_pass(
             }
         }
     });
+    for (d, q) in held.iter().zip(&q_wait) {
+        if d.is_empty() {
+            continue;
+        }
+        let v = ws.get(d.step(0).0).copied().unwrap_or([0.0; LANES]);
+        for l in 0..LANES {
+            acc[l] += beta[l] * (q[l] - v[l]);
+        }
+    }
     acc
 }
+
+/// Demonstrations per reward whose `Q_t` a fit's pass holds until `V_t` is
+/// known (512 bytes of stack); more fall back to [`plan::StepView::log_policy`].
+const PENDING_DEMOS: usize = 16;
 
 /// A helper thread for the demonstration passes of [`eval_block`] (under
 /// `std`, when more than one thread is allowed); without one every pass

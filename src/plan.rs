@@ -219,6 +219,29 @@ impl StepView<'_> {
         q_values(self.world, self.spec, self.backup, &self.goal_backup, cell)
     }
 
+    /// `Q_t(cell, a)` per lane for one action (the same values as
+    /// [`StepView::q`], computed alone).
+    #[inline]
+    pub fn q_action(&self, cell: usize, a: usize) -> Lanes {
+        if matches!(self.spec.bias, Bias::Optimism(_)) || cell == self.world.goal() {
+            return self.q(cell).get(a).copied().unwrap_or(ZERO);
+        }
+        let y = self
+            .world
+            .moves(cell)
+            .map(|n| self.backup.get(n).copied().unwrap_or(ZERO));
+        let eps = self.world.eps();
+        let c2 = eps / 3.0;
+        let c1 = 1.0 - eps - c2;
+        let ya = y.get(a).copied().unwrap_or(ZERO);
+        let mut out = ZERO;
+        for l in 0..LANES {
+            let sum = ((y[0][l] + y[1][l]) + y[2][l]) + y[3][l];
+            out[l] = c1 * ya[l] + c2 * sum;
+        }
+        out
+    }
+
     /// `log pi_t(a | cell)` per lane for the four actions.
     #[inline]
     pub fn log_policy(&self, cell: usize) -> [Lanes; ACTIONS] {
@@ -451,6 +474,18 @@ impl RowSpans {
         let h = world.height().min(MAX_HEIGHT);
         // Cells of V_t needed (with every s_t), as spans per row.
         let mut cur = [EMPTY_SPAN; MAX_HEIGHT];
+        // V_0 at every s_0 too: a visitor may form log pi_t(a | s_t) as
+        // beta (Q_t(s_t, a) - V_t(s_t)), which reads V_t at s_t (for t >= 1
+        // it is one move from s_{t-1}, so already needed).
+        if let Some(row0) = self.spans.get_mut(0) {
+            for traj in trajs.clone().filter(|d| !d.is_empty()) {
+                let s = usize::from(traj.states().first().copied().unwrap_or(0));
+                let (x, y) = ((s % w) as u8, s / w);
+                if let Some(sp) = row0.get_mut(y) {
+                    *sp = hull(*sp, (x, x + 1));
+                }
+            }
+        }
         for t in 0..world.horizon() {
             for traj in trajs.clone().filter(|d| t < d.len()) {
                 let s = usize::from(traj.states().get(t).copied().unwrap_or(0));

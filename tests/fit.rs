@@ -135,6 +135,27 @@ fn log_likelihood_of_demonstrations_matches_f64_soft_value_iteration() {
 }
 
 #[test]
+fn log_likelihood_of_many_demonstrations_per_reward_matches_f64_soft_value_iteration() {
+    // 20 demonstrations per reward: a pass holds the first 16's Q_t until V_t
+    // is known and takes the others' log-policies by log-sum-exp; both
+    // against f64.
+    let w = tiny_world();
+    let cal = demo_set(&w, 0.8, 5, 20);
+    let betas = [0.01f32, 1.0, 30.0, 1000.0];
+    let mut out = [0.0f32; 4];
+    let mut ws = Box::new(plan::workspace());
+    log_likelihood(&w, &cal, &betas, &mut ws[..], &mut out).unwrap();
+    for (&b, &got) in betas.iter().zip(&out) {
+        let want = reference_f(&w, &cal, f64::from(b));
+        let tol = 1e-4 * want.abs().max(1.0) * f64::from(b).max(1.0);
+        assert!(
+            (f64::from(got) - want).abs() < tol,
+            "beta {b}: {got} vs {want}"
+        );
+    }
+}
+
+#[test]
 fn demonstration_mle_is_the_maximum_of_a_dense_f64_grid() {
     let w = tiny_world();
     let cal = demo_set(&w, 2.0, 11, 5);
