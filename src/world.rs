@@ -406,6 +406,9 @@ impl World {
     /// of landings on each colour, and the discounted goal flag. The trajectory
     /// must have passed [`World::check`].
     pub fn features(&self, traj: &Trajectory, gamma: f32) -> Features {
+        if gamma == 1.0 {
+            return self.counted_features(traj);
+        }
         let mut phi = Vec4::ZERO;
         let mut goal = 0.0;
         let mut weight = 1.0;
@@ -419,6 +422,30 @@ impl World {
             weight *= gamma;
         }
         Features { phi, goal }
+    }
+
+    /// [`World::features`] without discounting: every weight is exactly 1,
+    /// so the float sums are the landing counts, which one register holds
+    /// (12 bits per colour and the goal; at most `MAX_HORIZON` = 64 steps)
+    /// with no read-modify-write of a lane per step. The same bits.
+    fn counted_features(&self, traj: &Trajectory) -> Features {
+        const FIELD: u32 = 12;
+        let goal = self.goal();
+        let mut counts = 0u64;
+        for &to in traj.states().iter().skip(1) {
+            let to = usize::from(to);
+            let kind = if to == goal {
+                4
+            } else {
+                self.colour(to) as u32
+            };
+            counts += 1u64 << (FIELD * kind);
+        }
+        let count = |k: u32| ((counts >> (FIELD * k)) & ((1 << FIELD) - 1)) as f32;
+        Features {
+            phi: Vec4::new(count(0), count(1), count(2), count(3)),
+            goal: count(4),
+        }
     }
 
     /// Features of every prefix `xi_{0:t}`, `t = 0..=L`, into `out` (the first
@@ -630,6 +657,46 @@ pub fn random_colours(seed: u64, out: &mut [u8]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn undiscounted_features_are_the_landing_counts_of_the_discounted_sum() {
+        // Lengths 0..=64 (the counter's fields must not spill), landings on
+        // every colour and the goal; against the discounted path's f32 sum
+        // with gamma = 1 (prefix_features' last entry) and a direct count.
+        let mut colours = [0u8; 100];
+        random_colours(3, &mut colours);
+        let world = World::paper(&colours);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u16
+        };
+        let mut prefix = [Features::ZERO; MAX_HORIZON + 1];
+        for len in 0..=MAX_HORIZON {
+            let states: std::vec::Vec<u16> = (0..=len).map(|_| next() % 100).collect();
+            let actions = std::vec![0u8; len];
+            let t = Trajectory::new(&states, &actions).unwrap();
+            let got = world.features(&t, 1.0);
+            let n = world.prefix_features(&t, 1.0, &mut prefix).unwrap();
+            assert_eq!(n, len + 1);
+            let summed = prefix[len];
+            assert_eq!(got.phi.to_array(), summed.phi.to_array(), "len {len}");
+            assert_eq!(got.goal.to_bits(), summed.goal.to_bits(), "len {len}");
+            let mut count = [0.0f32; 5];
+            for &s in &states[1..] {
+                let k = if usize::from(s) == world.goal() {
+                    4
+                } else {
+                    usize::from(colours[usize::from(s)] & 3)
+                };
+                count[k] += 1.0;
+            }
+            assert_eq!(got.phi.to_array(), [count[0], count[1], count[2], count[3]]);
+            assert_eq!(got.goal, count[4]);
+        }
+    }
 
     /// `check` (and its fast path) against `moves(from).contains(&to)` for every
     /// pair of cells, on grids of every shape up to 4 x 4 (1-wide and 1-high
