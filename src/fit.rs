@@ -370,18 +370,18 @@ fn eval_block_with(
     let beta4 = math::load(betas);
     let goal_reward = world.goal_reward();
     #[cfg(feature = "std")]
-    let mut own: heapless::Vec<[f32; LANES], 64> = heapless::Vec::new();
-    #[cfg(feature = "std")]
-    if let Some((tx, _)) = helper.chan {
-        // Every other reward's pass goes to the helper thread, all of them
-        // before this thread starts its own (sent one at a time between its
-        // own passes, the helper would wait for each); the sums are added in
-        // reward order below.
-        for i in (0..calibration.len()).filter(|&i| is_first_demo_reward(calibration, i)) {
-            if demo_rank(calibration, i) % 2 == 1 {
-                let _ = tx.send((i, *betas));
-            }
-        }
+    if let Some(pair) = helper.pair {
+        // Every distinct reward's pass, shared with the helper thread; the
+        // sums are added in reward order, as below without a helper.
+        let mut out = [[0.0f64; LANES]];
+        pair.run(
+            world,
+            calibration,
+            core::slice::from_ref(betas),
+            ws,
+            &mut out,
+        );
+        return out[0];
     }
     for (i, c) in calibration.iter().enumerate() {
         match &c.answer {
@@ -392,17 +392,7 @@ fn eval_block_with(
                 if calibration.iter().take(i).any(|e| same_reward(e.reward, r)) {
                     continue;
                 }
-                #[cfg(feature = "std")]
-                if helper.chan.is_some() && demo_rank(calibration, i) % 2 == 1 {
-                    // Sent to the helper above.
-                    continue;
-                }
                 let acc = demo_reward_pass(world, calibration, i, betas, ws);
-                #[cfg(feature = "std")]
-                if helper.chan.is_some() {
-                    let _ = own.push(acc);
-                    continue;
-                }
                 for (t, a) in total.iter_mut().zip(acc) {
                     *t += f64::from(a);
                 }
@@ -445,31 +435,37 @@ fn eval_block_with(
             }
         }
     }
-    #[cfg(feature = "std")]
-    if let Some((_, rx)) = helper.chan {
-        // Sums in reward order: even ranks were computed here, odd ranks by
-        // the helper (received in the order they were sent).
-        let distinct = (0..calibration.len())
-            .filter(|&i| is_first_demo_reward(calibration, i))
-            .count();
-        let mut mine = own.iter();
-        for rank in 0..distinct {
-            let acc = if rank % 2 == 0 {
-                mine.next().copied()
-            } else {
-                rx.recv().ok()
-            };
-            // A lost helper (it cannot fail) would leave the sums incomplete:
-            // then compute nothing more and report -inf.
-            let Some(acc) = acc else {
-                return [f64::NEG_INFINITY; LANES];
-            };
-            for (t, a) in total.iter_mut().zip(acc) {
-                *t += f64::from(a);
-            }
-        }
-    }
     total
+}
+
+/// [`eval_block_with`] for several blocks at once, into `out` (one per
+/// block): with a helper thread, one shared batch, so that the two threads
+/// meet once rather than once per block. The same values as block by block.
+fn eval_blocks(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    cached: &Returns,
+    betas: &[Lanes],
+    ws: &mut [Lanes],
+    helper: &Helper<'_>,
+    out: &mut [[f64; LANES]],
+) {
+    #[cfg(feature = "std")]
+    if let Some(pair) = helper
+        .pair
+        .filter(|_| cached.all_comparisons(calibration).is_none())
+    {
+        for (b, o) in betas
+            .chunks(pair::MAX_BLOCKS)
+            .zip(out.chunks_mut(pair::MAX_BLOCKS))
+        {
+            pair.run(world, calibration, b, ws, o);
+        }
+        return;
+    }
+    for (b, o) in betas.iter().zip(out.iter_mut()) {
+        *o = eval_block_with(world, calibration, cached, b, ws, helper);
+    }
 }
 
 /// Whether observation `i` is a demonstration and the first of its reward.
@@ -483,14 +479,6 @@ fn is_first_demo_reward(calibration: &[CalibrationObservation], i: usize) -> boo
             .iter()
             .take(i)
             .any(|e| same_reward(e.reward, c.reward))
-}
-
-/// Rank of observation `i`'s reward among the distinct demonstration rewards.
-#[cfg(feature = "std")]
-fn demo_rank(calibration: &[CalibrationObservation], i: usize) -> usize {
-    (0..i)
-        .filter(|&j| is_first_demo_reward(calibration, j))
-        .count()
 }
 
 /// The summed log-policies, per lane of `betas`, of every demonstration
@@ -578,23 +566,191 @@ const PENDING_DEMOS: usize = 16;
 /// runs on the calling thread. The result is the same bit for bit.
 struct Helper<'h> {
     #[cfg(feature = "std")]
-    chan: Option<HelperChannels<'h>>,
+    pair: Option<&'h pair::Pair>,
     _life: core::marker::PhantomData<&'h ()>,
 }
-
-/// Jobs `(observation, betas)` to the helper, and its sums back.
-#[cfg(feature = "std")]
-type HelperChannels<'h> = (
-    &'h std::sync::mpsc::Sender<(usize, Lanes)>,
-    &'h std::sync::mpsc::Receiver<[f32; LANES]>,
-);
 
 impl Helper<'_> {
     const NONE: Helper<'static> = Helper {
         #[cfg(feature = "std")]
-        chan: None,
+        pair: None,
         _life: core::marker::PhantomData,
     };
+}
+
+/// Two threads sharing a batch's passes (one per distinct demonstration
+/// reward): each claims the next reward until none is left, so a slow pass
+/// (a wide-spread beta block, or more rows) does not leave the other thread
+/// idle as a fixed split did, and the waits spin briefly instead of sleeping
+/// (a batch is 50 to 300 microseconds; a futex wake-up is a sizeable part of
+/// that). The sums are added in reward order, so the result does not depend
+/// on which thread ran which pass.
+#[cfg(feature = "std")]
+mod pair {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+    use std::sync::Mutex;
+
+    /// Most distinct demonstration rewards a fit shares between threads.
+    pub(super) const MAX_REWARDS: usize = 64;
+    /// Most blocks of betas shared as one batch (a scan: 61 points).
+    pub(super) const MAX_BLOCKS: usize = 8;
+
+    pub(super) struct Pair {
+        /// Observation index of each distinct reward's first demonstration.
+        firsts: heapless::Vec<usize, MAX_REWARDS>,
+        /// `epoch << 32 | next pass to claim` (pass `k` is block `k / n`,
+        /// reward `k % n`): a claim is a compare-and-swap that fails once
+        /// the batch is over or a new one has begun.
+        claim: AtomicU64,
+        /// Passes finished in the current batch.
+        done: AtomicUsize,
+        /// The current batch's blocks of betas and their number (written
+        /// before its epoch is published).
+        betas: Mutex<([Lanes; MAX_BLOCKS], usize)>,
+        /// Each pass's sums in the current batch, at `block * n + reward`.
+        sums: Mutex<[[f32; LANES]; MAX_REWARDS * MAX_BLOCKS]>,
+        quit: AtomicBool,
+    }
+
+    /// Spin, then yield, until `ready()`.
+    fn wait(ready: impl Fn() -> bool) {
+        let mut spins = 0u32;
+        while !ready() {
+            if spins < 20_000 {
+                spins += 1;
+                core::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+
+    impl Pair {
+        pub(super) fn new(calibration: &[CalibrationObservation]) -> Pair {
+            let mut firsts = heapless::Vec::new();
+            for i in (0..calibration.len()).filter(|&i| is_first_demo_reward(calibration, i)) {
+                let _ = firsts.push(i);
+            }
+            Pair {
+                firsts,
+                claim: AtomicU64::new(0),
+                done: AtomicUsize::new(0),
+                betas: Mutex::new(([[1.0; LANES]; MAX_BLOCKS], 0)),
+                sums: Mutex::new([[0.0; LANES]; MAX_REWARDS * MAX_BLOCKS]),
+                quit: AtomicBool::new(false),
+            }
+        }
+
+        /// Claim and run passes of batch `epoch` until none is left.
+        fn work(
+            &self,
+            epoch: u64,
+            world: &World,
+            calibration: &[CalibrationObservation],
+            betas: &[Lanes],
+            ws: &mut [Lanes],
+        ) {
+            let n = self.firsts.len().max(1);
+            let total = (n * betas.len()) as u64;
+            loop {
+                let v = self.claim.load(Ordering::Acquire);
+                if v >> 32 != epoch || (v & 0xffff_ffff) >= total {
+                    return;
+                }
+                if self
+                    .claim
+                    .compare_exchange(v, v + 1, Ordering::AcqRel, Ordering::Acquire)
+                    .is_err()
+                {
+                    continue;
+                }
+                let k = (v & 0xffff_ffff) as usize;
+                let (Some(&i), Some(b)) = (self.firsts.get(k % n), betas.get(k / n)) else {
+                    return;
+                };
+                let acc = demo_reward_pass(world, calibration, i, b, ws);
+                if let Ok(mut sums) = self.sums.lock() {
+                    if let Some(s) = sums.get_mut(k) {
+                        *s = acc;
+                    }
+                }
+                self.done.fetch_add(1, Ordering::AcqRel);
+            }
+        }
+
+        /// One batch of up to [`MAX_BLOCKS`] blocks of betas on this thread
+        /// and the helper: into `out[j]`, block `j`'s sums added in reward
+        /// order.
+        pub(super) fn run(
+            &self,
+            world: &World,
+            calibration: &[CalibrationObservation],
+            betas: &[Lanes],
+            ws: &mut [Lanes],
+            out: &mut [[f64; LANES]],
+        ) {
+            let betas = betas.get(..betas.len().min(MAX_BLOCKS)).unwrap_or_default();
+            if let Ok(mut b) = self.betas.lock() {
+                for (d, s) in b.0.iter_mut().zip(betas) {
+                    *d = *s;
+                }
+                b.1 = betas.len();
+            }
+            self.done.store(0, Ordering::Release);
+            let epoch = (self.claim.load(Ordering::Acquire) >> 32) + 1;
+            self.claim.store(epoch << 32, Ordering::Release);
+            self.work(epoch, world, calibration, betas, ws);
+            let n = self.firsts.len();
+            wait(|| self.done.load(Ordering::Acquire) >= n * betas.len());
+            let Ok(sums) = self.sums.lock() else {
+                // A poisoned lock (the helper cannot panic) would leave the
+                // sums incomplete: report -inf.
+                for o in out.iter_mut() {
+                    *o = [f64::NEG_INFINITY; LANES];
+                }
+                return;
+            };
+            for (o, block) in out.iter_mut().zip(sums.chunks(n.max(1))).take(betas.len()) {
+                let mut total = [0.0f64; LANES];
+                for acc in block {
+                    for (t, a) in total.iter_mut().zip(acc) {
+                        *t += f64::from(*a);
+                    }
+                }
+                *o = total;
+            }
+        }
+
+        /// The helper thread's loop: wait for a new batch, share it, repeat.
+        pub(super) fn serve(&self, world: &World, calibration: &[CalibrationObservation]) {
+            let mut ws = std::vec![[0.0f32; LANES]; plan::workspace_len(world)];
+            let mut seen = 0u64;
+            loop {
+                wait(|| {
+                    self.quit.load(Ordering::Acquire)
+                        || self.claim.load(Ordering::Acquire) >> 32 != seen
+                });
+                if self.quit.load(Ordering::Acquire) {
+                    return;
+                }
+                seen = self.claim.load(Ordering::Acquire) >> 32;
+                let (betas, m) = self
+                    .betas
+                    .lock()
+                    .map(|b| *b)
+                    .unwrap_or(([[1.0; LANES]; MAX_BLOCKS], 0));
+                // If the batch moved on meanwhile, `work` claims nothing
+                // (the epoch check) and the next one is seen above.
+                let betas = betas.get(..m).unwrap_or_default();
+                self.work(seen, world, calibration, betas, &mut ws);
+            }
+        }
+
+        pub(super) fn stop(&self) {
+            self.quit.store(true, Ordering::Release);
+        }
+    }
 }
 
 /// Run `f` with a [`Helper`] thread when it can help: `std`, more than one
@@ -609,26 +765,17 @@ fn with_helper<R>(
         let distinct = (0..calibration.len())
             .filter(|&i| is_first_demo_reward(calibration, i))
             .count();
-        if (2..=64).contains(&distinct) && crate::parallel::threads() > 1 {
+        if (2..=pair::MAX_REWARDS).contains(&distinct) && crate::parallel::threads() > 1 {
+            let shared = pair::Pair::new(calibration);
             return std::thread::scope(|scope| {
-                let (job_tx, job_rx) = std::sync::mpsc::channel::<(usize, Lanes)>();
-                let (res_tx, res_rx) = std::sync::mpsc::channel::<[f32; LANES]>();
-                scope.spawn(move || {
-                    let mut ws = std::vec![[0.0f32; LANES]; plan::workspace_len(world)];
-                    while let Ok((i, betas)) = job_rx.recv() {
-                        let acc = demo_reward_pass(world, calibration, i, &betas, &mut ws);
-                        if res_tx.send(acc).is_err() {
-                            break;
-                        }
-                    }
-                });
+                let helper_side = &shared;
+                scope.spawn(move || helper_side.serve(world, calibration));
                 let h = Helper {
-                    chan: Some((&job_tx, &res_rx)),
+                    pair: Some(&shared),
                     _life: core::marker::PhantomData,
                 };
                 let r = f(&h);
-                // Closing the job channel ends the helper's loop.
-                drop(job_tx);
+                shared.stop();
                 r
             });
         }
@@ -787,6 +934,45 @@ impl Evaluator<'_, '_, '_, '_> {
         let (keys, vals) = (self.keys, self.vals);
         for (&x, &f) in keys.iter().zip(&vals).take(n) {
             self.note(x, f);
+        }
+    }
+
+    /// `f` at every point of `xs` (the scan), [`LANES`] per block, all blocks
+    /// in one shared batch; `fs[k]` is `f(xs[k])`. The evaluator ends as if
+    /// the blocks had been [`Evaluator::batch`]ed one after another.
+    fn scan(&mut self, xs: &[f64; SCAN_POINTS], fs: &mut [f64; SCAN_POINTS]) {
+        const BLOCKS: usize = SCAN_POINTS.div_ceil(LANES);
+        let mut betas = [[1.0f32; LANES]; BLOCKS];
+        for (b, xc) in betas.iter_mut().zip(xs.chunks(LANES)) {
+            for (l, beta) in b.iter_mut().enumerate() {
+                let x = xc.get(l.min(xc.len() - 1)).copied().unwrap_or(0.0);
+                *beta = math::exp64(x) as f32;
+            }
+        }
+        let mut vals = [[0.0f64; LANES]; BLOCKS];
+        eval_blocks(
+            self.world,
+            self.calibration,
+            &self.cached,
+            &betas,
+            self.ws,
+            self.helper,
+            &mut vals,
+        );
+        for ((xc, fc), v) in xs.chunks(LANES).zip(fs.chunks_mut(LANES)).zip(&vals) {
+            let n = xc.len().clamp(1, LANES);
+            for (val, &f) in self.vals.iter_mut().zip(v) {
+                *val = f;
+            }
+            for (l, key) in self.keys.iter_mut().enumerate() {
+                *key = xc.get(l.min(n - 1)).copied().unwrap_or(0.0);
+            }
+            self.filled = n;
+            self.passes += 1;
+            for ((f, &x), &val) in fc.iter_mut().zip(xc).zip(v) {
+                *f = val;
+                self.note(x, val);
+            }
         }
     }
 
@@ -1062,12 +1248,7 @@ fn mle_search(
     let mut fs = [0.0f64; SCAN_POINTS];
     // No indexing below (get() with fallbacks that cannot occur): the C ABI
     // reaches this function and must contain no panic path.
-    for (xc, fc) in xs.chunks(LANES).zip(fs.chunks_mut(LANES)) {
-        ev.batch(xc);
-        for (f, v) in fc.iter_mut().zip(ev.vals) {
-            *f = v;
-        }
-    }
+    ev.scan(&xs, &mut fs);
     let mut best = 0;
     let mut f_best = f64::NEG_INFINITY;
     for (k, &f) in fs.iter().enumerate() {
@@ -1338,16 +1519,32 @@ pub fn fit_bayes<'a>(
     }
     let norm = grid.prior_norm();
     let cached = Returns::new(world, calibration);
+    // Up to GROUP blocks of grid points per shared batch (one meeting of
+    // the two threads instead of one per block).
+    const GROUP: usize = 8;
     with_helper(world, calibration, |helper| {
-        for (chunk, out) in logp
-            .chunks_mut(LANES)
-            .enumerate()
-            .map(|(c, o)| (c * LANES, o))
-        {
-            let betas: Lanes = core::array::from_fn(|l| grid.beta((chunk + l).min(grid.len() - 1)));
-            let f = eval_block_with(world, calibration, &cached, &betas, ws, helper);
-            for (l, (o, v)) in out.iter_mut().zip(f).enumerate() {
-                *o = (grid.raw_log_prior(chunk + l) - norm + v) as f32;
+        for (g, outs) in logp.chunks_mut(LANES * GROUP).enumerate() {
+            let base = g * LANES * GROUP;
+            let blocks = outs.len().div_ceil(LANES).min(GROUP);
+            let mut betas = [[1.0f32; LANES]; GROUP];
+            for (j, b) in betas.iter_mut().enumerate() {
+                *b =
+                    core::array::from_fn(|l| grid.beta((base + j * LANES + l).min(grid.len() - 1)));
+            }
+            let mut vals = [[0.0f64; LANES]; GROUP];
+            eval_blocks(
+                world,
+                calibration,
+                &cached,
+                betas.get(..blocks).unwrap_or_default(),
+                ws,
+                helper,
+                vals.get_mut(..blocks).unwrap_or_default(),
+            );
+            for (j, (out, v)) in outs.chunks_mut(LANES).zip(&vals).enumerate() {
+                for (l, (o, f)) in out.iter_mut().zip(v).enumerate() {
+                    *o = (grid.raw_log_prior(base + j * LANES + l) - norm + f) as f32;
+                }
             }
         }
     });

@@ -557,8 +557,10 @@ fn segments(
 }
 
 /// Largest spread of `beta * c1 * Y` over the cells for which the factored
-/// update is used: `exp(-60)` is far from the f32 denormal range.
-const FACTORED_SPREAD: f32 = 60.0;
+/// update is used: every `E = exp(z - shift)` is then at least `exp(-80) =
+/// 1.8e-35`, a normal f32 (full precision; denormals start below 1.2e-38),
+/// inside the `[-87, 88]` that [`Block::exp_in_range`] serves.
+const FACTORED_SPREAD: f32 = 80.0;
 
 /// Run soft value iteration backwards from `V_T = 0` for one block of lanes,
 /// calling `visit(t, view)` at every `t = T-1 .. 0`. On return the first `S`
@@ -944,6 +946,11 @@ impl<B: Block> CellRule<B> for Factored<B> {
     }
 }
 
+/// A difference below which `exp` is less than half an f32 ulp of 1
+/// (`exp(-17) = 4.1e-8 < 2^-24 = 6.0e-8`, with room for the approximation's
+/// few ulp).
+const FAR_BELOW: f32 = -17.0;
+
 /// The update when `z` spans too much for one shift per lane: the buffer
 /// holds `z = beta c1 Y` itself, and each cell subtracts its own largest
 /// neighbour, `V = (m + ln sum_a exp(z(m_a) - m)) / beta + c2 sum_b Y(m_b)`
@@ -965,14 +972,22 @@ impl<B: KernelBlock> CellRule<B> for LocalShift<B> {
         let z = z.map(|v| B::load(v));
         let below = |v: B| v.max(B::splat(-87.0)).exp_in_range();
         let (m01, m23) = (z[0].max(z[1]), z[2].max(z[3]));
-        let one = B::splat(1.0);
-        let e01 = one.add(below(z[0].min(z[1]).sub(m01)));
-        let e23 = one.add(below(z[2].min(z[3]).sub(m23)));
         let m = m01.max(m23);
-        let x = below(m01.min(m23).sub(m));
+        let (d01, d23) = (z[0].min(z[1]).sub(m01), z[2].min(z[3]).sub(m23));
+        let dd = m01.min(m23).sub(m);
+        let y_term = sum4::<B>(y).mul(self.c2);
+        if d01.max(d23).max(dd).all_le(B::splat(FAR_BELOW)) {
+            // Every other move is at least 17 below the best: each term is
+            // under half an f32 ulp of 1, so the sum rounds to exactly 1 and
+            // its log to +0, which is what the full path computes.
+            return B::splat(0.0).add(m).mul(self.inv_beta).add(y_term);
+        }
+        let one = B::splat(1.0);
+        let (e01, e23) = (one.add(below(d01)), one.add(below(d23)));
+        let x = below(dd);
         let s = m01.select_ge(m23, e01.add(e23.mul(x)), e23.add(e01.mul(x)));
         let lg = s.ln().add(m);
-        lg.mul(self.inv_beta).add(sum4::<B>(y).mul(self.c2))
+        lg.mul(self.inv_beta).add(y_term)
     }
 }
 
@@ -1570,13 +1585,16 @@ mod tests {
                 .flatten()
                 .zip(part.iter().flatten().flatten())
             {
-                // Same operations per cell; only a shift chosen over fewer
-                // cells (large beta) may round differently.
+                // Same operations per cell; only the update chosen over
+                // fewer cells (large beta: factored over the rows, a
+                // per-cell shift over the grid) may round differently, by
+                // what log pi carries anyway: beta times the f32 rounding
+                // of Q (|Q| < 32 here, so 1.9e-6 per unit of beta).
                 if beta <= 1.0 {
                     assert_eq!(f.to_bits(), p.to_bits(), "beta {beta}");
                 } else {
                     assert!(
-                        (f - p).abs() <= 1e-5 * f.abs().max(1.0),
+                        (f - p).abs() <= 1e-5 * f.abs().max(1.0) + 2e-6 * beta,
                         "beta {beta}: {f} {p}"
                     );
                 }

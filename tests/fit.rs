@@ -615,3 +615,39 @@ fn a_resumed_marginal_learner_gives_the_posteriors_of_the_one_that_filled_its_ta
     // The tables were taken as they are: the observations moved the posterior.
     assert!(got_w.iter().any(|x| (x + 16f32.ln()).abs() > 1e-3));
 }
+
+/// The two-thread fits (a helper thread sharing each batch's passes, one per
+/// distinct reward, claimed in whatever order the threads get to them) give
+/// the one-thread results bit for bit, run after run: the sums are added in
+/// reward order whoever computed them. Grids of 61 points (8 blocks shared at
+/// once) and of 70 (two shared batches).
+#[cfg(feature = "std")]
+#[test]
+fn two_thread_fits_equal_one_thread_fits_bit_for_bit() {
+    let w = tiny_world();
+    let cal = demo_set(&w, 1.5, 21, 3);
+    let mut ws = Box::new(plan::workspace());
+    let grid70 = BetaGrid::new(BetaRange::DEFAULT, 70, 0.0, 2.0).unwrap();
+    let run = |ws: &mut [betafit::Lanes]| {
+        let mle = fit_mle(&w, &cal, BetaRange::DEFAULT, ws).unwrap();
+        let mut a = vec![0.0f32; BetaGrid::DEFAULT.len()];
+        fit_bayes(&w, &cal, &BetaGrid::DEFAULT, ws, &mut a).unwrap();
+        let mut b = vec![0.0f32; 70];
+        fit_bayes(&w, &cal, &grid70, ws, &mut b).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (
+            mle.beta.to_bits(),
+            mle.log_likelihood.to_bits(),
+            mle.bound,
+            bits(&a),
+            bits(&b),
+        )
+    };
+    betafit::parallel::set_threads(1);
+    let one = run(&mut ws[..]);
+    betafit::parallel::set_threads(2);
+    for _ in 0..20 {
+        assert_eq!(run(&mut ws[..]), one);
+    }
+    betafit::parallel::set_threads(0);
+}
