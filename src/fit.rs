@@ -617,7 +617,7 @@ mod pair {
     fn wait(ready: impl Fn() -> bool) {
         let mut spins = 0u32;
         while !ready() {
-            if spins < 20_000 {
+            if spins < 1_000 {
                 spins += 1;
                 core::hint::spin_loop();
             } else {

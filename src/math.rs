@@ -226,9 +226,13 @@ pub(crate) trait Block: Copy {
     fn exp_in_range(self) -> Self;
     /// Lane-wise [`fast_ln`], bit for bit.
     fn ln(self) -> Self;
+    /// Whether the block's rarely used large kernels are better called than
+    /// inlined into every copy of a hot loop (flash on a microcontroller).
+    const OUT_OF_LINE: bool = false;
 }
 
 impl Block for Quads {
+    const OUT_OF_LINE: bool = true;
     #[inline(always)]
     fn load(a: &Lanes) -> Self {
         load(a)

@@ -441,7 +441,9 @@ impl World {
             };
             counts += 1u64 << (FIELD * kind);
         }
-        let count = |k: u32| ((counts >> (FIELD * k)) & ((1 << FIELD) - 1)) as f32;
+        // Through u32: a 12-bit count converts in one instruction on a
+        // Cortex-M4 (u64 to f32 is a soft-float call there).
+        let count = |k: u32| (((counts >> (FIELD * k)) & ((1 << FIELD) - 1)) as u32) as f32;
         Features {
             phi: Vec4::new(count(0), count(1), count(2), count(3)),
             goal: count(4),
