@@ -573,7 +573,7 @@ const FACTORED_SPREAD: f32 = 80.0;
 /// so one exponential per cell (not four per cell) and one logarithm per cell
 /// give `V_t`. This factored form is used while `beta c1 Y` spans less than
 /// `FACTORED_SPREAD` over the grid in every lane (no underflow); otherwise
-/// each cell shifts by its own best move ([`LocalShift`]: three exponentials
+/// each cell shifts by its own best move (three exponentials
 /// per cell, none when the other moves are far below the best). Optimism
 /// takes the max-subtracted log-sum-exp over the four actions' Q-values.
 ///
