@@ -372,7 +372,9 @@ fn eval_block_with(
     #[cfg(feature = "std")]
     if let Some(pair) = helper.pair {
         // Every distinct reward's pass, shared with the helper thread; the
-        // sums are added in reward order, as below without a helper.
+        // sums are added in reward order, as below without a helper. Only
+        // demonstrations: a calibration set holds one feedback type
+        // (`check_calibration`), and a helper exists only for demonstrations.
         let mut out = [[0.0f64; LANES]];
         pair.run(
             world,
@@ -511,55 +513,17 @@ fn demo_reward_pass(
     let mut rows = plan::RowSpans::empty();
     rows.add_all(world, demos());
     let spec = &PlanSpec::UNBIASED;
-    // log pi_t(a_t | s_t) = beta (Q_t(s_t, a_t) - V_t(s_t)): no exponential.
-    // At time t the view holds Y_t (for Q_t) and V_{t+1}, so Q_t waits
-    // here for V_t, which the next visit (or, for t = 0, the finished pass)
-    // shows; demonstrations beyond the first PENDING_DEMOS of this reward
-    // take the log-sum-exp of `log_policy`.
-    let mut q_wait = [[0.0f32; LANES]; PENDING_DEMOS];
-    let mut held: heapless::Vec<&Trajectory, PENDING_DEMOS> = heapless::Vec::new();
-    for d in demos().take(PENDING_DEMOS) {
-        let _ = held.push(d);
-    }
-    let beta = params.beta();
     let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
-        for (d, q) in held.iter().zip(q_wait.iter_mut()) {
-            if t >= d.len() {
-                continue;
-            }
+        for d in demos().filter(|d| t < d.len()) {
             let (s, _, a) = d.step(t);
-            if t + 1 < d.len() {
-                let v = view.next_value(d.step(t + 1).0);
-                for l in 0..LANES {
-                    acc[l] += beta[l] * (q[l] - v[l]);
-                }
-            }
-            *q = view.q_action(s, a & 3);
-        }
-        let more = held.len() == PENDING_DEMOS;
-        for d in demos().skip(PENDING_DEMOS).filter(|d| more && t < d.len()) {
-            let (s, _, a) = d.step(t);
-            let la = view.log_policy(s)[a & 3];
+            let la = view.log_policy_action(s, a & 3);
             for l in 0..LANES {
                 acc[l] += la[l];
             }
         }
     });
-    for (d, q) in held.iter().zip(&q_wait) {
-        if d.is_empty() {
-            continue;
-        }
-        let v = ws.get(d.step(0).0).copied().unwrap_or([0.0; LANES]);
-        for l in 0..LANES {
-            acc[l] += beta[l] * (q[l] - v[l]);
-        }
-    }
     acc
 }
-
-/// Demonstrations per reward whose `Q_t` a fit's pass holds until `V_t` is
-/// known (512 bytes of stack); more fall back to [`plan::StepView::log_policy`].
-const PENDING_DEMOS: usize = 16;
 
 /// A helper thread for the demonstration passes of [`eval_block`] (under
 /// `std`, when more than one thread is allowed); without one every pass
@@ -605,9 +569,10 @@ mod pair {
         claim: AtomicU64,
         /// Passes finished in the current batch.
         done: AtomicUsize,
-        /// The current batch's blocks of betas and their number (written
-        /// before its epoch is published).
-        betas: Mutex<([Lanes; MAX_BLOCKS], usize)>,
+        /// The current batch's epoch, blocks of betas and their number
+        /// (written before the epoch is published in `claim`; a helper that
+        /// finds another epoch here has missed that batch).
+        betas: Mutex<(u64, [Lanes; MAX_BLOCKS], usize)>,
         /// Each pass's sums in the current batch, at `block * n + reward`.
         sums: Mutex<[[f32; LANES]; MAX_REWARDS * MAX_BLOCKS]>,
         quit: AtomicBool,
@@ -636,7 +601,7 @@ mod pair {
                 firsts,
                 claim: AtomicU64::new(0),
                 done: AtomicUsize::new(0),
-                betas: Mutex::new(([[1.0; LANES]; MAX_BLOCKS], 0)),
+                betas: Mutex::new((0, [[1.0; LANES]; MAX_BLOCKS], 0)),
                 sums: Mutex::new([[0.0; LANES]; MAX_REWARDS * MAX_BLOCKS]),
                 quit: AtomicBool::new(false),
             }
@@ -691,14 +656,15 @@ mod pair {
             out: &mut [[f64; LANES]],
         ) {
             let betas = betas.get(..betas.len().min(MAX_BLOCKS)).unwrap_or_default();
+            let epoch = (self.claim.load(Ordering::Acquire) >> 32) + 1;
             if let Ok(mut b) = self.betas.lock() {
-                for (d, s) in b.0.iter_mut().zip(betas) {
+                b.0 = epoch;
+                for (d, s) in b.1.iter_mut().zip(betas) {
                     *d = *s;
                 }
-                b.1 = betas.len();
+                b.2 = betas.len();
             }
             self.done.store(0, Ordering::Release);
-            let epoch = (self.claim.load(Ordering::Acquire) >> 32) + 1;
             self.claim.store(epoch << 32, Ordering::Release);
             self.work(epoch, world, calibration, betas, ws);
             let n = self.firsts.len();
@@ -735,13 +701,18 @@ mod pair {
                     return;
                 }
                 seen = self.claim.load(Ordering::Acquire) >> 32;
-                let (betas, m) = self
-                    .betas
-                    .lock()
-                    .map(|b| *b)
-                    .unwrap_or(([[1.0; LANES]; MAX_BLOCKS], 0));
-                // If the batch moved on meanwhile, `work` claims nothing
-                // (the epoch check) and the next one is seen above.
+                let (epoch, betas, m) =
+                    self.betas
+                        .lock()
+                        .map(|b| *b)
+                        .unwrap_or((0, [[1.0; LANES]; MAX_BLOCKS], 0));
+                if epoch != seen {
+                    // The main thread finished batch `seen` alone and has
+                    // begun another: wait for that one's epoch.
+                    continue;
+                }
+                // If the batch ends meanwhile, `work` claims nothing (its
+                // compare-and-swap checks the epoch).
                 let betas = betas.get(..m).unwrap_or_default();
                 self.work(seen, world, calibration, betas, &mut ws);
             }

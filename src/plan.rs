@@ -219,26 +219,40 @@ impl StepView<'_> {
         q_values(self.world, self.spec, self.backup, &self.goal_backup, cell)
     }
 
-    /// `Q_t(cell, a)` per lane for one action (the same values as
-    /// [`StepView::q`], computed alone).
+    /// `log pi_t(a | cell)` per lane for one action: MODEL.md §4's
+    /// `beta (Q_a - max Q) - ln sum_b exp(beta (Q_b - max Q))`, with
+    /// `Q_b - Q_c = c1 (Y(m_b) - Y(m_c))` (the shared `c2 sum Y` term cancels
+    /// exactly, so it is not formed and its rounding does not enter); at
+    /// most 0, and 0 exactly for the best action when the others are far
+    /// below. Optimism and the goal take [`StepView::log_policy`].
     #[inline]
-    pub fn q_action(&self, cell: usize, a: usize) -> Lanes {
+    pub fn log_policy_action(&self, cell: usize, a: usize) -> Lanes {
         if matches!(self.spec.bias, Bias::Optimism(_)) || cell == self.world.goal() {
-            return self.q(cell).get(a).copied().unwrap_or(ZERO);
+            return self.log_policy(cell).get(a).copied().unwrap_or(ZERO);
         }
         let y = self
             .world
             .moves(cell)
-            .map(|n| self.backup.get(n).copied().unwrap_or(ZERO));
+            .map(|n| load(self.backup.get(n).unwrap_or(&ZERO)));
         let eps = self.world.eps();
-        let c2 = eps / 3.0;
-        let c1 = 1.0 - eps - c2;
-        let ya = y.get(a).copied().unwrap_or(ZERO);
+        let c1 = 1.0 - eps - eps / 3.0;
+        let bc1 = load(&per_lane!(l => self.params.beta[l] * c1));
+        let top = math::map2(
+            &math::map2(&y[0], &y[1], Vec4::max),
+            &math::map2(&y[2], &y[3], Vec4::max),
+            Vec4::max,
+        );
+        let x = y.map(|yb| math::map2(&math::map2(&yb, &top, |u, v| u - v), &bc1, |d, k| d * k));
+        let e = x.map(|xb| math::map1(&xb, math::exp4));
+        let sum = math::map2(
+            &math::map2(&e[0], &e[1], |u, v| u + v),
+            &math::map2(&e[2], &e[3], |u, v| u + v),
+            |u, v| u + v,
+        );
+        let lse = math::map1(&sum, math::ln4);
+        let xa = x.get(a).copied().unwrap_or(x[0]);
         let mut out = ZERO;
-        for l in 0..LANES {
-            let sum = ((y[0][l] + y[1][l]) + y[2][l]) + y[3][l];
-            out[l] = c1 * ya[l] + c2 * sum;
-        }
+        store(&mut out, &math::map2(&xa, &lse, |u, v| u - v));
         out
     }
 
@@ -474,18 +488,6 @@ impl RowSpans {
         let h = world.height().min(MAX_HEIGHT);
         // Cells of V_t needed (with every s_t), as spans per row.
         let mut cur = [EMPTY_SPAN; MAX_HEIGHT];
-        // V_0 at every s_0 too: a visitor may form log pi_t(a | s_t) as
-        // beta (Q_t(s_t, a) - V_t(s_t)), which reads V_t at s_t (for t >= 1
-        // it is one move from s_{t-1}, so already needed).
-        if let Some(row0) = self.spans.get_mut(0) {
-            for traj in trajs.clone().filter(|d| !d.is_empty()) {
-                let s = usize::from(traj.states().first().copied().unwrap_or(0));
-                let (x, y) = ((s % w) as u8, s / w);
-                if let Some(sp) = row0.get_mut(y) {
-                    *sp = hull(*sp, (x, x + 1));
-                }
-            }
-        }
         for t in 0..world.horizon() {
             for traj in trajs.clone().filter(|d| t < d.len()) {
                 let s = usize::from(traj.states().get(t).copied().unwrap_or(0));
@@ -770,17 +772,18 @@ where
     let w = world.width().max(1);
     let h = s / w;
     // Whether exp(z) is taken in the backup loop: it is, unless the previous
-    // step needed a shift or the unfactored update (then it would be wasted).
-    // Either way the same values result.
+    // step needed a shift or the per-cell shift (then it would be wasted, and
+    // z itself is kept). Either way the same values result.
     let mut fuse = factorable;
     for t in (0..world.horizon()).rev() {
         // Cells where V_{t+1} is known (`next`) and where V_t is wanted (`cur`).
         let next = rows.at(t + 1);
         let cur = rows.at(t);
         // Y(n) = what landing on n is worth from a non-goal cell, z = beta c1 Y
-        // with its range per lane. Without optimism, E = exp(z) goes into
-        // `expo` in the same loop; it is recomputed below in the rare case
-        // that z must be shifted first.
+        // with its range per lane. Without optimism, E = exp(z) (or, when the
+        // last step was not factored unshifted, z) goes into `expo` in the
+        // same loop; below, E is recomputed when z must be shifted first, and
+        // z taken again when a factored step is followed by a wide one.
         let mut z_max = B::splat(f32::NEG_INFINITY);
         let mut z_min = B::splat(f32::INFINITY);
         for (_, x0, x1, base) in segments(next, w, h) {
@@ -862,7 +865,7 @@ where
                         let (lo, hi) = (base + x0, (base + x1).min(s));
                         let ex = expo.get_mut(lo..hi).unwrap_or_default();
                         for (e, y) in ex.iter_mut().zip(backup.get(lo..hi).unwrap_or_default()) {
-                            // z - shift lies in [-60, 0], or z in [-80, 80].
+                            // z - shift lies in [-80, 0], or z in [-80, 80].
                             bc1.mul(B::load(y)).sub(shift).exp_in_range().store(e);
                         }
                     }
@@ -1527,6 +1530,45 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn one_action_log_policy_matches_the_four_action_one_and_never_exceeds_zero() {
+        // log_policy_action forms beta c1 (Y_b - max Y) without the shared
+        // c2 sum; log_policy forms beta (Q_b - max Q) with it. The same
+        // quantity: equal to beta times the f32 rounding of Q (|Q| < 32:
+        // 4e-6 per unit of beta), and the one-action form is never above 0.
+        let mut colours = [0u8; 100];
+        crate::world::random_colours(4, &mut colours);
+        let w = World::paper(&colours);
+        let thetas: [Vec4; 8] =
+            core::array::from_fn(|i| Vec4::new(0.6, -0.3 * i as f32, 0.4, -0.7).normalize());
+        let mut ws = std::boxed::Box::new(workspace());
+        for beta in [0.001f32, 1.0, 30.0, 1000.0] {
+            let params = LaneParams::new(&thetas, &[beta]).unwrap();
+            let mut worst = 0.0f32;
+            soft_backward_portable(&w, &params, &PlanSpec::UNBIASED, &mut ws[..], |_, v| {
+                for cell in (0..w.cells()).filter(|&c| c != w.goal()) {
+                    let four = v.log_policy(cell);
+                    for (a, fa) in four.iter().enumerate() {
+                        let one = v.log_policy_action(cell, a);
+                        for l in 0..LANES {
+                            assert!(one[l] <= 0.0, "beta {beta}: {}", one[l]);
+                            let tol = 1e-5 * fa[l].abs().max(1.0) + 4e-6 * beta;
+                            assert!(
+                                (one[l] - fa[l]).abs() <= tol,
+                                "beta {beta}: {} {}",
+                                one[l],
+                                fa[l]
+                            );
+                            worst = worst.max((one[l] - fa[l]).abs());
+                        }
+                    }
+                }
+            })
+            .unwrap();
+            assert!(worst.is_finite());
         }
     }
 

@@ -136,18 +136,26 @@ fn log_likelihood_of_demonstrations_matches_f64_soft_value_iteration() {
 
 #[test]
 fn log_likelihood_of_many_demonstrations_per_reward_matches_f64_soft_value_iteration() {
-    // 20 demonstrations per reward: a pass holds the first 16's Q_t until V_t
-    // is known and takes the others' log-policies by log-sum-exp; both
-    // against f64.
+    // 20 demonstrations per reward (the rows of 20 walks at once), against
+    // f64 at the tolerance MODEL.md's hints give for demonstrations.
     let w = tiny_world();
     let cal = demo_set(&w, 0.8, 5, 20);
+    let steps: usize = cal
+        .iter()
+        .map(|c| match &c.answer {
+            CalibrationAnswer::Demonstration(d) => d.len(),
+            _ => 0,
+        })
+        .sum();
     let betas = [0.01f32, 1.0, 30.0, 1000.0];
     let mut out = [0.0f32; 4];
     let mut ws = Box::new(plan::workspace());
     log_likelihood(&w, &cal, &betas, &mut ws[..], &mut out).unwrap();
     for (&b, &got) in betas.iter().zip(&out) {
         let want = reference_f(&w, &cal, f64::from(b));
-        let tol = 1e-4 * want.abs().max(1.0) * f64::from(b).max(1.0);
+        // MODEL's tolerance hints: relative 1e-4, or 1e-2 per 25 steps at
+        // beta = 1000 (beta times the f32 rounding of Q).
+        let tol = 1e-4 * want.abs().max(1.0) + 1e-2 * (steps as f64 / 25.0) * f64::from(b) / 1000.0;
         assert!(
             (f64::from(got) - want).abs() < tol,
             "beta {b}: {got} vs {want}"
