@@ -884,15 +884,29 @@ struct Evaluator<'w, 'c, 's, 'h> {
 }
 
 impl Evaluator<'_, '_, '_, '_> {
-    fn batch(&mut self, xs: &[f64]) {
+    /// Up to [`LANES`] points of `xs` as one block (the last repeated to fill
+    /// it): the points, their betas, and how many are real.
+    fn block_of(xs: &[f64]) -> ([f64; LANES], Lanes, usize) {
         let n = xs.len().clamp(1, LANES);
-        let mut betas = [1.0f32; LANES];
-        for (l, (beta, key)) in betas.iter_mut().zip(self.keys.iter_mut()).enumerate() {
-            let x = xs.get(l.min(n - 1)).copied().unwrap_or(0.0);
-            *beta = math::exp64(x) as f32;
-            *key = x;
+        let keys: [f64; LANES] =
+            core::array::from_fn(|l| xs.get(l.min(n - 1)).copied().unwrap_or(0.0));
+        (keys, keys.map(|x| math::exp64(x) as f32), n)
+    }
+
+    /// Make an evaluated block the cached one and note its real points.
+    fn record(&mut self, keys: [f64; LANES], vals: [f64; LANES], n: usize) {
+        self.keys = keys;
+        self.vals = vals;
+        self.filled = n;
+        self.passes += 1;
+        for (&x, &f) in keys.iter().zip(&vals).take(n) {
+            self.note(x, f);
         }
-        self.vals = eval_block_with(
+    }
+
+    fn batch(&mut self, xs: &[f64]) {
+        let (keys, betas, n) = Self::block_of(xs);
+        let vals = eval_block_with(
             self.world,
             self.calibration,
             &self.cached,
@@ -900,12 +914,7 @@ impl Evaluator<'_, '_, '_, '_> {
             self.ws,
             self.helper,
         );
-        self.filled = n;
-        self.passes += 1;
-        let (keys, vals) = (self.keys, self.vals);
-        for (&x, &f) in keys.iter().zip(&vals).take(n) {
-            self.note(x, f);
-        }
+        self.record(keys, vals, n);
     }
 
     /// `f` at every point of `xs` (the scan), [`LANES`] per block, all blocks
@@ -913,13 +922,11 @@ impl Evaluator<'_, '_, '_, '_> {
     /// the blocks had been [`Evaluator::batch`]ed one after another.
     fn scan(&mut self, xs: &[f64; SCAN_POINTS], fs: &mut [f64; SCAN_POINTS]) {
         const BLOCKS: usize = SCAN_POINTS.div_ceil(LANES);
-        let mut betas = [[1.0f32; LANES]; BLOCKS];
-        for (b, xc) in betas.iter_mut().zip(xs.chunks(LANES)) {
-            for (l, beta) in b.iter_mut().enumerate() {
-                let x = xc.get(l.min(xc.len() - 1)).copied().unwrap_or(0.0);
-                *beta = math::exp64(x) as f32;
-            }
+        let mut blocks = [([0.0f64; LANES], [1.0f32; LANES], 0usize); BLOCKS];
+        for (b, xc) in blocks.iter_mut().zip(xs.chunks(LANES)) {
+            *b = Self::block_of(xc);
         }
+        let betas: [Lanes; BLOCKS] = blocks.map(|b| b.1);
         let mut vals = [[0.0f64; LANES]; BLOCKS];
         eval_blocks(
             self.world,
@@ -930,20 +937,11 @@ impl Evaluator<'_, '_, '_, '_> {
             self.helper,
             &mut vals,
         );
-        for ((xc, fc), v) in xs.chunks(LANES).zip(fs.chunks_mut(LANES)).zip(&vals) {
-            let n = xc.len().clamp(1, LANES);
-            for (val, &f) in self.vals.iter_mut().zip(v) {
-                *val = f;
-            }
-            for (l, key) in self.keys.iter_mut().enumerate() {
-                *key = xc.get(l.min(n - 1)).copied().unwrap_or(0.0);
-            }
-            self.filled = n;
-            self.passes += 1;
-            for ((f, &x), &val) in fc.iter_mut().zip(xc).zip(v) {
+        for ((&(keys, _, n), v), fc) in blocks.iter().zip(&vals).zip(fs.chunks_mut(LANES)) {
+            for (f, &val) in fc.iter_mut().zip(v) {
                 *f = val;
-                self.note(x, val);
             }
+            self.record(keys, *v, n);
         }
     }
 

@@ -1547,7 +1547,6 @@ mod tests {
         let mut ws = std::boxed::Box::new(workspace());
         for beta in [0.001f32, 1.0, 30.0, 1000.0] {
             let params = LaneParams::new(&thetas, &[beta]).unwrap();
-            let mut worst = 0.0f32;
             soft_backward_portable(&w, &params, &PlanSpec::UNBIASED, &mut ws[..], |_, v| {
                 for cell in (0..w.cells()).filter(|&c| c != w.goal()) {
                     let four = v.log_policy(cell);
@@ -1562,13 +1561,11 @@ mod tests {
                                 one[l],
                                 fa[l]
                             );
-                            worst = worst.max((one[l] - fa[l]).abs());
                         }
                     }
                 }
             })
             .unwrap();
-            assert!(worst.is_finite());
         }
     }
 
