@@ -224,7 +224,8 @@ impl StepView<'_> {
     /// `Q_b - Q_c = c1 (Y(m_b) - Y(m_c))` (the shared `c2 sum Y` term cancels
     /// exactly, so it is not formed and its rounding does not enter); at
     /// most 0, and 0 exactly for the best action when the others are far
-    /// below. Optimism and the goal take [`StepView::log_policy`].
+    /// below (for any `eps` in `[0, 1]`). Optimism and the goal take
+    /// [`StepView::log_policy`].
     #[inline]
     pub fn log_policy_action(&self, cell: usize, a: usize) -> Lanes {
         if matches!(self.spec.bias, Bias::Optimism(_)) || cell == self.world.goal() {
@@ -237,10 +238,14 @@ impl StepView<'_> {
         let eps = self.world.eps();
         let c1 = 1.0 - eps - eps / 3.0;
         let bc1 = load(&per_lane!(l => self.params.beta[l] * c1));
+        // The shift is the move of largest beta c1 Y: the largest Y, or for
+        // eps > 3/4 (c1 < 0: the intended move is the least likely) the
+        // smallest, so that every beta c1 (Y_b - top) is at most 0.
+        let top_of = |u: Vec4, v: Vec4| if c1 >= 0.0 { u.max(v) } else { u.min(v) };
         let top = math::map2(
-            &math::map2(&y[0], &y[1], Vec4::max),
-            &math::map2(&y[2], &y[3], Vec4::max),
-            Vec4::max,
+            &math::map2(&y[0], &y[1], top_of),
+            &math::map2(&y[2], &y[3], top_of),
+            top_of,
         );
         let x = y.map(|yb| math::map2(&math::map2(&yb, &top, |u, v| u - v), &bc1, |d, k| d * k));
         let e = x.map(|xb| math::map1(&xb, math::exp4));
@@ -349,10 +354,11 @@ fn optimism_q(world: &World, tau: f32, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS]
     // over the destinations it can reach (p_ab > 0): the largest of those
     // has weight exactly 1, so the denominator is at least its probability
     // and never 0 / 0 (a shift by the maximum over every destination let
-    // the reachable ones underflow when eps = 0). With eps > 0 every
+    // the reachable ones underflow when eps = 0). When every move has a
+    // positive probability (0 < eps < 1, and eps / 3 not rounded to 0) every
     // destination is reachable and this is the global shift.
     let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
-    if world.eps() > 0.0 {
+    if world.move_prob(0, 0) > 0.0 && world.move_prob(0, 1) > 0.0 {
         // Every destination reachable by every action: one shift, four weights.
         let mut mx = [f32::NEG_INFINITY; LANES];
         for tb in &t {
@@ -1316,9 +1322,9 @@ mod tests {
     use super::*;
     use crate::world::WorldConfig;
 
-    fn line_world() -> World {
+    fn line_config() -> WorldConfig<'static> {
         // 3 x 1: colours red, blue, goal; T = 2.
-        World::new(&WorldConfig {
+        WorldConfig {
             width: 3,
             height: 1,
             colours: &[0, 1, 0],
@@ -1326,8 +1332,11 @@ mod tests {
             eps: 0.0,
             horizon: 2,
             goal_reward: 0.0,
-        })
-        .unwrap()
+        }
+    }
+
+    fn line_world() -> World {
+        World::new(&line_config()).unwrap()
     }
 
     fn soft_values(world: &World, theta: Vec4, beta: f32) -> ([f32; 3], [[f32; 4]; 3]) {
@@ -1396,6 +1405,75 @@ mod tests {
                     (a - b).abs() <= 1e-5 * b.abs().max(1.0),
                     "tau {tau}: {a} vs {b}"
                 );
+            }
+        }
+    }
+
+    /// Optimism where some moves have probability 0 but eps > 0: eps = 1 (the
+    /// intended move never happens) and an eps whose third rounds to 0. The
+    /// tilt must normalise over the reachable destinations only (it once
+    /// divided 0 by 0 there); checked against MODEL.md §8 in f64.
+    #[test]
+    fn optimism_with_impossible_moves_matches_an_f64_recursion() {
+        let theta = Vec4::new(-10.0, 10.0, 0.0, 0.0);
+        let (beta, tau) = (1.0f64, 10.0f64);
+        for eps in [1.0f32, 1e-45] {
+            let w = World::new(&WorldConfig {
+                eps,
+                ..line_config()
+            })
+            .unwrap();
+            let spec = PlanSpec::new(1.0, Bias::Optimism(tau as f32)).unwrap();
+            let agent = Agent {
+                spec,
+                ..Agent::new(theta, beta as f32)
+            };
+            let mut ws = workspace();
+            let mut table = [0.0f32; 9];
+            soft_value_table(&w, &agent, &mut ws, &mut table).unwrap();
+            // V_T = 0; V_t(goal) = V_{t+1}(goal) + ln 4 / beta; elsewhere the
+            // tilted Q of each action over its destinations of positive
+            // probability, then the soft maximum.
+            let mut v = [[0.0f64; 3]; 3];
+            for t in (0..2).rev() {
+                for s in 0..3 {
+                    if s == 2 {
+                        v[t][s] = v[t + 1][s] + 4f64.ln() / beta;
+                        continue;
+                    }
+                    let y = w.moves(s).map(|n| {
+                        let r = if n == 2 {
+                            0.0
+                        } else {
+                            f64::from(theta[w.colour(n)])
+                        };
+                        r + v[t + 1][n]
+                    });
+                    let q: [f64; 4] = core::array::from_fn(|a| {
+                        let (mut num, mut den) = (0.0, 0.0);
+                        for (b, &yb) in y.iter().enumerate() {
+                            let p = f64::from(w.move_prob(a, b));
+                            if p > 0.0 {
+                                let e = (tau * (yb - 20.0)).exp();
+                                num += p * e * yb;
+                                den += p * e;
+                            }
+                        }
+                        num / den
+                    });
+                    v[t][s] = q.iter().map(|qa| (beta * qa).exp()).sum::<f64>().ln() / beta;
+                }
+            }
+            for t in 0..2 {
+                for s in 0..3 {
+                    let got = table[t * 3 + s];
+                    assert!(got.is_finite(), "eps {eps} V_{t}({s}) = {got}");
+                    let want = v[t][s];
+                    assert!(
+                        (f64::from(got) - want).abs() <= 1e-4 * want.abs().max(1.0),
+                        "eps {eps} V_{t}({s}): {got} vs {want}"
+                    );
+                }
             }
         }
     }
@@ -1538,26 +1616,43 @@ mod tests {
         // log_policy_action forms beta c1 (Y_b - max Y) without the shared
         // c2 sum; log_policy forms beta (Q_b - max Q) with it. The same
         // quantity: equal to beta times the f32 rounding of Q (|Q| < 32:
-        // 4e-6 per unit of beta), and the one-action form is never above 0.
+        // 4e-6 per unit of beta), and the one-action form is never above 0:
+        // for every eps, including eps > 3/4, where c1 < 0 and the intended
+        // move is the least likely one.
         let mut colours = [0u8; 100];
         crate::world::random_colours(4, &mut colours);
-        let w = World::paper(&colours);
         let thetas: [Vec4; 8] =
             core::array::from_fn(|i| Vec4::new(0.6, -0.3 * i as f32, 0.4, -0.7).normalize());
         let mut ws = std::boxed::Box::new(workspace());
-        for beta in [0.001f32, 1.0, 30.0, 1000.0] {
+        let worlds = [0.1f32, 0.0, 0.75, 0.9, 1.0].map(|eps| {
+            World::new(&WorldConfig {
+                width: 10,
+                height: 10,
+                colours: &colours,
+                goal: 99,
+                eps,
+                horizon: 25,
+                goal_reward: 0.0,
+            })
+            .unwrap()
+        });
+        for (w, beta) in worlds
+            .iter()
+            .flat_map(|w| [0.001f32, 1.0, 30.0, 1000.0].map(|b| (w, b)))
+        {
+            let eps = w.eps();
             let params = LaneParams::new(&thetas, &[beta]).unwrap();
-            soft_backward_portable(&w, &params, &PlanSpec::UNBIASED, &mut ws[..], |_, v| {
+            soft_backward_portable(w, &params, &PlanSpec::UNBIASED, &mut ws[..], |_, v| {
                 for cell in (0..w.cells()).filter(|&c| c != w.goal()) {
                     let four = v.log_policy(cell);
                     for (a, fa) in four.iter().enumerate() {
                         let one = v.log_policy_action(cell, a);
                         for l in 0..LANES {
-                            assert!(one[l] <= 0.0, "beta {beta}: {}", one[l]);
+                            assert!(one[l] <= 0.0, "eps {eps} beta {beta}: {}", one[l]);
                             let tol = 1e-5 * fa[l].abs().max(1.0) + 4e-6 * beta;
                             assert!(
                                 (one[l] - fa[l]).abs() <= tol,
-                                "beta {beta}: {} {}",
+                                "eps {eps} beta {beta}: {} {}",
                                 one[l],
                                 fa[l]
                             );
