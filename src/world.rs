@@ -312,8 +312,10 @@ impl World {
     /// common case, and every trajectory that reaches a kernel); anything it
     /// does not accept goes through the rule-by-rule check, which finds the
     /// first failing rule (length, every state in range, every action in
-    /// range, then step by step: a step out of the goal, a landing no move
-    /// leads to) and its error.
+    /// range, then step by step: a step out of the goal, a landing that no
+    /// move of positive probability leads to) and its error. With `eps = 0`
+    /// only the intended move's landing is possible, with `eps = 1` only the
+    /// other moves' landings.
     pub fn check(&self, traj: &Trajectory) -> Result<(), Error> {
         if self.plainly_valid(traj) {
             return Ok(());
@@ -332,7 +334,10 @@ impl World {
     fn plainly_valid(&self, traj: &Trajectory) -> bool {
         let cells = self.cells();
         let w = self.width as u16;
-        if !(1..=16).contains(&w) || cells > 256 {
+        // Every move must have a positive probability (0 < eps < 1, eps / 3
+        // not rounded to 0) for every neighbour to be a possible landing.
+        let every_move = self.move_prob(0, 0) > 0.0 && self.move_prob(0, 1) > 0.0;
+        if !(1..=16).contains(&w) || cells > 256 || !every_move {
             return false;
         }
         let goal = self.goal;
@@ -390,7 +395,13 @@ impl World {
             if from == self.goal() {
                 return Err(Error::StepAfterGoal { step });
             }
-            if !self.moves(from).contains(&to) {
+            // A possible successor of (s_t, a_t): some move of positive
+            // probability lands there (eps = 0 allows only the intended
+            // one, eps = 1 every other one).
+            let moves = self.moves(from);
+            let possible =
+                (0..ACTIONS).any(|b| moves.get(b) == Some(&to) && self.move_prob(a, b) > 0.0);
+            if !possible {
                 return Err(Error::ImpossibleTransition {
                     step,
                     from,
@@ -744,6 +755,64 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A landing is accepted exactly when the action reaches it with a
+    /// positive probability (the merged probabilities of
+    /// [`World::successors`]), for the noise levels where some moves have
+    /// none: eps = 0 (only the intended move), eps = 1 (only the others) and
+    /// an eps whose third rounds to 0, besides 0.1 and 3/4.
+    #[test]
+    fn check_accepts_exactly_the_landings_of_positive_probability() {
+        let colours = [0u8; 16];
+        for eps in [0.1f32, 0.0, 0.75, 1.0, 1e-45] {
+            for (w, h) in (1..=4).flat_map(|w| (1..=4).map(move |h| (w, h))) {
+                let goal = w * h - 1;
+                let world = World::new(&WorldConfig {
+                    width: w,
+                    height: h,
+                    colours: &colours[..w * h],
+                    goal,
+                    eps,
+                    horizon: 3,
+                    goal_reward: 0.0,
+                })
+                .unwrap();
+                for s0 in (0..w * h).filter(|&s| s != goal) {
+                    for a in 0..ACTIONS {
+                        let reach = world.successors(s0, a);
+                        for to in 0..w * h {
+                            let t = Trajectory::new(&[s0 as u16, to as u16], &[a as u8]).unwrap();
+                            let possible = reach.iter().any(|(c, p)| c == to && p > 0.0);
+                            let got = world.check(&t);
+                            assert_eq!(got.is_ok(), possible, "eps {eps} {w}x{h} {s0} {a} {to}");
+                            if world.plainly_valid(&t) {
+                                assert!(possible, "fast path: eps {eps} {w}x{h} {s0} {a} {to}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // A 3 x 1 line, Right from cell 0: at eps = 0 it lands on 1 only; at
+        // eps = 1 never on 1, and on 0 (the other three moves hit walls).
+        let line = |eps| {
+            World::new(&WorldConfig {
+                width: 3,
+                height: 1,
+                colours: &colours[..3],
+                goal: 2,
+                eps,
+                horizon: 3,
+                goal_reward: 0.0,
+            })
+            .unwrap()
+        };
+        let step = |to: u16| Trajectory::new(&[0, to], &[3]).unwrap();
+        assert!(line(0.0).check(&step(1)).is_ok());
+        assert!(line(0.0).check(&step(0)).is_err());
+        assert!(line(1.0).check(&step(1)).is_err());
+        assert!(line(1.0).check(&step(0)).is_ok());
     }
 
     /// The fast path over whole trajectories (every length up to the

@@ -296,7 +296,13 @@ fn random_walk(w: &World, start: usize, len: usize, rng: &mut SplitMix64) -> Tra
             break;
         }
         let a = (rng.next_u32() % 4) as u8;
-        let next = w.moves(s)[(rng.next_u32() % 4) as usize];
+        // A move that `a` makes with positive probability (any of the four
+        // when 0 < eps < 1; only `a` itself when eps = 0).
+        let possible: Vec<usize> = (0..4)
+            .filter(|&b| w.move_prob(a as usize, b) > 0.0)
+            .collect();
+        let b = possible[rng.next_u32() as usize % possible.len()];
+        let next = w.moves(s)[b];
         tr.push(a, next as u16).unwrap();
         s = next;
     }
