@@ -204,6 +204,27 @@ pub fn check_calibration(
     Ok(kind)
 }
 
+/// Reject calibration whose scaled returns could overflow at a beta in
+/// `[lo, hi]`: what [`crate::feedback::add_log_likelihoods`] rejects for an
+/// observation ([`Error::NotFinite`], or [`Error::Beta`]). The bound grows
+/// with beta (and, for demonstrations, as beta goes to 0), so the ends of the
+/// range cover it.
+fn check_calibration_scale(
+    world: &World,
+    calibration: &[CalibrationObservation],
+    lo: f32,
+    hi: f32,
+) -> Result<(), Error> {
+    for c in calibration {
+        let obs = c.answer.as_observation();
+        crate::feedback::check_scale(world, &[c.reward], hi, &obs)?;
+        if matches!(obs, Observation::Demonstrations(_)) {
+            crate::feedback::check_scale(world, &[c.reward], lo, &obs)?;
+        }
+    }
+    Ok(())
+}
+
 fn check_workspace(world: &World, kind: FeedbackType, ws: &[Lanes]) -> Result<(), Error> {
     let needed = plan::workspace_len(world);
     if kind == FeedbackType::Demonstration && ws.len() < needed {
@@ -783,6 +804,9 @@ pub fn log_likelihood(
     for &b in betas {
         crate::error::check_beta(b)?;
     }
+    let lo = betas.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = betas.iter().copied().fold(0.0, f32::max);
+    check_calibration_scale(world, calibration, lo.min(hi), hi)?;
     for (bs, os) in betas.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let lanes: Lanes =
             core::array::from_fn(|l| bs.get(l.min(bs.len() - 1)).copied().unwrap_or(1.0));
@@ -1188,6 +1212,7 @@ pub fn fit_mle(
     let kind = check_calibration(world, calibration)?;
     check_workspace(world, kind, ws)?;
     BetaRange::new(range.min, range.max)?;
+    check_calibration_scale(world, calibration, range.min, range.max)?;
     with_helper(world, calibration, |helper| {
         mle_search(world, calibration, range, ws, helper)
     })
@@ -1480,6 +1505,7 @@ pub fn fit_bayes<'a>(
     let kind = check_calibration(world, calibration)?;
     check_workspace(world, kind, ws)?;
     let grid = BetaGrid::new(grid.range, grid.points, grid.prior_mean, grid.prior_sd)?;
+    check_calibration_scale(world, calibration, grid.range.min, grid.range.max)?;
     if logp.len() != grid.len() {
         return Err(Error::LengthMismatch {
             expected: grid.len(),

@@ -659,3 +659,35 @@ fn two_thread_fits_equal_one_thread_fits_bit_for_bit() {
     }
     betafit::parallel::set_threads(0);
 }
+
+/// A finite calibration reward whose scaled returns overflow is refused by
+/// every fit, as `add_log_likelihoods` refuses it for one observation (the
+/// fits used to compute `inf - inf` and report the upper bound).
+#[test]
+fn fits_refuse_calibration_rewards_whose_returns_overflow() {
+    let (world, cal) = paper_comparisons(false, 3);
+    let huge: Vec<CalibrationObservation> = cal
+        .iter()
+        .map(|c| CalibrationObservation {
+            reward: Vec4::new(3e38, 0.0, 0.0, 0.0),
+            ..*c
+        })
+        .collect();
+    let mut ws = Box::new(plan::workspace());
+    assert_eq!(
+        fit_mle(&world, &huge, BetaRange::DEFAULT, &mut ws[..]).map(|f| f.beta),
+        Err(betafit::Error::NotFinite)
+    );
+    let mut logp = vec![0.0; BetaGrid::DEFAULT.len()];
+    assert!(matches!(
+        fit_bayes(&world, &huge, &BetaGrid::DEFAULT, &mut ws[..], &mut logp),
+        Err(betafit::Error::NotFinite)
+    ));
+    let mut out = [0.0f32; 2];
+    assert_eq!(
+        log_likelihood(&world, &huge, &[0.5, 2.0], &mut ws[..], &mut out),
+        Err(betafit::Error::NotFinite)
+    );
+    // The same answers under a unit reward are fitted.
+    assert!(fit_mle(&world, &cal, BetaRange::DEFAULT, &mut ws[..]).is_ok());
+}
