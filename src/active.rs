@@ -1556,9 +1556,10 @@ pub fn eig_demonstrations(
             return Err(Error::StartOutOfRange { cell: s as usize });
         }
     }
-    let k = starts.len() * m;
+    let k = starts.len().checked_mul(m).ok_or(Error::Parameter)?;
     scratch.check(world, k)?;
     let horizon = world.horizon();
+    // Cannot overflow: k samples fit in memory, and each is larger than T u16s.
     let steps_needed = k * horizon;
     if scratch.steps.len() < steps_needed {
         return Err(Error::BufferTooSmall {
@@ -1617,7 +1618,7 @@ pub fn eig_demonstrations(
     for (j, r) in results.iter_mut().enumerate() {
         let (mut sum, mut sum2, mut count) = (0.0f64, 0.0f64, 0usize);
         for smp in samples.iter().skip(k0).take_while(|s| s.slot as usize == j) {
-            let kl = sample_kl(smp);
+            let kl = sample_kl(smp, belief.total);
             sum += kl;
             sum2 += kl * kl;
             count += 1;
@@ -1638,13 +1639,15 @@ pub fn eig_demonstrations(
     Ok(())
 }
 
-/// `KL(p(.|xi) || w) = E_p[ll - ref] - log sum_i w_i exp(ll_i - ref)`.
-fn sample_kl(s: &DemoSample) -> f64 {
+/// `KL(p(.|xi) || w) = E_p[ll - ref] - log sum_i w_i exp(ll_i - ref)` with
+/// the weights normalised: `total` is their sum (1 up to f32 rounding, which
+/// at `beta` near 0 is as large as the KL itself and would bias it).
+fn sample_kl(s: &DemoSample, total: f64) -> f64 {
     let o = &s.total;
     if s.len == 0 || o.s <= 0.0 {
         return 0.0;
     }
-    (o.u / o.s - f64::from(o.mx) - math::ln64(o.s)).max(0.0)
+    (o.u / o.s - f64::from(o.mx) - math::ln64(o.s) + math::ln64(total)).max(0.0)
 }
 
 /// A block's contribution is skipped for a sample when it lies this many nats
@@ -2055,7 +2058,8 @@ impl<'a> StepTerms<'a> {
 
 /// Fill `out` with trajectories sampled from the soft policies (rationality
 /// `beta_gen`) of hypotheses drawn from the belief, from `start` or, when
-/// `None`, from a uniformly drawn non-goal cell each. Uses the first
+/// `None`, from a uniformly drawn non-goal cell each (in a world of one
+/// cell, the goal: trajectories of no transitions). Uses the first
 /// `out.len()` samples of `scratch` and its lanes.
 pub fn generate_trajectories(
     world: &World,
@@ -2340,7 +2344,7 @@ pub fn select(
         }
         o.candidates.check(world)?;
         if let Candidates::Demonstrations { starts, samples } = o.candidates {
-            let k = starts.len() * samples;
+            let k = starts.len().checked_mul(samples).ok_or(Error::Parameter)?;
             let s = scratch
                 .as_deref()
                 .ok_or(Error::BufferTooSmall { needed: k, got: 0 })?;
@@ -2520,6 +2524,24 @@ impl ActiveLearner {
         if self.done >= self.rounds {
             return Ok(None);
         }
+        // A failed round leaves the generator as it was, so that a retry
+        // asks what a run without the failure would have asked.
+        let rng = self.rng;
+        let result = self.try_round(world, posterior, offers, scratch, respondent);
+        if result.is_err() {
+            self.rng = rng;
+        }
+        result
+    }
+
+    fn try_round(
+        &mut self,
+        world: &World,
+        posterior: &mut Posterior<'_>,
+        offers: &[Offer<'_>],
+        scratch: &mut RoundScratch<'_>,
+        respondent: &mut dyn Respondent,
+    ) -> Result<Option<Round>, Error> {
         let selection = {
             let belief = Belief::rewards(
                 posterior.hypotheses(),
@@ -2623,6 +2645,11 @@ pub fn beta_grid_update(
         return Err(Error::NotFinite);
     }
     obs.check(world)?;
+    // Every grid point's scale before any is added to (what
+    // `add_log_likelihoods` would reject at one of them, midway).
+    for &b in grid {
+        feedback::check_scale(world, &[theta], b, obs)?;
+    }
     if let Observation::Demonstrations(demos) = *obs {
         let needed = plan::workspace_len(world);
         if ws.len() < needed {
@@ -2651,7 +2678,8 @@ pub fn beta_grid_update(
 
 /// Quantile `q` of a grid posterior over beta (§7b): each point's mass spread
 /// uniformly in `ln beta` over its cell (edges halfway between neighbours, the
-/// outer cells half a step beyond the ends), clipped to the grid's ends.
+/// outer cells half a step beyond the ends), clipped to the grid's ends. The
+/// grid must be ascending ([`Error::Parameter`] otherwise).
 pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Error> {
     let n = grid.len();
     if n == 0 || logp.len() != n {
@@ -2660,7 +2688,10 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
             got: logp.len(),
         });
     }
-    if !(0.0..=1.0).contains(&q) || grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) {
+    if !(0.0..=1.0).contains(&q)
+        || grid.iter().any(|&b| !(b.is_finite() && b > 0.0))
+        || grid.windows(2).any(|p| p[0] > p[1])
+    {
         return Err(Error::Parameter);
     }
     let x = |i: usize| math::ln64(f64::from(grid.get(i).copied().unwrap_or(1.0)));
@@ -2684,7 +2715,10 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
         let p = math::exp64(f64::from(logp.get(i).copied().unwrap_or(f32::NEG_INFINITY)));
         if cum + p >= target && p > 0.0 {
             let v = lo + (hi - lo) * ((target - cum) / p).clamp(0.0, 1.0);
-            let v = v.clamp(x(0), x(n - 1));
+            // max/min, not clamp, which asserts its bounds' order (a panic
+            // path, should the grid check above ever be weakened).
+            #[allow(clippy::manual_clamp)]
+            let v = v.max(x(0)).min(x(n - 1));
             return Ok(math::exp64(v) as f32);
         }
         cum += p;

@@ -1400,3 +1400,163 @@ fn beta_grid_quantiles_follow_the_cell_rule_of_section_7b() {
     beta_log_prior(&grid, 2.0, &mut logp).unwrap();
     assert!((beta_grid_quantile(&grid, &logp, 0.5).unwrap() - 1.0).abs() < 1e-4);
 }
+
+// ---------------------------------------------------------------------------
+// Review findings (each test fails on the code before its fix)
+// ---------------------------------------------------------------------------
+
+/// At beta near 0 the EIG is as small as the f32 rounding of the weights'
+/// sum (a few 1e-7): the estimator must normalise by that sum, or it is
+/// biased by it (-1.3e-7 here before it did). 200 000 samples give a standard
+/// error of a few 1e-9; what remains is f32 rounding of the exponentials
+/// (about 1e-7 relative, so a few 1e-8 on a sum near 1), allowed for.
+#[test]
+fn demonstration_eig_at_low_beta_is_unbiased_against_enumeration() {
+    let world = World::new(&WorldConfig {
+        width: 3,
+        height: 2,
+        colours: &[0, 1, 2, 3, 1, 0],
+        goal: 5,
+        eps: 0.1,
+        horizon: 1,
+        goal_reward: 0.0,
+    })
+    .unwrap();
+    let n = 21;
+    let thetas = hypotheses(n);
+    let mut rng = SplitMix64::new(5);
+    let logw = random_logw(n, &mut rng);
+    let w = normalised_weights(&logw);
+    let m = 200_000;
+    let mut store = DemoStore::new(&world, 1, m);
+    let mut storage = blocks(n);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    for beta in [0.01f32, 0.03] {
+        let mut scratch = store.scratch();
+        eig_demonstrations(&world, &belief, beta, &[0], m, &mut scratch, &mut rng).unwrap();
+        let r = scratch.results[0];
+        let exact = exact_demo_eig(&world, &thetas, &w, f64::from(beta), 0);
+        let gap = f64::from(r.eig) - exact;
+        println!(
+            "beta {beta}: {} +- {} vs exact {exact:.4e}",
+            r.eig, r.std_error
+        );
+        assert!(
+            gap.abs() < 4.0 * f64::from(r.std_error) + 5e-8,
+            "beta {beta}: {gap:e} off, standard error {}",
+            r.std_error
+        );
+    }
+}
+
+/// `starts * m` that overflows is an error, not a panic (debug) or an empty
+/// estimate (release).
+#[test]
+fn demonstration_eig_rejects_an_overflowing_sample_count() {
+    let world = paper_world();
+    let thetas = hypotheses(8);
+    let mut storage = blocks(8);
+    let belief = Belief::rewards(&thetas, &uniform_logw(8), &mut storage).unwrap();
+    let mut store = DemoStore::new(&world, 2, 1);
+    let mut rng = SplitMix64::new(1);
+    let got = eig_demonstrations(
+        &world,
+        &belief,
+        1.0,
+        &[0, 1],
+        1 << (usize::BITS - 1),
+        &mut store.scratch(),
+        &mut rng,
+    );
+    assert_eq!(got, Err(Error::Parameter));
+}
+
+/// A descending grid is refused (it used to reach `f64::clamp` with its
+/// bounds in the wrong order, a panic).
+#[test]
+fn beta_grid_quantile_refuses_a_descending_grid() {
+    let half = 0.5f32.ln();
+    assert_eq!(
+        beta_grid_quantile(&[10.0, 1.0], &[half, half], 0.5),
+        Err(Error::Parameter)
+    );
+    // The same grid ascending: the median is the cell edge between them.
+    let q = beta_grid_quantile(&[1.0, 10.0], &[half, half], 0.5).unwrap();
+    assert!((q - 10f32.sqrt()).abs() < 1e-5, "{q}");
+}
+
+/// An observation whose scaled return overflows at some grid points is
+/// refused before any point is changed, for comparisons and demonstrations
+/// alike (a comparison used to change the points below the failing one; a
+/// demonstration was not checked and left NaN).
+#[test]
+fn beta_grid_update_refuses_an_overflowing_scale_and_changes_nothing() {
+    let world = paper_world();
+    let mut grid = vec![0.0; 61];
+    beta_grid(&mut grid).unwrap();
+    let mut logp = vec![0.0; 61];
+    beta_log_prior(&grid, 2.0, &mut logp).unwrap();
+    let before = logp.clone();
+    let pool = some_trajectories(&world, 2, 4);
+    let mut ws = Box::new(plan::workspace());
+    let comparison = Observation::Comparison {
+        a: &pool[0],
+        b: &pool[1],
+        preferred: Preference::B,
+    };
+    let demo = [pool[0]];
+    for (theta, obs) in [
+        (Vec4::new(1e28, 0.0, 0.0, 0.0), comparison),
+        (
+            Vec4::new(1e36, -1e36, 0.0, 0.0),
+            Observation::Demonstrations(&demo),
+        ),
+    ] {
+        let got = beta_grid_update(&world, theta, &grid, &mut logp, &obs, &mut ws[..]);
+        assert_eq!(got, Err(Error::NotFinite));
+        assert_eq!(logp, before);
+    }
+}
+
+/// A round that fails (here the person's answer) leaves the learner's
+/// generator as it was: the retry asks what a run without the failure asks.
+#[test]
+fn a_failed_round_does_not_advance_the_learners_generator() {
+    let world = paper_world();
+    let thetas = hypotheses(64);
+    let starts: Vec<u16> = (0..20).collect();
+    let offers = [Offer::new(Candidates::Demonstrations {
+        starts: &starts,
+        samples: 4,
+    })];
+    let mut store = DemoStore::new(&world, starts.len(), 4);
+    let mut blocks_store = blocks(64);
+    let answer = |q: &Query<'_>| -> Answer {
+        let Query::Demonstration { start } = *q else {
+            panic!("a demonstration was offered")
+        };
+        Answer::Demonstration(Trajectory::at(start as u16))
+    };
+    let mut run = |fail_first: bool| {
+        let mut logw = vec![0.0; 64];
+        let mut post = Posterior::uniform(&thetas, &mut logw).unwrap();
+        let mut learner = ActiveLearner::new(1, [1.0; 4], [1.0; 4], 42).unwrap();
+        let mut scratch = RoundScratch {
+            blocks: &mut blocks_store,
+            demo: store.scratch(),
+        };
+        if fail_first {
+            let mut refuse =
+                |_: &World, _: &Query<'_>| -> Result<Answer, Error> { Err(Error::Parameter) };
+            let got = learner.round(&world, &mut post, &offers, &mut scratch, &mut refuse);
+            assert_eq!(got, Err(Error::Parameter));
+        }
+        let mut ok = |_: &World, q: &Query<'_>| -> Result<Answer, Error> { Ok(answer(q)) };
+        let round = learner
+            .round(&world, &mut post, &offers, &mut scratch, &mut ok)
+            .unwrap()
+            .unwrap();
+        (round.selection.index, round.selection.eig)
+    };
+    assert_eq!(run(true), run(false));
+}
