@@ -235,7 +235,8 @@ enum bf_status
     BF_STATUS_IMPOSSIBLE_TRANSITION = 22,
     // A choice, preference or stop index outside its options.
     BF_STATUS_CHOICE_OUT_OF_RANGE = 23,
-    // A choice set with no options or more than `BF_MAX_OPTIONS`.
+    // A choice set with no options or more than `BF_MAX_OPTIONS` (more than
+    // `BF_MAX_CALIBRATION_OPTIONS` for a calibration choice).
     BF_STATUS_OPTION_COUNT = 24,
     // No hypotheses, or more than `BF_MAX_HYPOTHESES`.
     BF_STATUS_HYPOTHESIS_COUNT = 25,
@@ -1048,7 +1049,8 @@ bf_status bf_learner_generate_scratch_size(const struct bf_learner *learner,
 // Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
 // from the soft policies, at rationality `beta_gen`, of hypotheses drawn
 // from the learner's posterior, each from `start` or, with
-// `BF_START_RANDOM`, from a uniformly drawn non-goal cell. Trajectory `j`
+// `BF_START_RANDOM`, from a uniformly drawn non-goal cell (in a world of
+// one cell, the goal: trajectories of no transitions). Trajectory `j`
 // is written as `cells[j * (T + 1) ..]` (`L + 1` cells), `actions[j * T ..]`
 // (`L` actions) and `n_actions[j] = L`, so `cells_len >= n (T + 1)` and
 // `actions_len >= n T`; `T` is the world's horizon. Pair them into

@@ -112,6 +112,8 @@ pub(crate) struct Bound_<'a> {
 /// that nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
+    // SAFETY: forwarded; the tag is read alone, before the whole handle.
+    unsafe { super::check_tag(cal, tag::CALIBRATION) }?;
     // SAFETY: forwarded; `CalibrationHandle` is plain data that fits (asserted).
     let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
     h.lent.check(tag::CALIBRATION, cal)?;

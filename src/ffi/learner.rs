@@ -127,6 +127,8 @@ pub(crate) struct Bound<'a> {
 /// that nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 pub(crate) unsafe fn bind<'a>(learner: *mut bf_learner) -> FfiResult<Bound<'a>> {
+    // SAFETY: forwarded; the tag is read alone, before the whole handle.
+    unsafe { super::check_tag(learner, tag::LEARNER) }?;
     // SAFETY: forwarded; `LearnerHandle` is plain data that fits (asserted).
     let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
     h.lent.check(tag::LEARNER, learner)?;

@@ -212,6 +212,8 @@ pub(crate) struct Bound<'a> {
 /// nothing else accesses during the call; if initialised, its storage is
 /// still lent to it.
 unsafe fn bind<'a>(m: *mut bf_marginal) -> FfiResult<Bound<'a>> {
+    // SAFETY: forwarded; the tag is read alone, before the whole handle.
+    unsafe { super::check_tag(m, tag::MARGINAL) }?;
     // SAFETY: forwarded; `MarginalHandle` is plain data that fits (asserted).
     let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
     h.lent.check(tag::MARGINAL, m)?;

@@ -109,7 +109,8 @@ pub enum bf_status {
     ImpossibleTransition = 22,
     /// A choice, preference or stop index outside its options.
     ChoiceOutOfRange = 23,
-    /// A choice set with no options or more than `BF_MAX_OPTIONS`.
+    /// A choice set with no options or more than `BF_MAX_OPTIONS` (more than
+    /// `BF_MAX_CALIBRATION_OPTIONS` for a calibration choice).
     OptionCount = 24,
     /// No hypotheses, or more than `BF_MAX_HYPOTHESES`.
     HypothesisCount = 25,
@@ -231,7 +232,9 @@ impl bf_status {
             bf_status::StepAfterGoal => "a step comes after the goal was entered\0",
             bf_status::ImpossibleTransition => "a transition the dynamics cannot produce\0",
             bf_status::ChoiceOutOfRange => "a choice, preference or stop index is out of range\0",
-            bf_status::OptionCount => "a choice set must have 1..=65 options\0",
+            bf_status::OptionCount => {
+                "a choice set must have 1..=65 options (a calibration choice 1..=8)\0"
+            }
             bf_status::HypothesisCount => "the number of hypotheses must be in 1..=4096\0",
             bf_status::StartOutOfRange => "the start cell is outside the grid\0",
             bf_status::Capacity => "a fixed capacity would be exceeded\0",
@@ -437,6 +440,22 @@ pub(crate) unsafe fn read<'a, T>(p: *const T) -> FfiResult<&'a T> {
     // SAFETY: `p` is non-null and aligned (checked above); the caller guarantees
     // that it points to a live `T` for the duration of the call.
     Ok(unsafe { &*p })
+}
+
+/// The tag of the object at `p`, checked to be `want` by reading its first
+/// word alone, before any reference to the whole handle is made: for an
+/// object of another, smaller kind (a `bf_world` passed for a `bf_learner`)
+/// such a reference would reach past its end. Every `bf_` object begins with
+/// its 8-byte tag.
+///
+/// # Safety
+/// `p` is NULL or points to a live `bf_` object (of any kind, initialised or
+/// zeroed).
+pub(crate) unsafe fn check_tag<T>(p: *const T, want: u64) -> FfiResult<()> {
+    // SAFETY: forwarded; every `bf_` object is at least 8 bytes, 8-aligned
+    // (`read` checks the alignment), and starts with its tag.
+    let found = unsafe { read(p.cast::<u64>()) }?;
+    tag::check(*found, want)
 }
 
 /// A mutable reference from a caller pointer.

@@ -95,6 +95,8 @@ fn plan_spec(gamma_h: f32, kind: bf_bias_kind, param: f32) -> FfiResult<PlanSpec
 /// # Safety
 /// `p` is NULL or points to a live `bf_person` that nothing else accesses.
 unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
+    // SAFETY: forwarded; the tag is read alone, before the whole handle.
+    unsafe { super::check_tag(p, tag::PERSON) }?;
     // SAFETY: forwarded; `PersonHandle` is plain data that fits (asserted).
     let h = unsafe { write(p.cast::<PersonHandle>()) }?;
     tag::check(h.magic, tag::PERSON)?;

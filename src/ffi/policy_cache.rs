@@ -144,8 +144,9 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
         // SAFETY: the caller guarantees `n_demonstrations` trajectories with their arrays.
         let n = unsafe { super::demonstrations(demonstrations, n_demonstrations, &mut trajs) }?;
         let trajs = trajs.get(..n).unwrap_or(&[]);
-        // SAFETY: the caller guarantees `cache` (read only; copied before the
-        // learner is bound).
+        // SAFETY: the caller guarantees `cache` (read only; its tag alone
+        // first, then the handle, copied before the learner is bound).
+        unsafe { super::check_tag(cache, tag::POLICY_CACHE) }?;
         let h = *unsafe { read(cache.cast::<CacheHandle>()) }?;
         tag::check_at(h.magic, tag::POLICY_CACHE, h.this, cache as usize)?;
         // SAFETY: the caller guarantees `learner`.

@@ -485,7 +485,8 @@ pub unsafe extern "C" fn bf_learner_generate_scratch_size(
 /// Candidate designs (MODEL.md §9): `n_trajectories` trajectories sampled
 /// from the soft policies, at rationality `beta_gen`, of hypotheses drawn
 /// from the learner's posterior, each from `start` or, with
-/// `BF_START_RANDOM`, from a uniformly drawn non-goal cell. Trajectory `j`
+/// `BF_START_RANDOM`, from a uniformly drawn non-goal cell (in a world of
+/// one cell, the goal: trajectories of no transitions). Trajectory `j`
 /// is written as `cells[j * (T + 1) ..]` (`L + 1` cells), `actions[j * T ..]`
 /// (`L` actions) and `n_actions[j] = L`, so `cells_len >= n (T + 1)` and
 /// `actions_len >= n T`; `T` is the world's horizon. Pair them into
