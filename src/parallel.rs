@@ -24,13 +24,14 @@ const MIN_PARALLEL_HYPOTHESES: usize = 64;
 /// Requested number of threads; 0 = all available cores.
 static THREADS: AtomicUsize = AtomicUsize::new(0);
 
-/// Set the number of threads used by demonstration updates (0 = all cores,
-/// 1 = the calling thread only).
+/// Set the number of threads of every threaded operation: demonstration
+/// updates, beta fits, batches of comparison and e-stop EIGs, and the
+/// demonstration EIG's passes (0 = all cores, 1 = the calling thread only).
 pub fn set_threads(n: usize) {
     THREADS.store(n, Ordering::Relaxed);
 }
 
-/// The number of threads demonstration updates will use.
+/// The number of threads the threaded operations will use.
 pub fn threads() -> usize {
     match THREADS.load(Ordering::Relaxed) {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -145,8 +146,17 @@ mod tests {
     use crate::world::random_colours;
     use crate::{plan::Agent, sample};
 
+    /// The thread count is global: tests that set it hold this lock, so that
+    /// one test's "serial" run is not threaded by another test meanwhile.
+    static THREAD_COUNT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    fn hold_thread_count() -> std::sync::MutexGuard<'static, ()> {
+        THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     #[test]
     fn threaded_demonstration_likelihoods_equal_the_serial_ones_bit_for_bit() {
+        let _held = hold_thread_count();
         let mut colours = [0u8; 100];
         random_colours(3, &mut colours);
         let world = World::paper(&colours);
@@ -180,6 +190,7 @@ mod tests {
 
     #[test]
     fn threaded_demonstration_eig_equals_the_serial_one_bit_for_bit() {
+        let _held = hold_thread_count();
         use crate::active::{
             blocks_needed, demo_lanes_len, eig_demonstrations, Belief, DemoEig, DemoScratch,
         };
@@ -226,6 +237,7 @@ mod tests {
 
     #[test]
     fn threaded_beta_fits_equal_the_serial_ones_bit_for_bit() {
+        let _held = hold_thread_count();
         use crate::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
         use crate::sim::{Query, SimulatedHuman};
         let mut colours = [0u8; 100];

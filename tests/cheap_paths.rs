@@ -128,6 +128,14 @@ fn prefix_features(world: &World, t: &Trajectory) -> Vec<Features> {
 
 const BETAS: [f32; 6] = [1.0e-3, 0.05, 1.0, 3.0, 40.0, 1.0e3];
 
+/// The thread count is global: tests that set it hold this lock, so that
+/// each runs at the counts it asks for.
+static THREAD_COUNT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn hold_thread_count() -> std::sync::MutexGuard<'static, ()> {
+    THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn comparison_likelihoods_equal_f64_log_sigmoids_of_scaled_return_differences() {
     let world = goal_world();
@@ -287,6 +295,7 @@ fn comparison_and_estop_eig_equal_brute_force_at_extreme_beta_with_a_goal_reward
 
 #[test]
 fn batched_comparison_eig_is_the_same_for_any_thread_count() {
+    let _held = hold_thread_count();
     let world = goal_world();
     let trajs = trajectories(&world);
     // 200 blocks x 70 pairs: enough work for three threads (the threshold
@@ -326,6 +335,7 @@ fn batched_comparison_eig_is_the_same_for_any_thread_count() {
 
 #[test]
 fn batched_estop_eig_equals_one_design_at_a_time_for_any_thread_count() {
+    let _held = hold_thread_count();
     let world = goal_world();
     let trajs = trajectories(&world);
     // 200 blocks x 40 designs: enough work for three threads (the threshold
