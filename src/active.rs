@@ -2679,7 +2679,9 @@ pub fn beta_grid_update(
 /// Quantile `q` of a grid posterior over beta (§7b): each point's mass spread
 /// uniformly in `ln beta` over its cell (edges halfway between neighbours, the
 /// outer cells half a step beyond the ends), clipped to the grid's ends. The
-/// grid must be ascending ([`Error::Parameter`] otherwise).
+/// grid must be ascending ([`Error::Parameter`] otherwise); `logp` need not
+/// be normalised, but needs a finite maximum and no NaN
+/// ([`Error::NotFinite`]).
 pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Error> {
     let n = grid.len();
     if n == 0 || logp.len() != n {
@@ -2698,7 +2700,14 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
     if n == 1 {
         return Ok(grid.first().copied().unwrap_or(1.0));
     }
-    let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l))).sum();
+    // Shifted by the largest log-probability, so that log-probabilities
+    // that are not normalised (all near -800, say) do not underflow to 0.
+    let top = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !top.is_finite() || logp.iter().any(|l| l.is_nan()) {
+        return Err(Error::NotFinite);
+    }
+    let top = f64::from(top);
+    let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l) - top)).sum();
     let target = f64::from(q) * total;
     let mut cum = 0.0f64;
     for i in 0..n {
@@ -2712,7 +2721,7 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
         } else {
             0.5 * (x(i) + x(i + 1))
         };
-        let p = math::exp64(f64::from(logp.get(i).copied().unwrap_or(f32::NEG_INFINITY)));
+        let p = math::exp64(f64::from(logp.get(i).copied().unwrap_or(f32::NEG_INFINITY)) - top);
         if cum + p >= target && p > 0.0 {
             let v = lo + (hi - lo) * ((target - cum) / p).clamp(0.0, 1.0);
             // max/min, not clamp, which asserts its bounds' order (a panic

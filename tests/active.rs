@@ -1485,6 +1485,29 @@ fn beta_grid_quantile_refuses_a_descending_grid() {
     assert!((q - 10f32.sqrt()).abs() < 1e-5, "{q}");
 }
 
+/// Log-probabilities that are not normalised give the quantiles of the
+/// normalised ones (800 nats down, every exp(logp) used to underflow to 0
+/// and every quantile came out as the largest beta); NaN or no finite
+/// maximum is an error.
+#[test]
+fn beta_grid_quantile_takes_unnormalised_log_probabilities() {
+    let mut grid = vec![0.0; 61];
+    beta_grid(&mut grid).unwrap();
+    let mut logp = vec![0.0; 61];
+    beta_log_prior(&grid, 2.0, &mut logp).unwrap();
+    let low: Vec<f32> = logp.iter().map(|l| l - 800.0).collect();
+    for q in [0.05f32, 0.5, 0.95] {
+        let a = beta_grid_quantile(&grid, &logp, q).unwrap();
+        let b = beta_grid_quantile(&grid, &low, q).unwrap();
+        assert!((a / b - 1.0).abs() < 1e-4, "q {q}: {a} vs {b}");
+    }
+    let mut bad = logp.clone();
+    bad[3] = f32::NAN;
+    assert_eq!(beta_grid_quantile(&grid, &bad, 0.5), Err(Error::NotFinite));
+    let none = vec![f32::NEG_INFINITY; 61];
+    assert_eq!(beta_grid_quantile(&grid, &none, 0.5), Err(Error::NotFinite));
+}
+
 /// An observation whose scaled return overflows at some grid points is
 /// refused before any point is changed, for comparisons and demonstrations
 /// alike (a comparison used to change the points below the failing one; a
