@@ -1217,12 +1217,14 @@ pub fn demo_lanes_len(world: &World) -> usize {
 
 /// Bytes of caller storage for demonstration EIG of `starts` start states
 /// with `m` samples each (what [`DemoScratch`] must hold), excluding the belief.
+/// Saturates at `usize::MAX` (no storage is that large).
 pub fn demo_scratch_bytes(world: &World, starts: usize, m: usize) -> usize {
-    let k = starts * m;
-    demo_lanes_len(world) * core::mem::size_of::<Lanes>()
-        + k * core::mem::size_of::<DemoSample>()
-        + k * world.horizon() * core::mem::size_of::<u16>()
-        + starts * core::mem::size_of::<DemoEig>()
+    let k = starts.saturating_mul(m);
+    let per_sample =
+        core::mem::size_of::<DemoSample>() + world.horizon() * core::mem::size_of::<u16>();
+    (demo_lanes_len(world) * core::mem::size_of::<Lanes>())
+        .saturating_add(k.saturating_mul(per_sample))
+        .saturating_add(starts.saturating_mul(core::mem::size_of::<DemoEig>()))
 }
 
 impl DemoScratch<'_> {
@@ -1559,8 +1561,7 @@ pub fn eig_demonstrations(
     let k = starts.len().checked_mul(m).ok_or(Error::Parameter)?;
     scratch.check(world, k)?;
     let horizon = world.horizon();
-    // Cannot overflow: k samples fit in memory, and each is larger than T u16s.
-    let steps_needed = k * horizon;
+    let steps_needed = k.checked_mul(horizon).ok_or(Error::Parameter)?;
     if scratch.steps.len() < steps_needed {
         return Err(Error::BufferTooSmall {
             needed: steps_needed,

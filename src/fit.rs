@@ -1202,7 +1202,11 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
 /// to 6 for the golden section and the midpoint, fewer when the likelihood's
 /// peak is well forecast), split over two threads under
 /// `std` with the same result bit for bit. `ws` is a [`plan::workspace_len`]
-/// workspace.
+/// workspace. Calibration whose scaled returns could overflow somewhere in
+/// `range` is refused as [`crate::feedback::add_log_likelihoods`] refuses an
+/// observation ([`Error::NotFinite`], or [`Error::Beta`] for demonstrations
+/// and a `range.min` so small that `T ln 4 / beta` passes
+/// [`crate::feedback::MAX_SCALED_RETURN`]).
 pub fn fit_mle(
     world: &World,
     calibration: &[CalibrationObservation],
@@ -1495,6 +1499,8 @@ fn normalise_f32(logp: &mut [f32]) {
 /// Bayesian beta of a calibration set (§7b): `log p(b) = log prior(b) +
 /// f(beta_b)`, normalised, into `logp` (one per grid point). Always defined,
 /// also when every calibration answer was optimal and the MLE does not exist.
+/// Calibration whose scaled returns could overflow on the grid is refused, as
+/// by [`fit_mle`].
 pub fn fit_bayes<'a>(
     world: &World,
     calibration: &[CalibrationObservation],
@@ -1563,7 +1569,10 @@ pub struct MarginalLearner<'a> {
 impl<'a> MarginalLearner<'a> {
     /// Length of the table storage: `FeedbackType::COUNT * B * N`.
     pub fn table_len(hypotheses: usize, grid: &BetaGrid) -> usize {
-        FeedbackType::COUNT * grid.len() * hypotheses
+        // Saturating: a length no buffer can have is then refused by `new`.
+        FeedbackType::COUNT
+            .saturating_mul(grid.len())
+            .saturating_mul(hypotheses)
     }
 
     /// A learner with the uniform prior over `thetas`; `tables` holds

@@ -25,8 +25,9 @@ const MIN_PARALLEL_HYPOTHESES: usize = 64;
 static THREADS: AtomicUsize = AtomicUsize::new(0);
 
 /// Set the number of threads of every threaded operation: demonstration
-/// updates, beta fits, batches of comparison and e-stop EIGs, and the
-/// demonstration EIG's passes (0 = all cores, 1 = the calling thread only).
+/// updates, beta fits, batches of comparison and e-stop EIGs, the
+/// demonstration EIG's passes and the trajectory generator's sampling pass
+/// (0 = all cores, 1 = the calling thread only).
 pub fn set_threads(n: usize) {
     THREADS.store(n, Ordering::Relaxed);
 }

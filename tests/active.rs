@@ -1583,3 +1583,21 @@ fn a_failed_round_does_not_advance_the_learners_generator() {
     };
     assert_eq!(run(true), run(false));
 }
+
+/// The estimator's storage size saturates for absurd requests instead of
+/// wrapping (it returned the lanes' 115 200 bytes for 2^61 starts).
+#[test]
+fn demonstration_scratch_bytes_saturate() {
+    let world = paper_world();
+    assert_eq!(
+        betafit::active::demo_scratch_bytes(&world, 1 << 61, 8),
+        usize::MAX
+    );
+    // Lanes (3 S + T S + 4 S + 4 S of 32 B), 800 samples, 800 x T steps of
+    // u16, 100 results of 8 B.
+    let parts = (3 + 25 + 4 + 4) * 100 * 32
+        + 800 * std::mem::size_of::<DemoSample>()
+        + 800 * 25 * 2
+        + 100 * 8;
+    assert_eq!(betafit::active::demo_scratch_bytes(&world, 100, 8), parts);
+}

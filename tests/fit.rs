@@ -691,3 +691,14 @@ fn fits_refuse_calibration_rewards_whose_returns_overflow() {
     // The same answers under a unit reward are fitted.
     assert!(fit_mle(&world, &cal, BetaRange::DEFAULT, &mut ws[..]).is_ok());
 }
+
+/// Storage sizes of absurd requests saturate instead of wrapping to a small
+/// length that a buffer could then pass (2^62 + 1 grid points wrapped to 4).
+#[test]
+fn marginal_table_length_saturates_and_a_learner_then_refuses_any_buffer() {
+    let grid = BetaGrid::new(BetaRange::new(0.1, 10.0).unwrap(), (1 << 62) + 1, 0.0, 2.0).unwrap();
+    assert_eq!(MarginalLearner::table_len(1, &grid), usize::MAX);
+    let theta = [Vec4::new(1.0, 0.0, 0.0, 0.0)];
+    let mut tables = [0.0f32; 4];
+    assert!(MarginalLearner::new(&theta, grid, &mut tables).is_err());
+}
