@@ -2513,7 +2513,8 @@ impl ActiveLearner {
 
     /// Run one round: choose among `offers` under the posterior, ask, update
     /// the posterior. `Ok(None)` once every round has run. On error the
-    /// posterior is unchanged and the round is not counted.
+    /// posterior and the learner's generator are unchanged and the round is
+    /// not counted.
     pub fn round(
         &mut self,
         world: &World,
@@ -2525,8 +2526,7 @@ impl ActiveLearner {
         if self.done >= self.rounds {
             return Ok(None);
         }
-        // A failed round leaves the generator as it was, so that a retry
-        // asks what a run without the failure would have asked.
+        // So that a retry asks what a run without the failure would have asked.
         let rng = self.rng;
         let result = self.try_round(world, posterior, offers, scratch, respondent);
         if result.is_err() {
