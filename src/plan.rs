@@ -358,7 +358,7 @@ fn optimism_q(world: &World, tau: f32, y: &[Lanes; ACTIONS]) -> [Lanes; ACTIONS]
     // positive probability (0 < eps < 1, and eps / 3 not rounded to 0) every
     // destination is reachable and this is the global shift.
     let t: [Lanes; ACTIONS] = y.map(|yb| yb.map(|v| tau * v));
-    if world.move_prob(0, 0) > 0.0 && world.move_prob(0, 1) > 0.0 {
+    if world.every_move_possible() {
         // Every destination reachable by every action: one shift, four weights.
         let mut mx = [f32::NEG_INFINITY; LANES];
         for tb in &t {

@@ -259,6 +259,14 @@ impl World {
         table
     }
 
+    /// Whether every action makes every move with a positive probability
+    /// (`0 < eps < 1`, and `eps / 3` not rounded to 0): then every neighbour
+    /// is a possible landing of every action.
+    #[inline]
+    pub(crate) fn every_move_possible(&self) -> bool {
+        self.move_prob(0, 0) > 0.0 && self.move_prob(0, 1) > 0.0
+    }
+
     /// Probability that action `a` results in move `b`.
     #[inline]
     pub fn move_prob(&self, a: usize, b: usize) -> f32 {
@@ -324,7 +332,8 @@ impl World {
     }
 
     /// True only for a trajectory that [`World::check_rules`] accepts (a
-    /// false negative costs the slow path, never a wrong answer). Per step:
+    /// false negative costs the slow path, never a wrong answer), in a world
+    /// where every move is possible ([`World::every_move_possible`]). Per step:
     /// the landing is the cell below or above (in range by the state test),
     /// the right or left neighbour in the same row (the cell is not in the
     /// last or first column, [`ColumnTest`]), or the cell itself at a wall
@@ -334,10 +343,7 @@ impl World {
     fn plainly_valid(&self, traj: &Trajectory) -> bool {
         let cells = self.cells();
         let w = self.width as u16;
-        // Every move must have a positive probability (0 < eps < 1, eps / 3
-        // not rounded to 0) for every neighbour to be a possible landing.
-        let every_move = self.move_prob(0, 0) > 0.0 && self.move_prob(0, 1) > 0.0;
-        if !(1..=16).contains(&w) || cells > 256 || !every_move {
+        if !(1..=16).contains(&w) || cells > 256 || !self.every_move_possible() {
             return false;
         }
         let goal = self.goal;

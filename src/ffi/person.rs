@@ -99,7 +99,6 @@ unsafe fn bind<'a>(p: *mut bf_person) -> FfiResult<Bound<'a>> {
     unsafe { super::check_tag(p, tag::PERSON) }?;
     // SAFETY: forwarded; `PersonHandle` is plain data that fits (asserted).
     let h = unsafe { write(p.cast::<PersonHandle>()) }?;
-    tag::check(h.magic, tag::PERSON)?;
     // Everything below was checked when it was stored: a value that fails
     // now was overwritten since, which is what StorageCorrupt reports.
     fn corrupt<E>(_: E) -> bf_status {
