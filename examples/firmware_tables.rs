@@ -259,6 +259,6 @@ trait NextU32 {
 
 impl NextU32 for SplitMix64 {
     fn next_u32_helper(&mut self) -> u32 {
-        rand_core::RngCore::next_u32(self)
+        betafit::rand_core::RngCore::next_u32(self)
     }
 }

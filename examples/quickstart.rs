@@ -22,10 +22,10 @@ mod calibration_study;
 use betafit::metrics::regret;
 use betafit::plan::{self, Agent};
 use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rand_core::RngCore;
 use betafit::rng::{uniform64, SplitMix64};
 use betafit::world::random_colours;
 use betafit::{sample, Observation, Preference, Trajectory, Vec4, World};
-use rand_core::RngCore;
 
 const N: usize = 1000;
 const BETA: f32 = 1.0;

@@ -1,6 +1,6 @@
-# Build and run the C programs against the Rust staticlib.
+# Build and run the C programs against the staticlib of betafit-ffi (ffi/).
 #
-#   make -C examples_c run              # cargo build --release --lib, then build and run all
+#   make -C examples_c run              # cargo build --release -p betafit-ffi --lib, then build and run all
 #   make -C examples_c SANITIZE=1 run   # with AddressSanitizer and UBSan
 #
 # tests/c_programs.rs drives this Makefile with LIBDIR (a staticlib it built
@@ -23,14 +23,14 @@ LDFLAGS  += -fsanitize=address,undefined
 endif
 
 PROGRAMS := $(BUILD)/quickstart $(BUILD)/firmware_loop $(BUILD)/active_study
-LIB      := $(LIBDIR)/libbetafit.a
+LIB      := $(LIBDIR)/libbetafit_ffi.a
 
 .PHONY: all lib programs run clean
 all: programs
 
 # Only when LIBDIR is the default: the tests pass their own freshly built library.
 lib:
-	cd $(ROOT) && $(CARGO) build --release --lib
+	cd $(ROOT) && $(CARGO) build --release -p betafit-ffi --lib
 
 programs: $(PROGRAMS)
 
@@ -39,13 +39,13 @@ $(BUILD)/%: $(ROOT)/examples_c/%.c $(ROOT)/include/betafit.h $(LIB)
 	$(CC) $(CFLAGS) -o $@ $< $(LIB) $(LDFLAGS) $(LDLIBS)
 
 $(LIB):
-	cd $(ROOT) && $(CARGO) build --release --lib
+	cd $(ROOT) && $(CARGO) build --release -p betafit-ffi --lib
 
 run: lib programs
 	$(BUILD)/quickstart 7
 	$(BUILD)/firmware_loop
 	$(BUILD)/active_study 7
-	BETAFIT_LIB=$(LIBDIR)/libbetafit.so $(PYTHON) $(ROOT)/examples_c/betafit.py 7
+	BETAFIT_LIB=$(LIBDIR)/libbetafit_ffi.so $(PYTHON) $(ROOT)/examples_c/betafit.py 7
 
 clean:
 	rm -rf $(BUILD)

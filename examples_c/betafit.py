@@ -1,7 +1,7 @@
 """betafit over ctypes: a thin Python module on the C ABI (include/betafit.h).
 
-No build step beyond cargo: `cargo build --release --lib` makes
-target/release/libbetafit.so, which this module loads (or the path in the
+No build step beyond cargo: `cargo build --release -p betafit-ffi --lib` makes
+target/release/libbetafit_ffi.so, which this module loads (or the path in the
 environment variable BETAFIT_LIB). Run as a script, it performs the study of
 examples_c/quickstart.c and prints the same lines:
 
@@ -17,7 +17,7 @@ import sys
 from pathlib import Path as _FsPath
 
 _here = _FsPath(__file__).resolve().parent
-_lib_path = os.environ.get("BETAFIT_LIB", str(_here.parent / "target" / "release" / "libbetafit.so"))
+_lib_path = os.environ.get("BETAFIT_LIB", str(_here.parent / "target" / "release" / "libbetafit_ffi.so"))
 lib = ctypes.CDLL(_lib_path)
 
 MAX_HORIZON = 64

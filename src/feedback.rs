@@ -240,8 +240,10 @@ pub fn add_log_likelihoods(
     add_with_bound(world, thetas, theta_max(thetas), beta, obs, ws, out)
 }
 
-/// [`add_log_likelihoods`] given `theta_max` = [`theta_max`]`(thetas)`.
-pub(crate) fn add_with_bound(
+/// [`add_log_likelihoods`] given `theta_max` = [`theta_max`]`(thetas)`, for
+/// callers that keep the bound between calls (the C ABI's learner).
+#[doc(hidden)]
+pub fn add_with_bound(
     world: &World,
     thetas: &[Vec4],
     theta_max: f32,

@@ -21,32 +21,21 @@
 //! - [`active`]: expected information gain and the choice of the next
 //!   question, across feedback types and for calibration (§9);
 //! - [`metrics`]: regret and reward error (§10);
-//! - [`ffi`]: the C ABI over all of the above (`include/betafit.h`), the
-//!   only module that sees a raw pointer.
 //!
 //! [`math`] is the only caller of `libm`; [`rng`] holds a small seeded PRNG.
 #![no_std]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
-// Hosts link std for its panic handler (the staticlib and cdylib need one);
-// the core itself uses nothing from std. Bare-metal targets get a halting
-// panic handler unless the firmware brings its own (feature `panic-handler`).
-#[cfg(not(target_os = "none"))]
+// The core uses nothing from std and defines no panic handler, so a firmware
+// that depends on it brings its own (panic-halt, panic-probe). Hosts get
+// std's threads with feature `std`; unit tests link it for their harness.
+#[cfg(any(feature = "std", test))]
 extern crate std;
-
-#[cfg(all(target_os = "none", feature = "panic-handler"))]
-#[panic_handler]
-fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
-    loop {
-        core::hint::spin_loop();
-    }
-}
 
 pub mod active;
 pub mod error;
 pub mod feedback;
-pub mod ffi;
 pub mod fit;
 pub mod math;
 pub mod metrics;
@@ -70,6 +59,10 @@ pub use glam::Vec4;
 pub use math::{Lanes, LANES};
 pub use policy_cache::{policy_cache_len, PolicyCache};
 pub use posterior::{Posterior, Summary, MAX_HYPOTHESES};
+/// The random-number traits the library's generators implement and its
+/// simulations take (`rand_core` 0.9): `use betafit::rand_core::RngCore;`
+/// works without a second, possibly mismatched, `rand_core` in Cargo.toml.
+pub use rand_core;
 pub use sim::SimulatedHuman;
 pub use world::{
     Features, Trajectory, World, WorldConfig, ACTIONS, COLOURS, MAX_CELLS, MAX_HEIGHT, MAX_HORIZON,

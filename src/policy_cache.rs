@@ -159,7 +159,8 @@ impl<'a> PolicyCache<'a> {
     /// exactly these `world`, `thetas` and `beta`, with `worst` the negated
     /// most negative entry it found (the C ABI keeps those in its own handle
     /// between calls). The caller vouches for the table's contents.
-    pub(crate) fn from_parts(
+    #[doc(hidden)]
+    pub fn from_parts(
         world: World,
         thetas: &'a [Vec4],
         beta: f32,
@@ -176,7 +177,8 @@ impl<'a> PolicyCache<'a> {
     }
 
     /// The negated most negative entry (`>= 0`), for [`Self::from_parts`].
-    pub(crate) fn worst(&self) -> f32 {
+    #[doc(hidden)]
+    pub fn worst(&self) -> f32 {
         self.worst
     }
 

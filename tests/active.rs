@@ -10,12 +10,12 @@ use betafit::feedback::Observation;
 use betafit::metrics::regret;
 use betafit::plan::{self, Agent};
 use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rand_core::RngCore;
 use betafit::rng::{uniform64, SplitMix64};
 use betafit::{
     sample, Error, Features, FeedbackType, Lanes, Preference, Trajectory, Vec4, World, WorldConfig,
     LANES,
 };
-use rand_core::RngCore;
 use serde_json::Value;
 
 // ---------------------------------------------------------------------------

@@ -11,11 +11,11 @@ use betafit::feedback::{
 use betafit::metrics::{regret, reward_mse};
 use betafit::plan::{self, Agent, Bias, HardValues, LaneParams, PlanSpec};
 use betafit::posterior::{super_fibonacci, Posterior};
+use betafit::rand_core::RngCore;
 use betafit::rng::{uniform64, SplitMix64};
 use betafit::world::{random_colours, Features, Trajectory, World, WorldConfig};
 use betafit::{sample, Error, Observation, Preference, Vec4, LANES, MAX_HORIZON};
 use proptest::prelude::*;
-use rand_core::RngCore;
 
 /// MODEL.md transcribed in f64, independently of the core's code paths: merged
 /// successor lists from grid coordinates, full time-indexed tables.

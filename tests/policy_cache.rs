@@ -5,10 +5,10 @@ use betafit::feedback::{add_log_likelihoods, Observation};
 use betafit::plan::{self, Agent};
 use betafit::policy_cache::{policy_cache_len, PolicyCache};
 use betafit::posterior::Posterior;
+use betafit::rand_core::RngCore;
 use betafit::rng::{uniform, SplitMix64};
 use betafit::world::random_colours;
 use betafit::{sample, Error, Trajectory, Vec4, World, WorldConfig};
-use rand_core::RngCore;
 
 /// Absolute tolerance of a log-probability at `beta` (conformance
 /// tolerance_hints.logpi / demo_loglik; relative 1e-4 applies besides).

@@ -30,11 +30,11 @@ use betafit::fit::{
     fit_bayes, fit_mle, log_likelihood, BetaGrid, BetaRange, CalibrationObservation,
 };
 use betafit::plan;
+use betafit::rand_core::RngCore;
 use betafit::rng::SplitMix64;
 use betafit::sim::{Query, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{sample, FeedbackType, Trajectory, Vec4, World};
-use rand_core::RngCore;
 
 const BETAS: [f32; 5] = [0.1, 0.5, 1.0, 2.0, 5.0];
 const SEEDS: u64 = 50;

@@ -9,11 +9,11 @@ use betafit::feedback::Observation;
 use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
 use betafit::metrics::regret;
 use betafit::posterior::Posterior;
+use betafit::rand_core::RngCore;
 use betafit::rng::SplitMix64;
 use betafit::sim::{Answer, Query, SimulatedHuman};
 use betafit::world::random_colours;
 use betafit::{plan, sample, FeedbackType, Trajectory, Vec4, World};
-use rand_core::RngCore;
 
 const TYPES: [FeedbackType; 3] = [
     FeedbackType::Demonstration,

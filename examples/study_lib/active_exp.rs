@@ -13,9 +13,9 @@ use betafit::active::{
     RoundScratch, BETA_GRID_POINTS, BETA_PRIOR_SD, UNIT_BETAS,
 };
 use betafit::posterior::Posterior;
+use betafit::rand_core::RngCore;
 use betafit::sim::{SimulatedHuman, SimulatedRespondent};
 use betafit::{FeedbackType, Lanes, Trajectory, World, LANES};
-use rand_core::RngCore;
 use std::io;
 use std::path::Path;
 

@@ -11,11 +11,11 @@ use betafit::fit::{
 use betafit::metrics::{regret, reward_mse};
 use betafit::plan::{self, LaneParams, PlanSpec};
 use betafit::posterior::{normalise, summarise, super_fibonacci};
+use betafit::rand_core::RngCore;
 use betafit::rng::{uniform, SplitMix64};
 use betafit::sim::SimulatedHuman;
 use betafit::world::{random_colours, Features};
 use betafit::{sample, FeedbackType, Lanes, Trajectory, Vec4, World, MAX_OPTIONS};
-use rand_core::RngCore;
 
 /// The three feedback types of the paper's experiments.
 pub const TYPES: [FeedbackType; 3] = [

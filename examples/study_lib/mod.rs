@@ -19,8 +19,8 @@ pub mod experiments;
 pub mod plot;
 pub mod report;
 
+use betafit::rand_core::RngCore;
 use betafit::rng::SplitMix64;
-use rand_core::RngCore;
 use rayon::prelude::*;
 use std::io;
 use std::path::{Path, PathBuf};

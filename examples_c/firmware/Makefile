@@ -14,8 +14,8 @@ CARGO ?= cargo
 TARGET_DIR ?= $(ROOT)/target
 BUILD ?= $(TARGET_DIR)/firmware
 THUMB := thumbv7em-none-eabihf
-RUST_LIB := $(TARGET_DIR)/$(THUMB)/release/libbetafit.a
-HOST_LIB := $(TARGET_DIR)/release/libbetafit.a
+RUST_LIB := $(TARGET_DIR)/$(THUMB)/release/libbetafit_ffi.a
+HOST_LIB := $(TARGET_DIR)/release/libbetafit_ffi.a
 
 ARM_CC ?= arm-none-eabi-gcc
 ARM_SIZE ?= arm-none-eabi-size
@@ -55,7 +55,7 @@ all: $(ELF)
 # staticlib gets the full effect of LTO (flash 91 960 bytes instead of
 # 109 612 when rustc builds rlib, staticlib and cdylib in one run).
 RUST_STATICLIB = $(CARGO) rustc --release --lib --crate-type staticlib \
-	--manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
+	--manifest-path $(ROOT)/ffi/Cargo.toml --target-dir $(TARGET_DIR)
 
 rust-thumb:
 	$(RUST_STATICLIB) --target $(THUMB)

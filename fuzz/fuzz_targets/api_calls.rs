@@ -3,7 +3,7 @@
 //! simulated person under any bias answers questions that the learner observes.
 #![no_main]
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 use libfuzzer_sys::fuzz_target;
 
 mod common;

@@ -2,7 +2,7 @@
 //! simulated person.
 #![allow(dead_code)]
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 
 /// Reads values from the fuzzer's bytes; zeros once they run out.
 pub struct Bytes<'a>(pub &'a [u8]);

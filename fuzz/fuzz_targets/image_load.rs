@@ -4,7 +4,7 @@
 //! mutates it, so that the fuzzer reaches past the CRC check.
 #![no_main]
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 use libfuzzer_sys::fuzz_target;
 
 mod common;

@@ -4,7 +4,7 @@
 //! grid; a calibration selection has a finite EIG and names an offered design.
 #![no_main]
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 use libfuzzer_sys::fuzz_target;
 
 mod common;

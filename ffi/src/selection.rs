@@ -13,10 +13,10 @@ use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, outside, overlaps, put, slice, slice_mut, span,
     status, trajectory, FfiResult, Span,
 };
-use crate::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
-use crate::math::Lanes;
-use crate::rng::SplitMix64;
-use crate::world::{Trajectory, World};
+use betafit::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
+use betafit::math::Lanes;
+use betafit::rng::SplitMix64;
+use betafit::world::{Trajectory, World};
 use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 
@@ -223,7 +223,7 @@ impl Scratch {
     ) -> FfiResult<DemoScratch<'a>> {
         let k = demo_samples(n_starts, samples)?;
         Ok(DemoScratch {
-            lanes: self.take(active::demo_lanes_len(world), [0.0; crate::math::LANES])?,
+            lanes: self.take(active::demo_lanes_len(world), [0.0; betafit::math::LANES])?,
             samples: self.take(k, DemoSample::EMPTY)?,
             steps: self.take(k * world.horizon(), 0u16)?,
             results: self.take(n_starts, DemoEig::default())?,
@@ -542,7 +542,10 @@ pub unsafe extern "C" fn bf_learner_generate_trajectories(
         sc.disjoint_from(n_actions, n_trajectories)?;
         let belief = sc.belief(&b)?;
         let mut ds = DemoScratch {
-            lanes: sc.take(active::demo_lanes_len(&b.world), [0.0; crate::math::LANES])?,
+            lanes: sc.take(
+                active::demo_lanes_len(&b.world),
+                [0.0; betafit::math::LANES],
+            )?,
             samples: sc.take(n_trajectories, DemoSample::EMPTY)?,
             steps: &mut [],
             results: &mut [],
@@ -633,7 +636,7 @@ fn check_cost(cost: f32) -> FfiResult<()> {
 /// `set`'s pointer is valid for its length.
 unsafe fn choice_options(
     set: &bf_choice_set,
-    out: &mut [crate::world::Features; super::BF_MAX_OPTIONS],
+    out: &mut [betafit::world::Features; super::BF_MAX_OPTIONS],
 ) -> FfiResult<usize> {
     // SAFETY: forwarded.
     unsafe { super::options(set.options, set.n_options, out) }
@@ -721,7 +724,7 @@ pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<O
         // SAFETY: the caller guarantees each trajectory's arrays.
         world.check(&unsafe { trajectory(t) }?)?;
     }
-    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+    let mut opts = [betafit::world::Features::ZERO; super::BF_MAX_OPTIONS];
     for set in off.choices {
         // SAFETY: the caller guarantees each set's options.
         unsafe { choice_options(set, &mut opts) }?;
@@ -823,7 +826,7 @@ unsafe fn score_exact(
         let t = unsafe { trajectory(t) }?;
         ch.consider(2, j, active::eig_estop(world, belief, betas[2], &t)?);
     }
-    let mut opts = [crate::world::Features::ZERO; super::BF_MAX_OPTIONS];
+    let mut opts = [betafit::world::Features::ZERO; super::BF_MAX_OPTIONS];
     for (j, set) in off.choices.iter().enumerate() {
         // SAFETY: forwarded (validated by `offered`).
         let n = unsafe { choice_options(set, &mut opts) }?;

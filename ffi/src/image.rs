@@ -19,8 +19,8 @@
 //! into a learner initialised with the same world and hypotheses.
 
 use super::{bf_status, FfiResult};
-use crate::ffi::crc32::{crc32, Crc32};
-use crate::math;
+use crate::crc32::{crc32, Crc32};
+use betafit::math;
 
 /// "BFLI".
 pub const MAGIC: [u8; 4] = *b"BFLI";

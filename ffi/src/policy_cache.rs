@@ -20,9 +20,9 @@ use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, read, slice, slice_mut, span, status, tag,
     write, BF_MAX_DEMONSTRATIONS,
 };
-use crate::feedback::FeedbackType;
-use crate::policy_cache::{policy_cache_len, PolicyCache};
-use crate::world::Trajectory;
+use betafit::feedback::FeedbackType;
+use betafit::policy_cache::{policy_cache_len, PolicyCache};
+use betafit::world::Trajectory;
 use core::mem::size_of;
 
 /// Words of a `bf_policy_cache`.

@@ -8,8 +8,8 @@
 //! `bf_calibration` receiving arbitrary records: a failed call changes
 //! nothing, every selection has a finite EIG > -1e-4 and names an offered design.
 
-use betafit::ffi::*;
 use betafit::world::{World, WorldConfig};
+use betafit_ffi::*;
 use proptest::prelude::*;
 
 mod common;

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-#[path = "../examples/firmware_tables.rs"]
+#[path = "../../examples/firmware_tables.rs"]
 #[allow(dead_code)]
 mod firmware_tables;
 
@@ -26,7 +26,7 @@ const INSTALL: &str =
 const QEMU_TIMEOUT: Duration = Duration::from_secs(150);
 
 fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
 fn tool_runs(cmd: &str, arg: &str) -> bool {

@@ -1,18 +1,18 @@
-//! `include/betafit.h` is generated from `src/ffi` by cbindgen and committed;
+//! `include/betafit.h` is generated from `ffi/src` by cbindgen and committed;
 //! this test regenerates it and fails when the committed file is stale.
-//! `UPDATE_HEADER=1 cargo test --release --test header` rewrites it.
+//! `UPDATE_HEADER=1 cargo test --release -p betafit-ffi --test header` rewrites it.
 
 use std::path::Path;
 
 fn generate() -> String {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let config = cbindgen::Config::from_file(root.join("cbindgen.toml")).expect("cbindgen.toml");
-    // Parse the ffi module only: the core's `pub const`s stay out of the header.
+    // Parse this crate only: the core's `pub const`s stay out of the header.
     let bindings = cbindgen::Builder::new()
         .with_config(config)
-        .with_src(root.join("src/ffi/mod.rs"))
+        .with_src(root.join("src/lib.rs"))
         .generate()
-        .expect("cbindgen failed on src/ffi");
+        .expect("cbindgen failed on ffi/src");
     let mut out = Vec::new();
     bindings.write(&mut out);
     String::from_utf8(out).expect("header is UTF-8")
@@ -20,7 +20,7 @@ fn generate() -> String {
 
 #[test]
 fn committed_header_matches_cbindgen_output() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("include/betafit.h");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../include/betafit.h");
     let fresh = generate();
     if std::env::var_os("UPDATE_HEADER").is_some() {
         std::fs::write(&path, &fresh).expect("write include/betafit.h");
@@ -29,7 +29,7 @@ fn committed_header_matches_cbindgen_output() {
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         committed == fresh,
-        "include/betafit.h is stale; rewrite it with:\n    UPDATE_HEADER=1 cargo test --release --test header"
+        "include/betafit.h is stale; rewrite it with:\n    UPDATE_HEADER=1 cargo test --release -p betafit-ffi --test header"
     );
 }
 

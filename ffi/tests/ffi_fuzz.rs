@@ -4,7 +4,7 @@
 //! ever holds a NaN or +inf; loading arbitrary bytes never succeeds unless
 //! they are an intact image.
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 use proptest::prelude::*;
 
 mod common;

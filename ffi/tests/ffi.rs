@@ -3,7 +3,6 @@
 //! refused), and observations equal to the core's posterior update.
 
 use betafit::feedback::{FeedbackType, Observation, Preference};
-use betafit::ffi::*;
 use betafit::fit::{
     fit_bayes, fit_mle, BetaGrid, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
 };
@@ -11,6 +10,7 @@ use betafit::plan;
 use betafit::posterior::{super_fibonacci, Posterior};
 use betafit::world::{Features, Trajectory, World, WorldConfig};
 use betafit::Vec4;
+use betafit_ffi::*;
 use std::ptr;
 
 mod common;
@@ -786,7 +786,7 @@ fn hypotheses_from_the_c_api_are_the_core_spiral() {
 /// Random-walk trajectories from random starts (each step a successor the
 /// dynamics can produce), owned as cells and actions.
 fn walks(world: &World, k: usize, seed: u64) -> Vec<(Vec<u16>, Vec<u8>)> {
-    use rand_core::RngCore;
+    use betafit::rand_core::RngCore;
     let mut rng = betafit::rng::SplitMix64::new(seed);
     (0..k)
         .map(|_| {

@@ -22,10 +22,10 @@ use super::{
     feedback_type, out_array, outside, put, put_outside, reward, slice, slice_mut, span, status,
     tag, write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
 };
-use crate::feedback::{self, Observation};
-use crate::math::{self, Lanes};
-use crate::posterior;
-use crate::world::World;
+use betafit::feedback::{self, Observation};
+use betafit::math::{self, Lanes};
+use betafit::posterior;
+use betafit::world::World;
 use core::ffi::c_void;
 use core::mem::size_of;
 use glam::Vec4;
@@ -667,13 +667,13 @@ pub unsafe extern "C" fn bf_learner_regret(
         let b = unsafe { bind(learner) }?;
         outside(out, 1, &b.held())?;
         let mean = posterior::summarise(b.thetas, b.logw).mean;
-        let r = crate::metrics::regret(&b.world, star, mean, start, b.ws)?;
+        let r = betafit::metrics::regret(&b.world, star, mean, start, b.ws)?;
         let out_value = bf_regret {
             r_true: r.r_true,
             r_hat: r.r_hat,
             r_rand: r.r_rand,
             normalised: r.normalised,
-            reward_mse: crate::metrics::reward_mse(star, mean),
+            reward_mse: betafit::metrics::reward_mse(star, mean),
         };
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, out_value) }
@@ -754,6 +754,6 @@ pub unsafe extern "C" fn bf_reward_mse(a: bf_reward, b: bf_reward, out: *mut f32
     status((|| {
         let (a, b) = (reward(&a)?, reward(&b)?);
         // SAFETY: the caller guarantees `out`.
-        unsafe { put(out, crate::metrics::reward_mse(a, b)) }
+        unsafe { put(out, betafit::metrics::reward_mse(a, b)) }
     })())
 }

@@ -20,12 +20,12 @@ use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
     put, put_outside, read, reward, slice, span, status, tag, trajectory, write, FfiResult, Span,
 };
-use crate::feedback::FeedbackType;
-use crate::fit::{
+use betafit::feedback::FeedbackType;
+use betafit::fit::{
     self, BetaGrid, BetaPosterior, BetaRange, Bound, CalibrationAnswer, CalibrationObservation,
 };
-use crate::math::Lanes;
-use crate::world::{Features, World};
+use betafit::math::Lanes;
+use betafit::world::{Features, World};
 use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 
@@ -567,10 +567,10 @@ pub unsafe extern "C" fn bf_calibration_select(
         unsafe { sc.disjoint_from_offers(offers, &off) }?;
         sc.disjoint_from(out, 1)?;
         let (betas, logp) = grid_posterior(&world, set, ws)?;
-        let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<crate::active::HypBlock>();
-        let storage = sc.take(blocks, crate::active::HypBlock::EMPTY)?;
-        let belief = crate::active::Belief::betas(theta, &betas, &logp, storage)?;
-        let unit = crate::active::UNIT_BETAS;
+        let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<betafit::active::HypBlock>();
+        let storage = sc.take(blocks, betafit::active::HypBlock::EMPTY)?;
+        let belief = betafit::active::Belief::betas(theta, &betas, &logp, storage)?;
+        let unit = betafit::active::UNIT_BETAS;
         // SAFETY: validated by `offered` above.
         let sel = unsafe { choose_among::<true>(&world, &belief, &unit, &off, seed, &mut sc) }?;
         // SAFETY: the caller guarantees `out`.

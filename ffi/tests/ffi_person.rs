@@ -4,13 +4,13 @@
 //! reaches exactly the feedback types MODEL.md §8 gives it; and every bad bias
 //! value is refused with its status and the person left byte for byte alone.
 
-use betafit::ffi::*;
 use betafit::plan::{self, Agent, Bias, PlanSpec};
 use betafit::rng::SplitMix64;
 use betafit::sample;
 use betafit::sim::SimulatedHuman;
 use betafit::world::{Features, Trajectory, World};
 use betafit::{Preference, Vec4, LANES};
+use betafit_ffi::*;
 
 mod common;
 use common::*;

@@ -2,7 +2,7 @@
 //! ones, and every mismatched or malformed use gives its status and changes
 //! nothing.
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 
 mod common;
 use common::*;

@@ -1,9 +1,14 @@
-//! The C ABI (`include/betafit.h`, generated from this module by cbindgen).
+//! # betafit-ffi
 //!
-//! This is the only module that sees raw pointers: every entry point turns its
+//! The C ABI of [betafit](betafit) (`include/betafit.h`, generated from this
+//! crate by cbindgen), built as `libbetafit_ffi.a` and `libbetafit_ffi.so`.
+//! The core crate has no raw pointer and no panic handler; this crate adds both,
+//! the way rustls-ffi wraps rustls.
+//!
+//! This is the only crate that sees raw pointers: every entry point turns its
 //! pointers into references and slices through the helpers below (one null,
 //! alignment and length check each), validates the values with the core's
-//! checks, and only then calls the core. Nothing below `ffi` knows it is
+//! checks, and only then calls the core. Nothing in the core knows it is
 //! called from C.
 //!
 //! Conventions (after rustls-ffi): names are `bf_<object>_<verb>`; every
@@ -20,11 +25,27 @@
 //! Objects live in caller memory as arrays of `u64` words whose size and
 //! alignment are asserted below against the Rust types, so that C can write
 //! `static bf_learner learner;`. The library never allocates.
+#![no_std]
+#![warn(missing_docs)]
 #![allow(unsafe_code)]
 // These functions are called from C, which has no notion of a safe function: the
 // pointer contract is stated once, in the header's preamble (cbindgen.toml) and
 // in this module's docs, rather than in a `# Safety` section per function.
 #![allow(clippy::missing_safety_doc)]
+
+// Hosts link std for its panic handler (the staticlib and cdylib need one).
+// Bare-metal targets get a halting panic handler unless the firmware brings
+// its own (feature `panic-handler`).
+#[cfg(not(target_os = "none"))]
+extern crate std;
+
+#[cfg(all(target_os = "none", feature = "panic-handler"))]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    loop {
+        core::hint::spin_loop();
+    }
+}
 
 pub mod calibration;
 pub mod crc32;
@@ -48,8 +69,8 @@ pub use policy_cache::*;
 pub use selection::*;
 pub use world::*;
 
-use crate::error::Error;
-use crate::world::Features;
+use betafit::error::Error;
+use betafit::world::Features;
 use core::ffi::c_char;
 use glam::Vec4;
 
@@ -352,12 +373,12 @@ pub const BF_BETA_MAX: f32 = 1.0e6;
 pub const BF_MAX_MAGNITUDE: f32 = 1.0e6;
 
 const _: () = {
-    assert!(BF_MAX_SIDE == crate::world::MAX_WIDTH && BF_MAX_SIDE == crate::world::MAX_HEIGHT);
-    assert!(BF_MAX_CELLS == crate::world::MAX_CELLS);
-    assert!(BF_MAX_HORIZON == crate::world::MAX_HORIZON);
-    assert!(BF_MAX_HYPOTHESES == crate::posterior::MAX_HYPOTHESES);
-    assert!(BF_MAX_OPTIONS == crate::feedback::MAX_OPTIONS);
-    assert!(BF_FEEDBACK_TYPES == crate::feedback::FeedbackType::COUNT);
+    assert!(BF_MAX_SIDE == betafit::world::MAX_WIDTH && BF_MAX_SIDE == betafit::world::MAX_HEIGHT);
+    assert!(BF_MAX_CELLS == betafit::world::MAX_CELLS);
+    assert!(BF_MAX_HORIZON == betafit::world::MAX_HORIZON);
+    assert!(BF_MAX_HYPOTHESES == betafit::posterior::MAX_HYPOTHESES);
+    assert!(BF_MAX_OPTIONS == betafit::feedback::MAX_OPTIONS);
+    assert!(BF_FEEDBACK_TYPES == betafit::feedback::FeedbackType::COUNT);
 };
 
 /// A feedback type: one of `BF_FEEDBACK_*`.
@@ -614,7 +635,7 @@ pub(crate) fn stored_theta_max(thetas: &[glam::Vec4]) -> FfiResult<f32> {
 /// A beta the library can plan with without overflow: 0, or in
 /// `[BF_BETA_MIN, BF_BETA_MAX]`.
 pub(crate) fn check_beta(beta: f32) -> FfiResult<()> {
-    crate::error::check_beta(beta)?;
+    betafit::error::check_beta(beta)?;
     if beta == 0.0 || (BF_BETA_MIN..=BF_BETA_MAX).contains(&beta) {
         Ok(())
     } else {
@@ -663,8 +684,8 @@ pub(crate) fn features(f: &bf_features) -> FfiResult<Features> {
 }
 
 /// The feedback type of a C value.
-pub(crate) fn feedback_type(kind: bf_feedback) -> FfiResult<crate::feedback::FeedbackType> {
-    crate::feedback::FeedbackType::ALL
+pub(crate) fn feedback_type(kind: bf_feedback) -> FfiResult<betafit::feedback::FeedbackType> {
+    betafit::feedback::FeedbackType::ALL
         .get(kind as usize)
         .copied()
         .ok_or(bf_status::BadFeedbackType)
@@ -674,7 +695,7 @@ pub(crate) fn feedback_type(kind: bf_feedback) -> FfiResult<crate::feedback::Fee
 ///
 /// # Safety
 /// `t`'s pointers are valid for their lengths (see [`bf_trajectory`]).
-pub(crate) unsafe fn trajectory(t: &bf_trajectory) -> FfiResult<crate::world::Trajectory> {
+pub(crate) unsafe fn trajectory(t: &bf_trajectory) -> FfiResult<betafit::world::Trajectory> {
     if t.n_cells == 0 || t.n_actions.checked_add(1) != Some(t.n_cells) {
         return Err(bf_status::TrajectoryShape);
     }
@@ -685,14 +706,14 @@ pub(crate) unsafe fn trajectory(t: &bf_trajectory) -> FfiResult<crate::world::Tr
     let cells = unsafe { slice(t.cells, t.n_cells) }?;
     // SAFETY: as above.
     let actions = unsafe { slice(t.actions, t.n_actions) }?;
-    Ok(crate::world::Trajectory::new(cells, actions)?)
+    Ok(betafit::world::Trajectory::new(cells, actions)?)
 }
 
 /// A preference from its C value (`BF_PREFER_A` or `BF_PREFER_B`).
-pub(crate) fn preference(preferred: u32) -> FfiResult<crate::feedback::Preference> {
+pub(crate) fn preference(preferred: u32) -> FfiResult<betafit::feedback::Preference> {
     match preferred {
-        BF_PREFER_A => Ok(crate::feedback::Preference::A),
-        BF_PREFER_B => Ok(crate::feedback::Preference::B),
+        BF_PREFER_A => Ok(betafit::feedback::Preference::A),
+        BF_PREFER_B => Ok(betafit::feedback::Preference::B),
         _ => Err(bf_status::ChoiceOutOfRange),
     }
 }
@@ -728,7 +749,7 @@ pub(crate) unsafe fn options(
 pub(crate) unsafe fn demonstrations(
     demos: *const bf_trajectory,
     n: usize,
-    out: &mut [crate::world::Trajectory; BF_MAX_DEMONSTRATIONS],
+    out: &mut [betafit::world::Trajectory; BF_MAX_DEMONSTRATIONS],
 ) -> FfiResult<usize> {
     if n > BF_MAX_DEMONSTRATIONS {
         return Err(bf_status::Capacity);
@@ -754,8 +775,8 @@ pub(crate) mod observe {
         bf_features, bf_trajectory, options, preference, read, trajectory, FfiResult,
         BF_MAX_DEMONSTRATIONS, BF_MAX_OPTIONS,
     };
-    use crate::feedback::Observation;
-    use crate::world::{Features, Trajectory};
+    use betafit::feedback::Observation;
+    use betafit::world::{Features, Trajectory};
 
     /// 1..=`BF_MAX_DEMONSTRATIONS` demonstrations as one observation.
     ///

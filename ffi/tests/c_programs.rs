@@ -1,6 +1,6 @@
 //! The C and Python programs of `examples_c/`, built and run against a
 //! staticlib and cdylib that this test builds itself (`cargo test` does not
-//! refresh `target/*/libbetafit.a`), with their printed values checked against
+//! refresh `target/*/libbetafit_ffi.a`), with their printed values checked against
 //! the same studies run through the Rust API. Also: the linked firmware loop
 //! needs no allocator, and no panic path is reachable from the C API.
 
@@ -15,7 +15,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
 fn target_dir() -> PathBuf {
@@ -38,12 +38,22 @@ fn built() -> Option<&'static Path> {
             }
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let status = Command::new(&cargo)
-                .args(["build", "--release", "--lib", "--target-dir"])
+                .args([
+                    "build",
+                    "--release",
+                    "-p",
+                    "betafit-ffi",
+                    "--lib",
+                    "--target-dir",
+                ])
                 .arg(target_dir())
                 .current_dir(root())
                 .status()
                 .expect("run cargo build");
-            assert!(status.success(), "cargo build --release --lib failed");
+            assert!(
+                status.success(),
+                "cargo build --release -p betafit-ffi --lib failed"
+            );
             let libdir = target_dir().join("release");
             for (build, sanitize) in [("plain", "0"), ("sanitized", "1")] {
                 let out = Command::new("make")
@@ -107,10 +117,10 @@ fn assert_same_output(got: &str, want: &str, tol: f64) {
 }
 
 // ---------------------------------------------------------------------------
-#[path = "../examples/shared/c_study.rs"]
+#[path = "../../examples/shared/c_study.rs"]
 mod c_study;
 use c_study::quickstart_through_rust;
-#[path = "../examples/shared/active_study.rs"]
+#[path = "../../examples/shared/active_study.rs"]
 mod active_study;
 use active_study::active_study_through_rust;
 
@@ -171,7 +181,7 @@ fn python_module_prints_the_same_posterior_as_the_c_quickstart() {
     let out = Command::new("python3")
         .arg(root().join("examples_c/betafit.py"))
         .arg("7")
-        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit_ffi.so"))
         .output()
         .expect("run python3");
     assert!(
@@ -217,7 +227,7 @@ except bf.BetafitError as e:
         .arg("-c")
         .arg(script)
         .arg(root().join("examples_c"))
-        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit_ffi.so"))
         .output()
         .expect("run python3");
     assert!(
@@ -246,7 +256,7 @@ except bf.BetafitError as e:
             want += &(cells.join(" ") + "\n");
         }
     }
-    want += &format!("status {}\n", betafit::ffi::bf_status::BadDiscount as u32);
+    want += &format!("status {}\n", betafit_ffi::bf_status::BadDiscount as u32);
     assert_eq!(py, want);
 }
 
@@ -271,7 +281,7 @@ for p in learner.generate(3, 0.7, start=None, seed=2):
         .arg("-c")
         .arg(script)
         .arg(root().join("examples_c"))
-        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit_ffi.so"))
         .output()
         .expect("run python3");
     assert!(
@@ -372,7 +382,7 @@ fn python_marginal_study_equals_the_rust_marginal_learner_bit_for_bit() {
     let out = Command::new("python3")
         .arg(root().join("examples_c/betafit.py"))
         .args(["marginal", "7"])
-        .env("BETAFIT_LIB", dir.join("release/libbetafit.so"))
+        .env("BETAFIT_LIB", dir.join("release/libbetafit_ffi.so"))
         .output()
         .expect("run python3");
     assert!(
@@ -746,7 +756,7 @@ fn no_panic_path_is_reachable_from_the_c_api_in_the_staticlib() {
     std::fs::create_dir_all(&objdir).unwrap();
     let status = Command::new("ar")
         .arg("x")
-        .arg(dir.join("release/libbetafit.a"))
+        .arg(dir.join("release/libbetafit_ffi.a"))
         .current_dir(&objdir)
         .status()
         .unwrap();

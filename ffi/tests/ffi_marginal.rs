@@ -4,13 +4,13 @@
 //! and leaves the object's words and storage as they were.
 
 use betafit::feedback::{FeedbackType, Observation, Preference};
-use betafit::ffi::*;
 use betafit::fit::{BetaGrid, BetaRange, MarginalLearner};
 use betafit::plan;
 use betafit::posterior::super_fibonacci;
+use betafit::rand_core::RngCore;
 use betafit::world::{random_colours, Features, Trajectory, World, WorldConfig};
 use betafit::Vec4;
-use rand_core::RngCore;
+use betafit_ffi::*;
 use std::ptr;
 
 mod common;

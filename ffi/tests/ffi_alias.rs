@@ -13,7 +13,7 @@
 //! its own must then succeed. The control lends the storage exactly (its
 //! end on a multiple of 8) and puts the buffer right at the end: accepted.
 
-use betafit::ffi::*;
+use betafit_ffi::*;
 use std::mem::{align_of, size_of};
 use std::ptr;
 

@@ -26,10 +26,10 @@ use super::{
     feedback_type, out_array, outside, put, put_outside, read, span, status, tag, write, FfiResult,
     Span, BF_MAX_HYPOTHESES,
 };
-use crate::feedback::{FeedbackType, Observation};
-use crate::fit::{BetaGrid, BetaRange, MarginalLearner};
-use crate::math::Lanes;
-use crate::world::World;
+use betafit::feedback::{FeedbackType, Observation};
+use betafit::fit::{BetaGrid, BetaRange, MarginalLearner};
+use betafit::math::Lanes;
+use betafit::world::World;
 use core::ffi::c_void;
 use core::mem::size_of;
 use glam::Vec4;
@@ -298,7 +298,7 @@ impl Bound<'_> {
         &mut self,
         kind: FeedbackType,
         buf: &'b mut [f32; BF_MAX_BETA_GRID_POINTS],
-    ) -> FfiResult<crate::fit::BetaPosterior<'b>> {
+    ) -> FfiResult<betafit::fit::BetaPosterior<'b>> {
         let points = self.grid.len();
         let logp = buf.get_mut(..points).ok_or(bf_status::Capacity)?;
         Ok(self.learner()?.beta_posterior(kind, logp)?)

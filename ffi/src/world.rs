@@ -4,7 +4,7 @@ use super::{
     bf_features, bf_status, bf_trajectory, check_magnitude, put_outside, read, slice, slice_mut,
     span, status, tag, write, FfiResult,
 };
-use crate::world::{World, WorldConfig, MAX_CELLS};
+use betafit::world::{World, WorldConfig, MAX_CELLS};
 
 /// Words of a `bf_world`.
 pub const BF_WORLD_WORDS: usize = 40;
@@ -206,7 +206,7 @@ pub unsafe extern "C" fn bf_colours_random(seed: u64, colours: *mut u8, len: usi
     status((|| {
         // SAFETY: the caller guarantees `len` writable bytes.
         let out = unsafe { slice_mut(colours, len) }?;
-        crate::world::random_colours(seed, out);
+        betafit::world::random_colours(seed, out);
         Ok(())
     })())
 }
@@ -286,7 +286,7 @@ pub unsafe extern "C" fn bf_world_features(
         // SAFETY: as above.
         let t = unsafe { super::trajectory(read(trajectory)?) }?;
         w.check(&t)?;
-        crate::error::check_discount(gamma)?;
+        betafit::error::check_discount(gamma)?;
         let f = w.features(&t, gamma);
         let f = bf_features {
             phi: f.phi.to_array(),
@@ -311,7 +311,7 @@ pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> b
         let out = unsafe { slice_mut(out, len) }?;
         let (points, _) = out.as_chunks_mut::<4>();
         for (i, p) in points.iter_mut().enumerate() {
-            *p = crate::posterior::super_fibonacci_point(i, n).to_array();
+            *p = betafit::posterior::super_fibonacci_point(i, n).to_array();
         }
         Ok(())
     })())

@@ -6,10 +6,10 @@ use betafit::active::{
     blocks_needed, demo_lanes_len, eig_demonstrations, generate_trajectories, Belief, DemoEig,
     DemoSample, DemoScratch, HypBlock,
 };
-use betafit::ffi::*;
 use betafit::rng::SplitMix64;
 use betafit::world::{Trajectory, World, WorldConfig};
 use betafit::{Vec4, LANES};
+use betafit_ffi::*;
 use std::ptr;
 
 mod common;

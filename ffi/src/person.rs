@@ -13,12 +13,12 @@ use super::{
     disjoint, outside, put, put_outside, read, reward, slice, slice_mut, span, status, tag,
     trajectory, write, FfiResult, Span, BF_MAX_OPTIONS,
 };
-use crate::feedback::Preference;
-use crate::math::LANES;
-use crate::plan::{self, Bias, PlanSpec};
-use crate::rng::SplitMix64;
-use crate::sim::SimulatedHuman;
-use crate::world::{Features, World};
+use betafit::feedback::Preference;
+use betafit::math::LANES;
+use betafit::plan::{self, Bias, PlanSpec};
+use betafit::rng::SplitMix64;
+use betafit::sim::SimulatedHuman;
+use betafit::world::{Features, World};
 
 /// Words of a `bf_person`.
 pub const BF_PERSON_WORDS: usize = 48;
@@ -378,12 +378,12 @@ pub unsafe extern "C" fn bf_person_choose(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ffi::{bf_world, bf_world_init_paper, BF_PREFER_A};
+    use crate::{bf_world, bf_world_init_paper, BF_PREFER_A};
 
     /// A person on the paper world whose handle the test can edit.
     fn person() -> (bf_world, bf_person) {
         let mut colours = [0u8; 100];
-        crate::world::random_colours(3, &mut colours);
+        betafit::world::random_colours(3, &mut colours);
         // SAFETY: all-zero words are a valid (uninitialised) object.
         let (mut w, mut p): (bf_world, bf_person) = unsafe { core::mem::zeroed() };
         // SAFETY: valid pointers and lengths.

@@ -3,7 +3,7 @@
 //! part of it (`mod common;`), hence `dead_code` allowed here.
 #![allow(dead_code)]
 
-use betafit::ffi::bf_trajectory;
+use betafit_ffi::bf_trajectory;
 
 /// Width of the small world.
 pub const W: u32 = 4;
