@@ -19,6 +19,11 @@
 //!   online (a running log-sum-exp and a weighted sum of log-likelihoods,
 //!   rescaled like an online softmax), so nothing of size `N x samples` exists.
 
+/// `starts.len() * samples` (or its steps) does not fit a `usize`.
+const OVERFLOW: Error = Error::Parameter {
+    what: "starts.len() * samples overflows",
+};
+
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, FeedbackType, Observation, MAX_OPTIONS};
 pub use crate::feedback::{Answer, Query};
@@ -200,9 +205,11 @@ fn prepare<'a>(
     }
     let nb = blocks_needed(n);
     let got = storage.len();
-    let blocks = storage
-        .get_mut(..nb)
-        .ok_or(Error::BufferTooSmall { needed: nb, got })?;
+    let blocks = storage.get_mut(..nb).ok_or(Error::BufferTooSmall {
+        buffer: "storage",
+        needed: nb,
+        got,
+    })?;
     let z = log_sum_exp_lanes(logw);
     let mut total = 0.0f64;
     for (bi, block) in blocks.iter_mut().enumerate() {
@@ -929,6 +936,7 @@ pub fn eig_comparisons(
     check_pairs(world, pool, pairs)?;
     let got = out.len();
     let out = out.get_mut(..pairs.len()).ok_or(Error::BufferTooSmall {
+        buffer: "out",
         needed: pairs.len(),
         got,
     })?;
@@ -1044,6 +1052,7 @@ pub fn eig_estops(
     }
     let got = out.len();
     let out = out.get_mut(..trajs.len()).ok_or(Error::BufferTooSmall {
+        buffer: "out",
         needed: trajs.len(),
         got,
     })?;
@@ -1232,12 +1241,14 @@ impl DemoScratch<'_> {
         let needed = demo_lanes_len(world);
         if self.lanes.len() < needed {
             return Err(Error::BufferTooSmall {
+                buffer: "scratch.lanes",
                 needed,
                 got: self.lanes.len(),
             });
         }
         if self.samples.len() < k {
             return Err(Error::BufferTooSmall {
+                buffer: "scratch.samples",
                 needed: k,
                 got: self.samples.len(),
             });
@@ -1301,6 +1312,7 @@ fn sampling_pass(
     let table = rest
         .get_mut(..horizon * s_cells)
         .ok_or(Error::BufferTooSmall {
+            buffer: "lanes",
             needed: horizon * s_cells,
             got: 0,
         })?;
@@ -1366,7 +1378,9 @@ fn sampling_pass_threaded(
                 record_values(world, &g.params, ws, table)?;
                 g.draw(world, table, samples, rng, &mut emit);
             } else {
-                let t = rx.recv().map_err(|_| Error::Parameter)??;
+                let t = rx.recv().map_err(|_| Error::Parameter {
+                    what: "a sampling helper thread ended early",
+                })??;
                 g.draw(world, &t, samples, rng, &mut emit);
                 let _ = back_tx.try_send(t);
             }
@@ -1423,7 +1437,9 @@ impl SampleGroup {
             *b *= beta;
         }
         let given = thetas.get(..count).zip(betas.get(..count));
-        let (th, bs) = given.ok_or(Error::Parameter)?;
+        let (th, bs) = given.ok_or(Error::Parameter {
+            what: "count exceeds the hypothesis buffers",
+        })?;
         let params = LaneParams::new(th, bs)?;
         Ok(SampleGroup {
             k0,
@@ -1550,26 +1566,35 @@ pub fn eig_demonstrations(
     rng: &mut dyn RngCore,
 ) -> Result<(), Error> {
     check_beta(beta)?;
-    if m == 0 || starts.is_empty() || starts.len() > u16::MAX as usize {
-        return Err(Error::Parameter);
+    if m == 0 {
+        return Err(Error::Parameter {
+            what: "samples must be at least 1",
+        });
+    }
+    if starts.is_empty() || starts.len() > u16::MAX as usize {
+        return Err(Error::Parameter {
+            what: "starts must hold 1..=65535 start cells",
+        });
     }
     for &s in starts {
         if s as usize >= world.cells() {
             return Err(Error::StartOutOfRange { cell: s as usize });
         }
     }
-    let k = starts.len().checked_mul(m).ok_or(Error::Parameter)?;
+    let k = starts.len().checked_mul(m).ok_or(OVERFLOW)?;
     scratch.check(world, k)?;
     let horizon = world.horizon();
-    let steps_needed = k.checked_mul(horizon).ok_or(Error::Parameter)?;
+    let steps_needed = k.checked_mul(horizon).ok_or(OVERFLOW)?;
     if scratch.steps.len() < steps_needed {
         return Err(Error::BufferTooSmall {
+            buffer: "scratch.steps",
             needed: steps_needed,
             got: scratch.steps.len(),
         });
     }
     if scratch.results.len() < starts.len() {
         return Err(Error::BufferTooSmall {
+            buffer: "scratch.results",
             needed: starts.len(),
             got: scratch.results.len(),
         });
@@ -1704,9 +1729,11 @@ struct LikLanes<'l> {
 /// must not reach).
 fn split_lanes(lanes: &mut [Lanes], n: usize) -> Result<(&mut [Lanes], &mut [Lanes]), Error> {
     let got = lanes.len();
-    lanes
-        .split_at_mut_checked(n)
-        .ok_or(Error::BufferTooSmall { needed: n, got })
+    lanes.split_at_mut_checked(n).ok_or(Error::BufferTooSmall {
+        buffer: "lanes",
+        needed: n,
+        got,
+    })
 }
 
 /// The likelihood pass's part of the lanes.
@@ -1715,9 +1742,11 @@ fn likelihood_lanes<'l>(world: &World, lanes: &'l mut [Lanes]) -> Result<LikLane
     let w = plan::workspace_len(world);
     let needed = demo_lanes_len(world);
     let got = lanes.len();
-    let lanes = lanes
-        .get_mut(..needed)
-        .ok_or(Error::BufferTooSmall { needed, got })?;
+    let lanes = lanes.get_mut(..needed).ok_or(Error::BufferTooSmall {
+        buffer: "lanes",
+        needed,
+        got,
+    })?;
     let (ws, rest) = split_lanes(lanes, w)?;
     let (bufs, rest) = split_lanes(rest, (world.horizon() + ACTIONS) * s)?;
     let (rew, rest) = split_lanes(rest, s)?;
@@ -2240,8 +2269,15 @@ impl<'a> Candidates<'a> {
     fn check(&self, world: &World) -> Result<(), Error> {
         match *self {
             Candidates::Demonstrations { starts, samples } => {
-                if samples == 0 || starts.len() > u16::MAX as usize {
-                    return Err(Error::Parameter);
+                if samples == 0 {
+                    return Err(Error::Parameter {
+                        what: "samples must be at least 1",
+                    });
+                }
+                if starts.len() > u16::MAX as usize {
+                    return Err(Error::Parameter {
+                        what: "starts must hold at most 65535 start cells",
+                    });
                 }
                 for &s in starts {
                     if s as usize >= world.cells() {
@@ -2341,23 +2377,29 @@ pub fn select(
     }
     for o in offers {
         if !(o.cost.is_finite() && o.cost > 0.0) {
-            return Err(Error::Parameter);
+            return Err(Error::Parameter {
+                what: "cost must be finite and > 0",
+            });
         }
         o.candidates.check(world)?;
         if let Candidates::Demonstrations { starts, samples } = o.candidates {
-            let k = starts.len().checked_mul(samples).ok_or(Error::Parameter)?;
-            let s = scratch
-                .as_deref()
-                .ok_or(Error::BufferTooSmall { needed: k, got: 0 })?;
+            let k = starts.len().checked_mul(samples).ok_or(OVERFLOW)?;
+            let s = scratch.as_deref().ok_or(Error::BufferTooSmall {
+                buffer: "scratch",
+                needed: k,
+                got: 0,
+            })?;
             s.check(world, k)?;
             if s.steps.len() < k * world.horizon() {
                 return Err(Error::BufferTooSmall {
+                    buffer: "scratch.steps",
                     needed: k * world.horizon(),
                     got: s.steps.len(),
                 });
             }
             if s.results.len() < starts.len() {
                 return Err(Error::BufferTooSmall {
+                    buffer: "scratch.results",
                     needed: starts.len(),
                     got: s.results.len(),
                 });
@@ -2611,8 +2653,15 @@ pub fn beta_log_prior(grid: &[f32], sd: f32, out: &mut [f32]) -> Result<(), Erro
             got: out.len(),
         });
     }
-    if !(sd.is_finite() && sd > 0.0) || grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) {
-        return Err(Error::Parameter);
+    if !(sd.is_finite() && sd > 0.0) {
+        return Err(Error::Parameter {
+            what: "sd must be finite and > 0",
+        });
+    }
+    if grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) {
+        return Err(Error::Parameter {
+            what: "every grid point must be finite and > 0",
+        });
     }
     for (o, &b) in out.iter_mut().zip(grid) {
         let z = math::ln(b) / sd;
@@ -2655,6 +2704,7 @@ pub fn beta_grid_update(
         let needed = plan::workspace_len(world);
         if ws.len() < needed {
             return Err(Error::BufferTooSmall {
+                buffer: "ws",
                 needed,
                 got: ws.len(),
             });
@@ -2691,11 +2741,15 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
             got: logp.len(),
         });
     }
-    if !(0.0..=1.0).contains(&q)
-        || grid.iter().any(|&b| !(b.is_finite() && b > 0.0))
-        || grid.windows(2).any(|p| p[0] > p[1])
-    {
-        return Err(Error::Parameter);
+    if !(0.0..=1.0).contains(&q) {
+        return Err(Error::Parameter {
+            what: "q must be in [0, 1]",
+        });
+    }
+    if grid.iter().any(|&b| !(b.is_finite() && b > 0.0)) || grid.windows(2).any(|p| p[0] > p[1]) {
+        return Err(Error::Parameter {
+            what: "the grid must be ascending, finite and > 0",
+        });
     }
     let x = |i: usize| math::ln64(f64::from(grid.get(i).copied().unwrap_or(1.0)));
     if n == 1 {

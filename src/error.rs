@@ -48,10 +48,17 @@ pub enum Error {
     },
     /// A choice index outside the set of options.
     ChoiceOutOfRange { choice: usize, options: usize },
+    /// An e-stop time past the end: a trajectory of `transitions` steps stops
+    /// at a time in `0..=transitions`.
+    StopOutOfRange { stop: usize, transitions: usize },
     /// A choice set with no options, or more than the capacity.
     OptionCount { options: usize, max: usize },
-    /// A caller buffer shorter than needed.
-    BufferTooSmall { needed: usize, got: usize },
+    /// The caller buffer `buffer` (the parameter's name) is shorter than needed.
+    BufferTooSmall {
+        buffer: &'static str,
+        needed: usize,
+        got: usize,
+    },
     /// Two buffers that must have the same length do not.
     LengthMismatch { expected: usize, got: usize },
     /// No hypotheses, or more than [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES).
@@ -60,8 +67,8 @@ pub enum Error {
     StartOutOfRange { cell: usize },
     /// A fixed capacity would be exceeded.
     Capacity { max: usize },
-    /// A parameter outside its documented range.
-    Parameter,
+    /// A parameter outside its documented range; `what` names it and its rule.
+    Parameter { what: &'static str },
     /// A calibration set with no observations (§7: nothing to fit beta from).
     EmptyCalibration,
     /// A calibration set mixing feedback types (beta is fitted per type).
@@ -131,12 +138,18 @@ impl fmt::Display for Error {
             Error::ChoiceOutOfRange { choice, options } => {
                 write!(f, "choice {choice} is outside the {options} options")
             }
+            Error::StopOutOfRange { stop, transitions } => write!(
+                f,
+                "e-stop at time {stop} is past the end of a trajectory of {transitions} transitions (0..={transitions})"
+            ),
             Error::OptionCount { options, max } => {
                 write!(f, "{options} options given; 1..={max} allowed")
             }
-            Error::BufferTooSmall { needed, got } => {
-                write!(f, "buffer holds {got} elements, {needed} are needed")
-            }
+            Error::BufferTooSmall {
+                buffer,
+                needed,
+                got,
+            } => write!(f, "buffer `{buffer}` holds {got} elements, {needed} are needed"),
             Error::LengthMismatch { expected, got } => {
                 write!(f, "buffer has length {got}, expected {expected}")
             }
@@ -147,7 +160,7 @@ impl fmt::Display for Error {
             ),
             Error::StartOutOfRange { cell } => write!(f, "start cell {cell} is outside the grid"),
             Error::Capacity { max } => write!(f, "capacity of {max} exceeded"),
-            Error::Parameter => f.write_str("parameter out of its documented range"),
+            Error::Parameter { what } => f.write_str(what),
             Error::EmptyCalibration => f.write_str("the calibration set is empty"),
             Error::MixedFeedback => {
                 f.write_str("a calibration set must hold observations of one feedback type")

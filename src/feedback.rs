@@ -113,9 +113,9 @@ impl Observation<'_> {
             Observation::EStop { traj, stop } => {
                 world.check(traj)?;
                 if stop > traj.len() {
-                    return Err(Error::ChoiceOutOfRange {
-                        choice: stop,
-                        options: traj.len() + 1,
+                    return Err(Error::StopOutOfRange {
+                        stop,
+                        transitions: traj.len(),
                     });
                 }
                 Ok(())
@@ -265,6 +265,7 @@ pub fn add_with_bound(
         let needed = plan::workspace_len(world);
         if ws.len() < needed {
             return Err(Error::BufferTooSmall {
+                buffer: "ws",
                 needed,
                 got: ws.len(),
             });

@@ -229,6 +229,7 @@ fn check_workspace(world: &World, kind: FeedbackType, ws: &[Lanes]) -> Result<()
     let needed = plan::workspace_len(world);
     if kind == FeedbackType::Demonstration && ws.len() < needed {
         return Err(Error::BufferTooSmall {
+            buffer: "ws",
             needed,
             got: ws.len(),
         });
@@ -1322,7 +1323,9 @@ impl BetaGrid {
             return Err(Error::BetaGridPoints { points });
         }
         if !(prior_mean.is_finite() && prior_sd.is_finite() && prior_sd > 0.0) {
-            return Err(Error::Parameter);
+            return Err(Error::Parameter {
+                what: "prior_mean must be finite, prior_sd finite and > 0",
+            });
         }
         Ok(BetaGrid {
             range,
@@ -1436,7 +1439,9 @@ impl<'a> BetaPosterior<'a> {
     /// result clipped to the first and last grid points.
     pub fn quantile(&self, q: f32) -> Result<f32, Error> {
         if !(0.0..=1.0).contains(&q) {
-            return Err(Error::Parameter);
+            return Err(Error::Parameter {
+                what: "q must be in [0, 1]",
+            });
         }
         Ok(self.quantile_unchecked(f64::from(q)))
     }
@@ -1635,7 +1640,11 @@ impl<'a> MarginalLearner<'a> {
         let got = tables.len();
         match tables.get_mut(..needed) {
             Some(t) => Ok((t, grid)),
-            None => Err(Error::BufferTooSmall { needed, got }),
+            None => Err(Error::BufferTooSmall {
+                buffer: "tables",
+                needed,
+                got,
+            }),
         }
     }
 
@@ -1709,6 +1718,7 @@ impl<'a> MarginalLearner<'a> {
         }
         let Some(table) = self.tables.get_mut(k * per_type..(k + 1) * per_type) else {
             return Err(Error::BufferTooSmall {
+                buffer: "tables",
                 needed: (k + 1) * per_type,
                 got: 0,
             });

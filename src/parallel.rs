@@ -122,7 +122,11 @@ pub(crate) fn demo_likelihood(
             .collect();
         handles
             .into_iter()
-            .map(|h| h.join().unwrap_or(Err(Error::Parameter)))
+            .map(|h| {
+                h.join().unwrap_or(Err(Error::Parameter {
+                    what: "a helper thread panicked",
+                }))
+            })
             .collect()
     });
     for r in results {

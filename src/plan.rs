@@ -723,11 +723,13 @@ where
     let needed = workspace_len(world);
     if ws.len() < needed {
         return Err(Error::BufferTooSmall {
+            buffer: "ws",
             needed,
             got: ws.len(),
         });
     }
     let too_small = Error::BufferTooSmall {
+        buffer: "ws",
         needed,
         got: ws.len(),
     };
@@ -1149,6 +1151,7 @@ pub fn soft_value_table(
     let needed = value_table_len(world);
     if table.len() < needed {
         return Err(Error::BufferTooSmall {
+            buffer: "table",
             needed,
             got: table.len(),
         });
@@ -1245,18 +1248,20 @@ pub fn hard_backward(
     let s = world.cells();
     if ws.len() < 2 * s {
         return Err(Error::BufferTooSmall {
+            buffer: "ws",
             needed: 2 * s,
             got: ws.len(),
         });
     }
-    for len in [
-        out.value.len(),
-        out.greedy.len(),
-        out.greedy_return.len(),
-        out.uniform_return.len(),
+    for (buffer, len) in [
+        ("out.value", out.value.len()),
+        ("out.greedy", out.greedy.len()),
+        ("out.greedy_return", out.greedy_return.len()),
+        ("out.uniform_return", out.uniform_return.len()),
     ] {
         if len < s {
             return Err(Error::BufferTooSmall {
+                buffer,
                 needed: s,
                 got: len,
             });
@@ -1904,7 +1909,14 @@ mod tests {
         let params = LaneParams::new(&[Vec4::ONE], &[1.0]).unwrap();
         let mut ws = [[0.0; LANES]; 8];
         let r = soft_backward(&w, &params, &PlanSpec::UNBIASED, &mut ws, |_, _| {});
-        assert_eq!(r, Err(Error::BufferTooSmall { needed: 9, got: 8 }));
+        assert_eq!(
+            r,
+            Err(Error::BufferTooSmall {
+                buffer: "ws",
+                needed: 9,
+                got: 8
+            })
+        );
     }
 
     #[test]

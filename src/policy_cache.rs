@@ -113,6 +113,7 @@ impl<'a> PolicyCache<'a> {
         let needed = policy_cache_len(world, thetas.len());
         if table.len() < needed {
             return Err(Error::BufferTooSmall {
+                buffer: "table",
                 needed,
                 got: table.len(),
             });
@@ -120,6 +121,7 @@ impl<'a> PolicyCache<'a> {
         let lanes = plan::workspace_len(world);
         if ws.len() < lanes {
             return Err(Error::BufferTooSmall {
+                buffer: "ws",
                 needed: lanes,
                 got: ws.len(),
             });

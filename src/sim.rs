@@ -210,7 +210,7 @@ impl SimulatedHuman {
             (Query::Choice { options }, Answer::Choice(chosen)) => {
                 CalibrationAnswer::choice(options, chosen)?
             }
-            _ => return Err(Error::Parameter),
+            _ => return Err(Error::AnswerMismatch),
         };
         Ok(CalibrationObservation { reward, answer })
     }

@@ -478,6 +478,7 @@ impl World {
         let n = traj.len() + 1;
         let out_len = out.len();
         let out = out.get_mut(..n).ok_or(Error::BufferTooSmall {
+            buffer: "out",
             needed: n,
             got: out_len,
         })?;

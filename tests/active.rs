@@ -1468,7 +1468,12 @@ fn demonstration_eig_rejects_an_overflowing_sample_count() {
         &mut store.scratch(),
         &mut rng,
     );
-    assert_eq!(got, Err(Error::Parameter));
+    assert_eq!(
+        got,
+        Err(Error::Parameter {
+            what: "starts.len() * samples overflows"
+        })
+    );
 }
 
 /// A descending grid is refused (it used to reach `f64::clamp` with its
@@ -1478,7 +1483,9 @@ fn beta_grid_quantile_refuses_a_descending_grid() {
     let half = 0.5f32.ln();
     assert_eq!(
         beta_grid_quantile(&[10.0, 1.0], &[half, half], 0.5),
-        Err(Error::Parameter)
+        Err(Error::Parameter {
+            what: "the grid must be ascending, finite and > 0"
+        })
     );
     // The same grid ascending: the median is the cell edge between them.
     let q = beta_grid_quantile(&[1.0, 10.0], &[half, half], 0.5).unwrap();
@@ -1570,9 +1577,9 @@ fn a_failed_round_does_not_advance_the_learners_generator() {
         };
         if fail_first {
             let mut refuse =
-                |_: &World, _: &Query<'_>| -> Result<Answer, Error> { Err(Error::Parameter) };
+                |_: &World, _: &Query<'_>| -> Result<Answer, Error> { Err(Error::NoCandidates) };
             let got = learner.round(&world, &mut post, &offers, &mut scratch, &mut refuse);
-            assert_eq!(got, Err(Error::Parameter));
+            assert_eq!(got, Err(Error::NoCandidates));
         }
         let mut ok = |_: &World, q: &Query<'_>| -> Result<Answer, Error> { Ok(answer(q)) };
         let round = learner
@@ -1600,4 +1607,82 @@ fn demonstration_scratch_bytes_saturate() {
         + 800 * 25 * 2
         + 100 * 8;
     assert_eq!(betafit::active::demo_scratch_bytes(&world, 100, 8), parts);
+}
+
+/// A zero cost and a zero sample count are refused with an error that names
+/// the parameter (both were a bare "parameter out of range").
+#[test]
+fn a_zero_cost_or_zero_samples_names_the_parameter() {
+    let world = paper_world();
+    let thetas = hypotheses(8);
+    let logw = uniform_logw(8);
+    let mut storage = blocks(8);
+    let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+    let pool = some_trajectories(&world, 2, 3);
+    let zero_cost = [Offer {
+        candidates: Candidates::EStops { trajs: &pool },
+        cost: 0.0,
+    }];
+    let got = select(
+        &world,
+        &belief,
+        &[1.0; 4],
+        &zero_cost,
+        None,
+        &mut SplitMix64::new(1),
+    );
+    assert_eq!(
+        got.err(),
+        Some(Error::Parameter {
+            what: "cost must be finite and > 0"
+        })
+    );
+    let zero_samples = [Offer::new(Candidates::Demonstrations {
+        starts: &[0, 1],
+        samples: 0,
+    })];
+    let mut store = DemoStore::new(&world, 2, 1);
+    let got = select(
+        &world,
+        &belief,
+        &[1.0; 4],
+        &zero_samples,
+        Some(&mut store.scratch()),
+        &mut SplitMix64::new(1),
+    );
+    assert_eq!(
+        got.err(),
+        Some(Error::Parameter {
+            what: "samples must be at least 1"
+        })
+    );
+    let mut rng = SplitMix64::new(1);
+    let got = eig_demonstrations(
+        &world,
+        &belief,
+        1.0,
+        &[0],
+        0,
+        &mut store.scratch(),
+        &mut rng,
+    );
+    assert_eq!(
+        got,
+        Err(Error::Parameter {
+            what: "samples must be at least 1"
+        })
+    );
+    // The messages say it too.
+    let msg = Error::Parameter {
+        what: "samples must be at least 1",
+    }
+    .to_string();
+    assert_eq!(msg, "samples must be at least 1");
+    let msg = Error::BufferTooSmall {
+        buffer: "ws",
+        needed: 300,
+        got: 299,
+    }
+    .to_string();
+    assert_eq!(msg, "buffer `ws` holds 299 elements, 300 are needed");
 }

@@ -363,7 +363,11 @@ fn batched_estop_eig_equals_one_design_at_a_time_for_any_thread_count() {
     let mut short = vec![0.0f32; 3];
     assert_eq!(
         eig_estops(&world, &belief, 0.8, &designs, &mut short),
-        Err(betafit::Error::BufferTooSmall { needed: 40, got: 3 })
+        Err(betafit::Error::BufferTooSmall {
+            buffer: "out",
+            needed: 40,
+            got: 3
+        })
     );
 }
 

@@ -1329,9 +1329,9 @@ fn every_invalid_update_gives_its_error_and_leaves_the_log_weights_bit_identical
             1.0,
             Observation::EStop { traj: &ok, stop: 3 },
             300,
-            Error::ChoiceOutOfRange {
-                choice: 3,
-                options: 3,
+            Error::StopOutOfRange {
+                stop: 3,
+                transitions: 2,
             },
         ),
         (
@@ -1399,6 +1399,7 @@ fn every_invalid_update_gives_its_error_and_leaves_the_log_weights_bit_identical
             Observation::Demonstrations(&d_ok),
             short_ws,
             Error::BufferTooSmall {
+                buffer: "ws",
                 needed: 300,
                 got: 299,
             },
@@ -1655,6 +1656,7 @@ fn metrics_reject_bad_start_short_workspace_and_non_finite_rewards() {
     assert_eq!(
         regret(&w, Vec4::X, Vec4::Y, 0, &mut ws[..199]),
         Err(Error::BufferTooSmall {
+            buffer: "ws",
             needed: 200,
             got: 199
         })

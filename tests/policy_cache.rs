@@ -306,6 +306,7 @@ fn short_buffers_and_bad_inputs_are_refused_before_the_table_is_written() {
     assert_eq!(
         PolicyCache::build(&world, &thetas, 1.0, &mut table, &mut ws[..]).err(),
         Some(Error::BufferTooSmall {
+            buffer: "table",
             needed,
             got: needed - 1
         })
@@ -316,6 +317,7 @@ fn short_buffers_and_bad_inputs_are_refused_before_the_table_is_written() {
     assert_eq!(
         PolicyCache::build(&world, &thetas, 1.0, &mut table, &mut ws[..lanes - 1]).err(),
         Some(Error::BufferTooSmall {
+            buffer: "ws",
             needed: lanes,
             got: lanes - 1
         })

@@ -298,14 +298,16 @@ impl From<Error> for bf_status {
             Error::ActionOutOfRange { .. } => bf_status::ActionOutOfRange,
             Error::StepAfterGoal { .. } => bf_status::StepAfterGoal,
             Error::ImpossibleTransition { .. } => bf_status::ImpossibleTransition,
-            Error::ChoiceOutOfRange { .. } => bf_status::ChoiceOutOfRange,
+            Error::ChoiceOutOfRange { .. } | Error::StopOutOfRange { .. } => {
+                bf_status::ChoiceOutOfRange
+            }
             Error::OptionCount { .. } => bf_status::OptionCount,
             Error::BufferTooSmall { .. } => bf_status::BufferTooSmall,
             Error::LengthMismatch { .. } => bf_status::LengthMismatch,
             Error::HypothesisCount { .. } => bf_status::HypothesisCount,
             Error::StartOutOfRange { .. } => bf_status::StartOutOfRange,
             Error::Capacity { .. } => bf_status::Capacity,
-            Error::Parameter => bf_status::Parameter,
+            Error::Parameter { .. } => bf_status::Parameter,
             Error::EmptyCalibration => bf_status::EmptyCalibration,
             Error::MixedFeedback => bf_status::MixedFeedback,
             Error::BetaBounds => bf_status::BetaBounds,
