@@ -1778,9 +1778,7 @@ fn likelihood_pass(
         smp.total = Online::EMPTY;
     }
     #[cfg(feature = "std")]
-    if let Some(r) =
-        crate::parallel::demo_likelihood(world, belief.blocks, beta, samples, steps, visited)
-    {
+    if let Some(r) = demo_likelihood_threaded(world, belief.blocks, beta, samples, steps, visited) {
         return r;
     }
     let mut lanes = likelihood_lanes(world, lanes)?;
@@ -1794,16 +1792,64 @@ fn likelihood_pass(
     Ok(())
 }
 
-/// Lanes of one thread of the likelihood pass (see [`likelihood_lanes`]).
+/// The demonstration EIG's likelihood pass on several threads: contiguous
+/// runs of the fixed chunks of blocks per thread, each thread with its own
+/// lanes and copy of the samples; the per-chunk states are merged into the
+/// samples' totals in chunk order, as the serial pass does. Returns `None`
+/// (and does nothing) when one thread would do.
 #[cfg(feature = "std")]
-pub(crate) fn demo_thread_lanes(world: &World) -> usize {
-    demo_lanes_len(world)
-}
-
-/// Number of chunks of the likelihood pass for `blocks` blocks.
-#[cfg(feature = "std")]
-pub(crate) fn demo_chunks(blocks: usize) -> usize {
-    blocks.div_ceil(CHUNK_BLOCKS)
+fn demo_likelihood_threaded(
+    world: &World,
+    blocks: &[HypBlock],
+    beta: f32,
+    samples: &mut [DemoSample],
+    steps: &[u16],
+    visited: &[[u64; MAX_CELLS / 64]; MAX_HORIZON],
+) -> Option<Result<(), Error>> {
+    use std::vec::Vec;
+    let chunks = blocks.len().div_ceil(CHUNK_BLOCKS);
+    let n_threads = crate::parallel::threads().min(chunks);
+    if n_threads <= 1 {
+        return None;
+    }
+    let shared: &[DemoSample] = samples;
+    let results = crate::parallel::map_ranges(chunks, chunks.div_ceil(n_threads), |range| {
+        let mut lanes: Vec<Lanes> = std::vec![[0.0; LANES]; demo_lanes_len(world)];
+        let mut mine = shared.to_vec();
+        let mut out = Vec::new();
+        for c in range {
+            let mut states = Vec::new();
+            demo_chunk_states(
+                world,
+                blocks,
+                c,
+                beta,
+                &mut lanes,
+                &mut mine,
+                steps,
+                visited,
+                &mut states,
+            )?;
+            out.push(states);
+        }
+        Ok::<_, Error>(out)
+    });
+    for r in results {
+        match r {
+            Some(Ok(states)) => {
+                for st in &states {
+                    demo_merge(samples, st);
+                }
+            }
+            Some(Err(e)) => return Some(Err(e)),
+            None => {
+                return Some(Err(Error::Parameter {
+                    what: "a helper thread panicked",
+                }))
+            }
+        }
+    }
+    Some(Ok(()))
 }
 
 /// Run chunk `c` of the blocks into `samples[..].chunk` and return those
@@ -2982,5 +3028,62 @@ mod tests {
             Belief::betas(Vec4::X, &[1.0, -1.0], &[0.0, 0.0], &mut storage).err(),
             Some(Error::Beta)
         );
+    }
+}
+
+#[cfg(all(test, feature = "std"))]
+mod threaded_tests {
+    use super::*;
+    use crate::parallel::set_threads;
+    use crate::parallel::tests::hold_thread_count;
+    use crate::posterior::super_fibonacci;
+    use crate::rng::SplitMix64;
+    use crate::world::random_colours;
+
+    #[test]
+    fn threaded_demonstration_eig_equals_the_serial_one_bit_for_bit() {
+        let _held = hold_thread_count();
+        use crate::active::{
+            blocks_needed, demo_lanes_len, eig_demonstrations, Belief, DemoEig, DemoScratch,
+        };
+        let mut colours = [0u8; 100];
+        random_colours(5, &mut colours);
+        let world = World::paper(&colours);
+        // 41 blocks: three chunks, the last one short.
+        let n = 321;
+        let mut thetas = std::vec![Vec4::ZERO; n];
+        super_fibonacci(&mut thetas);
+        let logw: std::vec::Vec<f32> = (0..n).map(|i| -0.01 * (i % 17) as f32).collect();
+        let mut storage = std::vec![HypBlock::EMPTY; blocks_needed(n)];
+        let belief = Belief::rewards(&thetas, &logw, &mut storage).unwrap();
+        let starts = [0u16, 17, 45, 98];
+        let m = 6;
+        let k = starts.len() * m;
+        let run = |threads: usize| {
+            set_threads(threads);
+            let mut lanes = std::vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+            let mut samples = std::vec![DemoSample::EMPTY; k];
+            let mut steps = std::vec![0u16; k * world.horizon()];
+            let mut results = std::vec![DemoEig::default(); starts.len()];
+            let mut scratch = DemoScratch {
+                lanes: &mut lanes,
+                samples: &mut samples,
+                steps: &mut steps,
+                results: &mut results,
+            };
+            let mut rng = SplitMix64::new(99);
+            eig_demonstrations(&world, &belief, 1.3, &starts, m, &mut scratch, &mut rng).unwrap();
+            results
+        };
+        let serial = run(1);
+        assert!(serial.iter().take(3).all(|r| r.eig > 0.0), "{serial:?}");
+        for n in [2, 3, 5] {
+            let par = run(n);
+            for (a, b) in serial.iter().zip(&par) {
+                assert_eq!(a.eig.to_bits(), b.eig.to_bits(), "{n} threads");
+                assert_eq!(a.std_error.to_bits(), b.std_error.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
     }
 }

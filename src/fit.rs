@@ -2098,3 +2098,63 @@ mod tests {
         assert!((f64::from(fit.log_likelihood) - ll).abs() < 1e-5);
     }
 }
+
+#[cfg(all(test, feature = "std"))]
+mod threaded_tests {
+    use super::*;
+    use crate::parallel::set_threads;
+    use crate::parallel::tests::hold_thread_count;
+    use crate::rng::SplitMix64;
+    use crate::world::random_colours;
+
+    #[test]
+    fn threaded_beta_fits_equal_the_serial_ones_bit_for_bit() {
+        let _held = hold_thread_count();
+        use crate::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, CalibrationObservation};
+        use crate::sim::{Query, SimulatedHuman};
+        let mut colours = [0u8; 100];
+        random_colours(8, &mut colours);
+        let world = World::paper(&colours);
+        let mut ws = std::boxed::Box::new(plan::workspace());
+        let mut table = std::vec![0.0f32; plan::value_table_len(&world)];
+        let mut rng = SplitMix64::new(4);
+        let person = SimulatedHuman::rational(Vec4::X, [2.0; 4]).unwrap();
+        let rewards = [
+            Vec4::new(0.5, -0.5, 0.5, -0.5),
+            Vec4::new(-0.2, 0.9, 0.1, -0.3),
+            Vec4::new(0.7, 0.1, -0.6, 0.2),
+        ];
+        let mut cal: std::vec::Vec<CalibrationObservation> = std::vec::Vec::new();
+        for (r, &reward) in rewards.iter().enumerate() {
+            for j in 0..3 {
+                let q = Query::Demonstration {
+                    start: (r * 3 + j) * 7,
+                };
+                cal.push(
+                    person
+                        .calibrate(&world, reward, &q, &mut ws[..], &mut table, &mut rng)
+                        .unwrap(),
+                );
+            }
+        }
+        let grid = BetaGrid::default();
+        let run = |threads: usize, ws: &mut [Lanes]| {
+            set_threads(threads);
+            let mle = fit_mle(&world, &cal, BetaRange::DEFAULT, ws).unwrap();
+            let mut logp = std::vec![0.0f32; grid.len()];
+            fit_bayes(&world, &cal, &grid, ws, &mut logp).unwrap();
+            (mle, logp)
+        };
+        let (mle1, logp1) = run(1, &mut ws[..]);
+        assert!(mle1.bound.is_none(), "{mle1:?}");
+        for n in [2, 3] {
+            let (mle, logp) = run(n, &mut ws[..]);
+            assert_eq!(mle.beta.to_bits(), mle1.beta.to_bits(), "{n} threads");
+            assert_eq!(mle.log_likelihood.to_bits(), mle1.log_likelihood.to_bits());
+            for (a, b) in logp.iter().zip(&logp1) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{n} threads");
+            }
+        }
+        set_threads(0);
+    }
+}
