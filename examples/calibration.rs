@@ -2,10 +2,14 @@
 //! with beta_demo = 0.1, beta_comp = 10, beta_estop = 1 answers 4 calibration
 //! rewards x 5 queries per feedback type; each type's beta is fitted (MLE and
 //! Bayesian median with its 90 % interval); then the person answers 5 queries
-//! of each type about their own reward, and the posterior is built once with
-//! the fitted betas and once with the default beta = 1. Prints both regrets.
+//! of each type about their own reward, and the posterior is built from those
+//! answers with the fitted betas, with the default beta = 1, and with the
+//! default for one type only. Prints, over the seeds, each model's mean
+//! normalised regret and reward MSE with their standard errors (the last part
+//! of `examples/quickstart.rs` is this study over 50 seeds).
 //!
-//! `cargo run --release --example calibration [-- --seeds N]` (default 10).
+//! `cargo run --release --example calibration [-- --seeds N]` (default 10;
+//! seeds 0 to N - 1, the first printed in detail).
 
 #[path = "shared/calibration_study.rs"]
 mod calibration_study;
@@ -23,15 +27,8 @@ fn main() {
         .unwrap_or(10);
     let mut thetas = vec![Vec4::ZERO; 1000];
     super_fibonacci(&mut thetas);
-    let (mut sum_fit, mut sum_def) = (0.0f64, 0.0f64);
-    for seed in 0..seeds {
-        let (r_fit, r_def) = calibration_study::calibration_study(seed, &thetas, seed == 0);
-        sum_fit += f64::from(r_fit);
-        sum_def += f64::from(r_def);
-    }
-    println!(
-        "mean normalised regret over {seeds} seeds: fitted {:.4}, default (beta = 1) {:.4}",
-        sum_fit / seeds as f64,
-        sum_def / seeds as f64
-    );
+    let outcomes: Vec<_> = (0..seeds)
+        .map(|seed| calibration_study::calibration_study(seed, &thetas, seed == 0))
+        .collect();
+    print!("{}", calibration_study::summary(0, &outcomes));
 }

@@ -1,10 +1,15 @@
 //! A simulated study, end to end, on the paper's configuration (MODEL.md §11).
 //!
-//! `cargo run --release --example quickstart [-- --seed N]`
+//! `cargo run --release --example quickstart [-- --seed N] [--seeds M]`
 //!
-//! Part 1 is the study below; part 2 fits each type's beta from calibration
-//! answers (examples/shared/calibration_study.rs); part 3 is the study of
-//! `examples_c/quickstart.c`, line for line (examples/shared/c_study.rs).
+//! Part 1 is the study below; part 2 is the study of `examples_c/quickstart.c`,
+//! line for line (examples/shared/c_study.rs); part 3, the paper's point, fits
+//! each type's beta from calibration answers of a person whose betas are far
+//! from 1 (0.1 / 10 / 1 for demonstrations / comparisons / e-stops), then
+//! infers the reward from the same answers with the fitted betas and with the
+//! default beta = 1, for seeds N to N + M - 1 (default M = 50, about 8 s), and
+//! prints the mean regret and reward MSE of each with standard errors and
+//! what the difference means (examples/shared/calibration_study.rs).
 //!
 //! A hidden reward is drawn; a Boltzmann-rational person (beta = 1 for every
 //! feedback type) gives 5 demonstrations, then 5 comparisons, then 5 e-stops.
@@ -30,17 +35,18 @@ use betafit::{sample, Observation, Preference, Trajectory, Vec4, World};
 const N: usize = 1000;
 const BETA: f32 = 1.0;
 
-fn seed_from_args() -> u64 {
+/// The value after `flag` on the command line, or `default`.
+fn arg(flag: &str, default: u64) -> u64 {
     let args: Vec<String> = std::env::args().collect();
-    match args.iter().position(|a| a == "--seed") {
+    match args.iter().position(|a| a == flag) {
         Some(i) => match args.get(i + 1).and_then(|s| s.parse().ok()) {
-            Some(seed) => seed,
+            Some(v) => v,
             None => {
-                eprintln!("usage: quickstart [--seed N]  (N a non-negative integer)");
+                eprintln!("usage: quickstart [--seed N] [--seeds M]  (N >= 0, M >= 1 integers)");
                 std::process::exit(2);
             }
         },
-        None => 1,
+        None => default,
     }
 }
 
@@ -99,7 +105,8 @@ fn describe(t: &Trajectory) -> String {
 }
 
 fn main() {
-    let seed = seed_from_args();
+    let seed = arg("--seed", 1);
+    let seeds = arg("--seeds", 50).max(1);
     let mut rng = SplitMix64::new(seed);
     let mut colours = [0u8; 100];
     random_colours(seed, &mut colours);
@@ -201,16 +208,28 @@ fn main() {
     }
     report("after 5 e-stops", &world, &post, truth, &mut ws[..]);
 
-    // Part 2 (MODEL.md §7): fit each type's beta from calibration answers of a
-    // person with beta_demo = 0.1, beta_comp = 10, beta_estop = 1, then infer
-    // with the fitted betas and with the default beta = 1.
-    println!();
-    println!("part 2: fitting beta per feedback type, then inference with fitted vs default beta");
-    let _ = calibration_study::calibration_study(seed, &thetas, true);
-
-    // Part 3: the study of examples_c/quickstart.c through the Rust API; the
+    // Part 2: the study of examples_c/quickstart.c through the Rust API; the
     // C program (and examples_c/betafit.py) print these lines for the same seed.
     println!();
-    println!("part 3: the study of examples_c/quickstart.c (run it with the same seed to compare)");
+    println!("part 2: the study of examples_c/quickstart.c (run it with the same seed to compare)");
     print!("{}", c_study::quickstart_through_rust(seed));
+
+    // Part 3 (MODEL.md §7, the paper's point): fit each type's beta from
+    // calibration answers of a person with beta_demo = 0.1, beta_comp = 10,
+    // beta_estop = 1, then infer from the same answers with the fitted betas
+    // and with the default beta = 1; one seed in detail, then many.
+    println!();
+    println!(
+        "part 3: does fitting beta matter? A person with beta 0.1 / 10 / 1 for demonstrations / \
+         comparisons / e-stops"
+    );
+    println!(
+        "answers 4 calibration rewards x 5 queries per type, then 5 queries of each type about \
+         their own reward."
+    );
+    let outcomes: Vec<_> = (seed..seed.saturating_add(seeds))
+        .map(|s| calibration_study::calibration_study(s, &thetas, s == seed))
+        .collect();
+    println!("one seed is noise; the posterior mean's regret and error over many:");
+    print!("{}", calibration_study::summary(seed, &outcomes));
 }
