@@ -5,6 +5,8 @@
 #   make -C examples_c/firmware symbols  # what the library needs from outside itself
 #   make -C examples_c/firmware host     # the same study built for the host (for comparison)
 #   make -C examples_c/firmware smoke-run  # toolchain check without the library
+#   make -C examples_c/firmware rust-run   # rust-firmware/ (a Rust firmware with its own
+#                                          # panic handler, depending on the core) under QEMU
 #
 # `make -C examples_c firmware-run` forwards here. Tools: see .ci/install-firmware-tools.
 
@@ -46,7 +48,8 @@ HOST_BIN := $(BUILD)/study-host
 QEMU_RUN = timeout $(TIMEOUT) $(QEMU) -machine mps2-an386 -cpu cortex-m4 -nographic \
 	-semihosting-config enable=on,target=native -kernel
 
-.PHONY: all run size symbols host host-run smoke smoke-run rust-thumb rust-host clean
+.PHONY: all run size symbols host host-run smoke smoke-run rust-thumb rust-host clean \
+	rust-firmware-thumb rust rust-run
 
 all: $(ELF)
 
@@ -96,6 +99,24 @@ smoke: $(BUILD)/smoke.elf
 
 smoke-run: $(BUILD)/smoke.elf
 	$(QEMU_RUN) $(BUILD)/smoke.elf </dev/null 2>&1
+
+# A Rust firmware: the staticlib of rust-firmware/ defines main() and its own
+# panic handler and depends on the core crate (default features off); the C
+# startup code and the semihosting output are the same as the study's.
+RUST_FW_LIB := $(TARGET_DIR)/$(THUMB)/release/libbetafit_rust_firmware.a
+RUST_FW_ELF := $(BUILD)/rust-firmware.elf
+
+rust-firmware-thumb:
+	$(CARGO) build --release -p betafit-rust-firmware --target $(THUMB) \
+		--manifest-path $(ROOT)/Cargo.toml --target-dir $(TARGET_DIR)
+
+$(RUST_FW_ELF): rust-firmware-thumb $(FW)/startup.c $(FW)/out.c $(FW)/*.h $(FW)/mps2_an386.ld | $(BUILD)
+	$(ARM_CC) $(FW_CFLAGS) $(FW_LDFLAGS) $(FW)/startup.c $(FW)/out.c $(RUST_FW_LIB) -lgcc -o $@
+
+rust: $(RUST_FW_ELF)
+
+rust-run: $(RUST_FW_ELF)
+	$(QEMU_RUN) $(RUST_FW_ELF) </dev/null 2>&1
 
 clean:
 	rm -rf $(BUILD)

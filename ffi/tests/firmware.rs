@@ -268,6 +268,11 @@ fn firmware_tables_match_their_generator() {
 fn firmware_under_qemu_matches_the_host_build_and_fits_64_kib() {
     let missing = missing_tools();
     if !missing.is_empty() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must run the firmware, but {} missing ({INSTALL})",
+            missing.join(", ")
+        );
         // Written to the stderr handle, not with eprintln!, so that the test
         // harness does not capture it: a skip must be seen.
         let _ = writeln!(

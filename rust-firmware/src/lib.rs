@@ -7,20 +7,9 @@
 //! numbers with the same update run on the host.
 #![no_std]
 
-use betafit::posterior::super_fibonacci;
-use betafit::{plan, Observation, Posterior, Trajectory, Vec4, World, WorldConfig, LANES};
-use core::fmt::Write;
+mod update;
 
-/// The 5 x 5 world's colours, row by row; the goal is cell 24.
-pub const COLOURS: [u8; 25] = [
-    0, 1, 2, 3, 0, //
-    1, 2, 3, 0, 1, //
-    2, 3, 0, 1, 2, //
-    3, 0, 1, 2, 3, //
-    0, 1, 2, 3, 0,
-];
-const HYPOTHESES: usize = 64;
-const CELLS: usize = 25;
+use core::fmt::Write;
 
 extern "C" {
     fn out_str(s: *const u8);
@@ -85,25 +74,7 @@ pub extern "C" fn main() -> i32 {
 }
 
 fn run(out: &mut Out) -> Result<(), betafit::Error> {
-    let world = World::new(&WorldConfig {
-        width: 5,
-        height: 5,
-        colours: &COLOURS,
-        goal: 24,
-        eps: 0.1,
-        horizon: 12,
-        goal_reward: 1.0,
-    })?;
-    let mut thetas = [Vec4::ZERO; HYPOTHESES];
-    super_fibonacci(&mut thetas);
-    let mut logw = [0.0f32; HYPOTHESES];
-    let mut ws = [[0.0f32; LANES]; 3 * CELLS];
-    debug_assert_eq!(ws.len(), plan::workspace_len(&world));
-    let mut post = Posterior::uniform(&thetas, &mut logw)?;
-    // Right, right, down, down from the top-left corner, rationality 2.
-    let demo = Trajectory::new(&[0, 1, 2, 7, 12], &[3, 3, 1, 1])?;
-    post.update(&world, 2.0, &Observation::Demonstrations(&[demo]), &mut ws)?;
-    let s = post.summary();
+    let s = update::one_update()?;
     let _ = writeln!(
         out,
         "rust-firmware: entropy {:.6} map {} mean {:.6} {:.6} {:.6} {:.6}",
