@@ -1,5 +1,23 @@
-//! README.md's "API at a glance" block is `examples/api.rs`, word for word,
-//! and it runs: the README cannot drift from code that compiles and works.
+//! Every ```rust block of README.md is an example under examples/, word for
+//! word (its first line names the file), and every such example runs: the
+//! README cannot drift from code that compiles and works. examples/api.rs,
+//! which README links, runs too.
+
+use betafit::Error;
+
+/// The examples README.md shows, by path, with their text.
+const SHOWN: &[(&str, &str)] = &[(
+    "examples/warehouse.rs",
+    include_str!("../examples/warehouse.rs"),
+)];
+
+mod warehouse {
+    include!("../examples/warehouse.rs");
+
+    pub fn run() -> Result<(), betafit::Error> {
+        main()
+    }
+}
 
 mod api {
     include!("../examples/api.rs");
@@ -9,22 +27,59 @@ mod api {
     }
 }
 
-#[test]
-fn readme_api_block_is_examples_api_rs() {
-    let readme = include_str!("../README.md");
-    let section = readme
-        .split("## API at a glance")
-        .nth(1)
-        .expect("README has an API at a glance section");
-    let block = section
-        .split("```rust\n")
-        .nth(1)
-        .and_then(|b| b.split("```\n").next())
-        .expect("the section holds a rust block");
-    assert_eq!(block, include_str!("../examples/api.rs"));
+/// The ```rust blocks of `markdown`, in order.
+fn rust_blocks(markdown: &str) -> Vec<String> {
+    let mut blocks = Vec::new();
+    let mut current: Option<String> = None;
+    for line in markdown.lines() {
+        match current.as_mut() {
+            None if line.trim_start().starts_with("```rust") => current = Some(String::new()),
+            None => {}
+            Some(_) if line.trim_start().starts_with("```") => blocks.extend(current.take()),
+            Some(b) => {
+                b.push_str(line);
+                b.push('\n');
+            }
+        }
+    }
+    assert!(current.is_none(), "an unterminated ```rust block");
+    blocks
 }
 
 #[test]
-fn readme_api_example_runs() {
-    api::run().unwrap();
+fn every_rust_block_of_the_readme_is_an_example_word_for_word() {
+    let readme = include_str!("../README.md");
+    let blocks = rust_blocks(readme);
+    assert!(!blocks.is_empty(), "README has no rust block");
+    let mut seen = Vec::new();
+    for block in &blocks {
+        let first = block.lines().next().unwrap_or("");
+        let Some(&(path, text)) = SHOWN.iter().find(|(p, _)| first.contains(p)) else {
+            panic!(
+                "a README rust block whose first line names none of {:?}: {first:?}",
+                SHOWN.iter().map(|s| s.0).collect::<Vec<_>>()
+            );
+        };
+        assert_eq!(block, text, "README's block differs from {path}");
+        seen.push(path);
+    }
+    for (path, _) in SHOWN {
+        assert!(seen.contains(path), "README no longer shows {path}");
+    }
+}
+
+#[test]
+fn the_rust_block_finder_sees_every_block() {
+    let md = "text\n```rust\nfn a() {}\n```\n\n```sh\nls\n```\n  ```rust\nb\n  ```\n";
+    assert_eq!(rust_blocks(md), ["fn a() {}\n", "b\n"]);
+}
+
+#[test]
+fn readme_warehouse_example_runs() -> Result<(), Error> {
+    warehouse::run()
+}
+
+#[test]
+fn api_example_runs() -> Result<(), Error> {
+    api::run()
 }

@@ -1,6 +1,6 @@
 //! # betafit-ffi
 //!
-//! The C ABI of [betafit](betafit) (`include/betafit.h`, generated from this
+//! The C ABI of [`betafit`] (`include/betafit.h`, generated from this
 //! crate by cbindgen), built as `libbetafit_ffi.a` and `libbetafit_ffi.so`.
 //! The core crate has no raw pointer and no panic handler; this crate adds both,
 //! the way rustls-ffi wraps rustls.
