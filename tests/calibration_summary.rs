@@ -109,3 +109,25 @@ fn the_sentence_follows_the_numbers() {
     );
     assert!(!text.contains('±'), "{text}");
 }
+
+/// README quotes the table the quickstart's last part prints for its default
+/// seeds (1 to 50): the quote must be what the study gives.
+#[test]
+fn readme_quotes_the_quickstart_summary_of_seeds_1_to_50() {
+    let readme = include_str!("../README.md");
+    let quote = readme
+        .split("```text\n")
+        .find(|b| b.starts_with("the same study over 50 seeds"))
+        .and_then(|b| b.split("```").next())
+        .expect("README quotes the quickstart's summary");
+    let mut thetas = vec![betafit::Vec4::ZERO; 1000];
+    betafit::posterior::super_fibonacci(&mut thetas);
+    let outcomes: Vec<Outcome> = (1..=50)
+        .map(|seed| calibration_study::calibration_study(seed, &thetas, false))
+        .collect();
+    let printed = summary(1, &outcomes);
+    assert!(
+        printed.starts_with(quote),
+        "README's quote:\n{quote}\nthe study prints:\n{printed}"
+    );
+}
