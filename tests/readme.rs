@@ -1,7 +1,8 @@
 //! Every ```rust block of README.md is an example under examples/, word for
 //! word (its first line names the file), and every such example runs: the
 //! README cannot drift from code that compiles and works. examples/api.rs,
-//! which README links, runs too.
+//! which README links, runs too, and docs/STUDY.md's Slurm script is
+//! docs/study-full.sh, which bash can parse.
 
 use betafit::Error;
 
@@ -82,4 +83,28 @@ fn readme_warehouse_example_runs() -> Result<(), Error> {
 #[test]
 fn api_example_runs() -> Result<(), Error> {
     api::run()
+}
+
+#[test]
+fn study_md_shows_the_slurm_script_word_for_word_and_bash_parses_it() {
+    let study = include_str!("../docs/STUDY.md");
+    let script = include_str!("../docs/study-full.sh");
+    let block = study
+        .split("```bash\n")
+        .nth(1)
+        .and_then(|b| b.split("```\n").next())
+        .expect("docs/STUDY.md has a bash block");
+    assert_eq!(
+        block, script,
+        "docs/STUDY.md's script differs from docs/study-full.sh"
+    );
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/study-full.sh");
+    match std::process::Command::new("bash")
+        .arg("-n")
+        .arg(path)
+        .status()
+    {
+        Ok(status) => assert!(status.success(), "bash -n {path} failed"),
+        Err(_) => eprintln!("SKIPPED: no bash to parse {path}"),
+    }
 }
