@@ -108,3 +108,31 @@ fn study_md_shows_the_slurm_script_word_for_word_and_bash_parses_it() {
         Err(_) => eprintln!("SKIPPED: no bash to parse {path}"),
     }
 }
+
+#[test]
+fn c_api_md_lists_every_status_of_the_header() {
+    let header = include_str!("../include/betafit.h");
+    let doc = include_str!("../docs/C-API.md");
+    let mut count = 0;
+    for line in header.lines() {
+        let line = line.trim();
+        let Some((name, value)) = line.strip_suffix(',').and_then(|l| l.split_once(" = ")) else {
+            continue;
+        };
+        if !name.starts_with("BF_STATUS_") {
+            continue;
+        }
+        let row = format!("| {value} | `{name}` |");
+        assert!(doc.contains(&row), "docs/C-API.md has no row {row}");
+        count += 1;
+    }
+    assert!(
+        count > 40,
+        "found only {count} statuses in include/betafit.h"
+    );
+    let rows = doc.lines().filter(|l| l.contains("| `BF_STATUS_")).count();
+    assert_eq!(
+        rows, count,
+        "docs/C-API.md lists statuses the header does not have"
+    );
+}
