@@ -4,7 +4,9 @@
 # map file): every symbol that an object of the library (betafit, core, libm,
 # glam, ...; not compiler_builtins) references and that is defined elsewhere,
 # with where it was found. Fails when any comes from newlib (libc, libm,
-# libnosys, librdimon) or is an allocator or a divide-by-zero trap.
+# libnosys, librdimon) or is an allocator or a divide-by-zero trap, and when
+# no object of the library is found at all (a renamed archive would otherwise
+# pass with nothing checked).
 #
 # usage: library-symbols.sh MAP
 set -eu
@@ -16,9 +18,9 @@ function short(f) {
     gsub(/\.[0-9a-f]+-cgu\.[0-9]+\.rcgu\.o(\.rcgu\.o)?/, "", f)
     return f
 }
-function in_library(f) { return f ~ /libbetafit\.a\(/ && f !~ /compiler_builtins/ }
+function in_library(f) { return f ~ /libbetafit_ffi\.a\(/ && f !~ /compiler_builtins/ }
 function origin(f) {
-    if (f ~ /libbetafit\.a\(.*compiler_builtins/) return "compiler_builtins (inside libbetafit.a)"
+    if (f ~ /libbetafit_ffi\.a\(.*compiler_builtins/) return "compiler_builtins (inside libbetafit_ffi.a)"
     if (f ~ /libgcc\.a/) return "libgcc.a"
     if (f ~ /lib(c|c_nano|g|g_nano|m|nosys|rdimon[a-z_-]*)\.a/) return "NEWLIB " short(f)
     if (f == "") return "UNDEFINED"
@@ -48,5 +50,6 @@ END {
         printf "%-32s %s%s\n", s, from[s], flag
     }
     printf "%d symbols; %s\n", n, bad ? "FAIL: the library needs newlib, an allocator or a trap" : "none from newlib, no allocator, no divide-by-zero trap"
+    if (n == 0) { print "FAIL: no symbol of libbetafit_ffi.a found in the map (renamed archive?)"; bad = 1 }
     exit bad
 }' "$map"
