@@ -89,7 +89,8 @@ impl<'a> Belief<'a> {
     }
 
     /// A belief over rationality values `betas` with a known reward `theta`
-    /// (calibration, §9b), e.g. the grid of [`beta_grid`](fn@super::beta_grid) with a grid posterior.
+    /// (calibration, §9b), e.g. the grid of [`beta_grid`](fn@super::beta_grid)
+    /// with a grid posterior.
     pub fn betas(
         theta: Vec4,
         betas: &[f32],

@@ -1,0 +1,157 @@
+//! The beta range searched by the fits and the log-spaced beta grid with a
+//! normal prior on `log beta` (§7a, §7b, §7c).
+
+use crate::error::Error;
+use crate::math;
+
+/// The interval `[beta_min, beta_max]` searched for beta.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BetaRange {
+    pub(super) min: f32,
+    pub(super) max: f32,
+}
+
+impl Default for BetaRange {
+    fn default() -> Self {
+        BetaRange::DEFAULT
+    }
+}
+
+impl BetaRange {
+    /// The spec's default `[0.001, 1000]`.
+    pub const DEFAULT: BetaRange = BetaRange {
+        min: 0.001,
+        max: 1000.0,
+    };
+
+    /// A range with finite `0 < min < max`.
+    pub fn new(min: f32, max: f32) -> Result<Self, Error> {
+        if !(min.is_finite() && max.is_finite() && min > 0.0 && min < max) {
+            return Err(Error::BetaBounds);
+        }
+        Ok(BetaRange { min, max })
+    }
+
+    /// `beta_min`.
+    pub fn min(&self) -> f32 {
+        self.min
+    }
+
+    /// `beta_max`.
+    pub fn max(&self) -> f32 {
+        self.max
+    }
+
+    /// `log beta` of point `k` of an `n`-point log-spaced grid over the range.
+    pub(super) fn log_point(&self, k: usize, n: usize) -> f64 {
+        let lo = math::ln64(f64::from(self.min));
+        let hi = math::ln64(f64::from(self.max));
+        if k + 1 >= n {
+            hi
+        } else {
+            lo + (hi - lo) * k as f64 / (n - 1) as f64
+        }
+    }
+}
+
+/// A log-spaced beta grid with a normal prior on `log beta` (§7b, §7c).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BetaGrid {
+    pub(super) range: BetaRange,
+    pub(super) points: usize,
+    pub(super) prior_mean: f32,
+    pub(super) prior_sd: f32,
+}
+
+impl Default for BetaGrid {
+    fn default() -> Self {
+        BetaGrid::DEFAULT
+    }
+}
+
+impl BetaGrid {
+    /// 61 points over `[0.001, 1000]`, prior mean `log 1`, sd 2.
+    pub const DEFAULT: BetaGrid = BetaGrid {
+        range: BetaRange::DEFAULT,
+        points: 61,
+        prior_mean: 0.0,
+        prior_sd: 2.0,
+    };
+
+    /// `points >= 2` log-spaced values over `range`; the prior on `log beta`
+    /// is normal with mean `prior_mean` and standard deviation `prior_sd > 0`.
+    pub fn new(
+        range: BetaRange,
+        points: usize,
+        prior_mean: f32,
+        prior_sd: f32,
+    ) -> Result<Self, Error> {
+        BetaRange::new(range.min, range.max)?;
+        if points < 2 {
+            return Err(Error::BetaGridPoints { points });
+        }
+        if !(prior_mean.is_finite() && prior_sd.is_finite() && prior_sd > 0.0) {
+            return Err(Error::Parameter {
+                what: "prior_mean must be finite, prior_sd finite and > 0",
+            });
+        }
+        Ok(BetaGrid {
+            range,
+            points,
+            prior_mean,
+            prior_sd,
+        })
+    }
+
+    /// Number of grid points `B`.
+    pub fn len(&self) -> usize {
+        self.points
+    }
+
+    /// Never true: a grid has at least two points.
+    pub fn is_empty(&self) -> bool {
+        self.points == 0
+    }
+
+    /// The range.
+    pub fn range(&self) -> BetaRange {
+        self.range
+    }
+
+    /// `log beta_b`.
+    pub fn log_beta(&self, b: usize) -> f64 {
+        self.range.log_point(b, self.points)
+    }
+
+    /// `beta_b`.
+    pub fn beta(&self, b: usize) -> f32 {
+        math::exp64(self.log_beta(b)) as f32
+    }
+
+    /// Log of the grid spacing in `log beta`.
+    pub(super) fn step(&self) -> f64 {
+        (self.log_beta(self.points - 1) - self.log_beta(0)) / (self.points - 1) as f64
+    }
+
+    /// Unnormalised log prior of point `b`: `-0.5 ((log beta_b - mean) / sd)^2`.
+    pub(super) fn raw_log_prior(&self, b: usize) -> f64 {
+        let z = (self.log_beta(b) - f64::from(self.prior_mean)) / f64::from(self.prior_sd);
+        -0.5 * z * z
+    }
+
+    /// `ln sum_b exp(raw_log_prior(b))`.
+    pub(super) fn prior_norm(&self) -> f64 {
+        let m = (0..self.points)
+            .map(|b| self.raw_log_prior(b))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let s: f64 = (0..self.points)
+            .map(|b| math::exp64(self.raw_log_prior(b) - m))
+            .sum();
+        m + math::ln64(s)
+    }
+
+    /// Normalised log prior of point `b` over the grid.
+    pub fn log_prior(&self, b: usize) -> f32 {
+        (self.raw_log_prior(b) - self.prior_norm()) as f32
+    }
+}
