@@ -1,35 +1,29 @@
 //! Active calibration (§9b): a grid posterior over beta with a known reward,
-//! its grid, prior, update and quantiles.
+//! its grid, prior, update and quantiles. The grid and its defaults are
+//! `fit`'s (§7b): one definition of each.
 
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
+use crate::fit::{BetaGrid, BetaRange, BETA_PRIOR_MEAN, BETA_PRIOR_SD};
 use crate::math::{self, Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::posterior::MAX_HYPOTHESES;
 use crate::world::World;
 use glam::Vec4;
 
-/// Smallest beta of the default grid (§7b).
-pub const BETA_MIN: f32 = 1.0e-3;
-/// Largest beta of the default grid (§7b).
-pub const BETA_MAX: f32 = 1.0e3;
-/// Points of the default grid (§7b).
-pub const BETA_GRID_POINTS: usize = 61;
-/// Standard deviation of the default prior on `ln beta` (§7b), mean `ln 1`.
-pub const BETA_PRIOR_SD: f32 = 2.0;
-
-/// `out.len() >= 2` log-spaced betas over `[BETA_MIN, BETA_MAX]`.
+/// `out.len() >= 2` log-spaced betas from [`BETA_MIN`](crate::fit::BETA_MIN)
+/// to [`BETA_MAX`](crate::fit::BETA_MAX): the points of the [`BetaGrid`] of
+/// that many points over [`BetaRange::DEFAULT`] (at
+/// [`BETA_GRID_POINTS`](crate::fit::BETA_GRID_POINTS) points,
+/// [`BetaGrid::DEFAULT`]'s).
 pub fn beta_grid(out: &mut [f32]) -> Result<(), Error> {
     let n = out.len();
     if !(2..=MAX_HYPOTHESES).contains(&n) {
         return Err(Error::HypothesisCount { count: n });
     }
-    let (lo, hi) = (
-        math::ln64(f64::from(BETA_MIN)),
-        math::ln64(f64::from(BETA_MAX)),
-    );
+    let grid = BetaGrid::new(BetaRange::DEFAULT, n, BETA_PRIOR_MEAN, BETA_PRIOR_SD)?;
     for (i, b) in out.iter_mut().enumerate() {
-        *b = math::exp64(lo + (hi - lo) * i as f64 / (n - 1) as f64) as f32;
+        *b = grid.beta(i);
     }
     Ok(())
 }
@@ -178,4 +172,26 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
         cum += p;
     }
     Ok(grid.last().copied().unwrap_or(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::{BETA_GRID_POINTS, BETA_MAX, BETA_MIN};
+
+    /// One grid: the active grid of the default size is `fit`'s default grid
+    /// bit for bit, from exactly `BETA_MIN` to exactly `BETA_MAX`.
+    #[test]
+    fn beta_grid_is_the_default_fit_grid_bit_for_bit() {
+        let mut grid = [0.0f32; BETA_GRID_POINTS];
+        beta_grid(&mut grid).unwrap();
+        let fit = BetaGrid::DEFAULT;
+        assert_eq!(fit.len(), grid.len());
+        for (b, x) in grid.iter().enumerate() {
+            assert_eq!(x.to_bits(), fit.beta(b).to_bits(), "point {b}");
+        }
+        assert_eq!((grid[0], grid[BETA_GRID_POINTS - 1]), (BETA_MIN, BETA_MAX));
+        // Ten points per decade: beta = 1 is the middle point.
+        assert!((grid[30] - 1.0).abs() < 1e-6);
+    }
 }

@@ -38,11 +38,10 @@ mod learner;
 mod select;
 
 pub use crate::feedback::{Answer, Query};
+/// The default beta grid's constants, defined once in [`crate::fit`] (§7b).
+pub use crate::fit::{BETA_GRID_POINTS, BETA_MAX, BETA_MIN, BETA_PRIOR_SD};
 pub use belief::{blocks_needed, Belief, HypBlock, UNIT_BETAS};
-pub use beta_grid::{
-    beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior, BETA_GRID_POINTS, BETA_MAX,
-    BETA_MIN, BETA_PRIOR_SD,
-};
+pub use beta_grid::{beta_grid, beta_grid_quantile, beta_grid_update, beta_log_prior};
 pub use candidates::{all_pairs, consecutive_pairs, generate_trajectories};
 pub use choice::eig_choice;
 pub use comparison::{eig_comparison, eig_comparisons};

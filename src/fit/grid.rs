@@ -1,8 +1,22 @@
 //! The beta range searched by the fits and the log-spaced beta grid with a
-//! normal prior on `log beta` (§7a, §7b, §7c).
+//! normal prior on `log beta` (§7a, §7b, §7c): the defaults of the spec and
+//! the grid's points. These are their only definitions: [`BetaRange::DEFAULT`],
+//! [`BetaGrid::DEFAULT`], the grid of [`crate::active::beta_grid`] and the C
+//! ABI's `BF_BETA_GRID_*` are made of them.
 
 use crate::error::Error;
 use crate::math;
+
+/// Smallest beta of the default range and grid (§7a, §7b): `0.001`.
+pub const BETA_MIN: f32 = 1.0e-3;
+/// Largest beta of the default range and grid (§7a, §7b): `1000`.
+pub const BETA_MAX: f32 = 1.0e3;
+/// Points of the default grid (§7b): 61, ten per decade.
+pub const BETA_GRID_POINTS: usize = 61;
+/// Mean of the default prior on `ln beta` (§7b): `ln 1`.
+pub const BETA_PRIOR_MEAN: f32 = 0.0;
+/// Standard deviation of the default prior on `ln beta` (§7b).
+pub const BETA_PRIOR_SD: f32 = 2.0;
 
 /// The interval `[beta_min, beta_max]` searched for beta.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -18,10 +32,10 @@ impl Default for BetaRange {
 }
 
 impl BetaRange {
-    /// The spec's default `[0.001, 1000]`.
+    /// The spec's default `[0.001, 1000]`: [`BETA_MIN`], [`BETA_MAX`].
     pub const DEFAULT: BetaRange = BetaRange {
-        min: 0.001,
-        max: 1000.0,
+        min: BETA_MIN,
+        max: BETA_MAX,
     };
 
     /// A range with finite `0 < min < max`.
@@ -42,7 +56,8 @@ impl BetaRange {
         self.max
     }
 
-    /// `log beta` of point `k` of an `n`-point log-spaced grid over the range.
+    /// `log beta` of point `k` of an `n`-point log-spaced grid over the range
+    /// (the last point is `ln max` exactly).
     pub(super) fn log_point(&self, k: usize, n: usize) -> f64 {
         let lo = math::ln64(f64::from(self.min));
         let hi = math::ln64(f64::from(self.max));
@@ -70,12 +85,14 @@ impl Default for BetaGrid {
 }
 
 impl BetaGrid {
-    /// 61 points over `[0.001, 1000]`, prior mean `log 1`, sd 2.
+    /// 61 points over `[0.001, 1000]`, prior mean `log 1`, sd 2:
+    /// [`BETA_GRID_POINTS`] over [`BetaRange::DEFAULT`], [`BETA_PRIOR_MEAN`],
+    /// [`BETA_PRIOR_SD`].
     pub const DEFAULT: BetaGrid = BetaGrid {
         range: BetaRange::DEFAULT,
-        points: 61,
-        prior_mean: 0.0,
-        prior_sd: 2.0,
+        points: BETA_GRID_POINTS,
+        prior_mean: BETA_PRIOR_MEAN,
+        prior_sd: BETA_PRIOR_SD,
     };
 
     /// `points >= 2` log-spaced values over `range`; the prior on `log beta`

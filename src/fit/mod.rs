@@ -35,7 +35,9 @@ pub use bayes::{fit_bayes, BayesFit, BetaPosterior};
 pub use calibration::{
     check_calibration, CalibrationAnswer, CalibrationObservation, MAX_CALIBRATION_OPTIONS,
 };
-pub use grid::{BetaGrid, BetaRange};
+pub use grid::{
+    BetaGrid, BetaRange, BETA_GRID_POINTS, BETA_MAX, BETA_MIN, BETA_PRIOR_MEAN, BETA_PRIOR_SD,
+};
 pub use likelihood::log_likelihood;
 pub use marginal::MarginalLearner;
 pub use mle::{fit_mle, Bound, MleFit, SCAN_POINTS};
