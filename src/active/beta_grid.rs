@@ -1,9 +1,10 @@
 //! Active calibration (§9b): a grid posterior over beta with a known reward,
-//! its grid, prior, update and quantiles. The grid and its defaults are
-//! `fit`'s (§7b): one definition of each.
+//! its grid, prior, update and quantiles. The grid, its defaults and the
+//! quantile rule are `fit`'s (§7b): one definition of each.
 
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
+use crate::fit::grid_quantile;
 use crate::fit::{BetaGrid, BetaRange, BETA_PRIOR_MEAN, BETA_PRIOR_SD};
 use crate::math::{self, Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
@@ -117,6 +118,9 @@ pub fn beta_grid_update(
 /// grid must be ascending ([`Error::Parameter`] otherwise); `logp` need not
 /// be normalised, but needs a finite maximum and no NaN
 /// ([`Error::NotFinite`]).
+///
+/// The rule of [`BetaPosterior::quantile`](crate::fit::BetaPosterior::quantile)
+/// (one implementation), on the cells of any ascending grid.
 pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Error> {
     let n = grid.len();
     if n == 0 || logp.len() != n {
@@ -139,17 +143,13 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
     if n == 1 {
         return Ok(grid.first().copied().unwrap_or(1.0));
     }
-    // Shifted by the largest log-probability, so that log-probabilities
-    // that are not normalised (all near -800, say) do not underflow to 0.
     let top = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     if !top.is_finite() || logp.iter().any(|l| l.is_nan()) {
         return Err(Error::NotFinite);
     }
-    let top = f64::from(top);
-    let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l) - top)).sum();
-    let target = f64::from(q) * total;
-    let mut cum = 0.0f64;
-    for i in 0..n {
+    // Cell edges halfway between neighbours, the outer cells half a step
+    // beyond the ends.
+    let cell = |i: usize| {
         let lo = if i == 0 {
             x(0) - 0.5 * (x(1) - x(0))
         } else {
@@ -160,18 +160,10 @@ pub fn beta_grid_quantile(grid: &[f32], logp: &[f32], q: f32) -> Result<f32, Err
         } else {
             0.5 * (x(i) + x(i + 1))
         };
-        let p = math::exp64(f64::from(logp.get(i).copied().unwrap_or(f32::NEG_INFINITY)) - top);
-        if cum + p >= target && p > 0.0 {
-            let v = lo + (hi - lo) * ((target - cum) / p).clamp(0.0, 1.0);
-            // max/min, not clamp, which asserts its bounds' order (a panic
-            // path, should the grid check above ever be weakened).
-            #[allow(clippy::manual_clamp)]
-            let v = v.max(x(0)).min(x(n - 1));
-            return Ok(math::exp64(v) as f32);
-        }
-        cum += p;
-    }
-    Ok(grid.last().copied().unwrap_or(1.0))
+        (lo, hi - lo)
+    };
+    let v = grid_quantile(logp, f64::from(q), cell, x(0), x(n - 1));
+    Ok(math::exp64(v) as f32)
 }
 
 #[cfg(test)]
@@ -193,5 +185,34 @@ mod tests {
         assert_eq!((grid[0], grid[BETA_GRID_POINTS - 1]), (BETA_MIN, BETA_MAX));
         // Ten points per decade: beta = 1 is the middle point.
         assert!((grid[30] - 1.0).abs() < 1e-6);
+    }
+
+    /// One quantile rule: on the default grid the quantiles of
+    /// [`beta_grid_quantile`] are those of a [`crate::fit::BetaPosterior`]
+    /// (whose cells come from the exact log-spaced points rather than the
+    /// f32 betas: a few ulps apart at most).
+    #[test]
+    fn beta_grid_quantile_agrees_with_the_fit_posterior_quantile() {
+        let mut grid = [0.0f32; BETA_GRID_POINTS];
+        beta_grid(&mut grid).unwrap();
+        let mut rng = crate::rng::SplitMix64::new(3);
+        for case in 0..200 {
+            let mut logp = [0.0f32; BETA_GRID_POINTS];
+            for l in logp.iter_mut() {
+                let u = crate::rng::uniform64(&mut rng);
+                *l = if u < 0.1 {
+                    f32::NEG_INFINITY
+                } else {
+                    (-30.0 * crate::rng::uniform64(&mut rng)) as f32
+                };
+            }
+            logp[case % BETA_GRID_POINTS] = 0.0;
+            let post = crate::fit::BetaPosterior::new(BetaGrid::DEFAULT, &logp).unwrap();
+            for q in [0.0f32, 0.05, 0.3, 0.5, 0.95] {
+                let a = beta_grid_quantile(&grid, &logp, q).unwrap();
+                let b = post.quantile(q).unwrap();
+                assert!((a / b - 1.0).abs() < 1e-5, "case {case} q {q}: {a} vs {b}");
+            }
+        }
     }
 }

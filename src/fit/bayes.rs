@@ -2,6 +2,7 @@
 //! quantiles.
 
 use super::calibration::{check_calibration, check_calibration_scale, check_workspace};
+use super::grid::grid_quantile;
 use super::likelihood::{eval_blocks, with_helper, Returns};
 use super::{BetaGrid, CalibrationObservation};
 use crate::error::Error;
@@ -66,31 +67,14 @@ impl<'a> BetaPosterior<'a> {
         Ok(self.quantile_unchecked(f64::from(q)))
     }
 
-    // max/min instead of clamp on purpose: clamp asserts its bounds (a panic path).
-    #[allow(clippy::manual_clamp)]
+    /// [`super::grid::grid_quantile`] on the grid's cells: `h` wide, centred
+    /// on the points.
     fn quantile_unchecked(&self, q: f64) -> f32 {
-        let m = self.logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let total: f64 = self
-            .logp
-            .iter()
-            .map(|&l| math::exp64(f64::from(l - m)))
-            .sum();
-        let h = self.grid.step();
-        let (x0, xl) = (
-            self.grid.log_beta(0),
-            self.grid.log_beta(self.grid.len() - 1),
-        );
-        let mut cum = 0.0f64;
-        let mut x = xl;
-        for (b, &l) in self.logp.iter().enumerate() {
-            let p = math::exp64(f64::from(l - m)) / total;
-            if p > 0.0 && cum + p >= q {
-                x = self.grid.log_beta(b) - 0.5 * h + h * ((q - cum) / p).max(0.0).min(1.0);
-                break;
-            }
-            cum += p;
-        }
-        math::exp64(x.max(x0).min(xl)) as f32
+        let g = &self.grid;
+        let h = g.step();
+        let cell = |b: usize| (g.log_beta(b) - 0.5 * h, h);
+        let x = grid_quantile(self.logp, q, cell, g.log_beta(0), g.log_beta(g.len() - 1));
+        math::exp64(x) as f32
     }
 
     /// The median.

@@ -172,3 +172,36 @@ impl BetaGrid {
         (self.raw_log_prior(b) - self.prior_norm()) as f32
     }
 }
+
+/// The quantile rule of a grid posterior (§7b), in `log beta`: each point's
+/// mass spread uniformly over its cell `[lo, lo + width)` (`cell(b)` gives
+/// `(lo, width)`; cells in ascending order), the piecewise-linear CDF
+/// inverted at `q`, the result clipped to `[first, last]` (the first and last
+/// points). `logp` need not be normalised but needs a finite maximum
+/// (callers check). The one implementation of the rule: a [`BetaGrid`]'s
+/// posterior ([`super::BetaPosterior::quantile`]) passes its equal cells, and
+/// [`crate::active::beta_grid_quantile`] the cells of any ascending grid.
+// max/min instead of clamp on purpose: clamp asserts its bounds (a panic path).
+#[allow(clippy::manual_clamp)]
+pub(crate) fn grid_quantile(
+    logp: &[f32],
+    q: f64,
+    cell: impl Fn(usize) -> (f64, f64),
+    first: f64,
+    last: f64,
+) -> f64 {
+    let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l - m))).sum();
+    let mut cum = 0.0f64;
+    let mut x = last;
+    for (b, &l) in logp.iter().enumerate() {
+        let p = math::exp64(f64::from(l - m)) / total;
+        if p > 0.0 && cum + p >= q {
+            let (lo, width) = cell(b);
+            x = lo + width * ((q - cum) / p).max(0.0).min(1.0);
+            break;
+        }
+        cum += p;
+    }
+    x.max(first).min(last)
+}

@@ -35,6 +35,7 @@ pub use bayes::{fit_bayes, BayesFit, BetaPosterior};
 pub use calibration::{
     check_calibration, CalibrationAnswer, CalibrationObservation, MAX_CALIBRATION_OPTIONS,
 };
+pub(crate) use grid::grid_quantile;
 pub use grid::{
     BetaGrid, BetaRange, BETA_GRID_POINTS, BETA_MAX, BETA_MIN, BETA_PRIOR_MEAN, BETA_PRIOR_SD,
 };
