@@ -208,7 +208,7 @@ mod tests {
             }
             logp[case % BETA_GRID_POINTS] = 0.0;
             let post = crate::fit::BetaPosterior::new(BetaGrid::DEFAULT, &logp).unwrap();
-            for q in [0.0f32, 0.05, 0.3, 0.5, 0.95] {
+            for q in [0.0f32, 0.05, 0.3, 0.5, 0.95, 1.0] {
                 let a = beta_grid_quantile(&grid, &logp, q).unwrap();
                 let b = post.quantile(q).unwrap();
                 assert!((a / b - 1.0).abs() < 1e-5, "case {case} q {q}: {a} vs {b}");

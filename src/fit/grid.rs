@@ -177,7 +177,9 @@ impl BetaGrid {
 /// mass spread uniformly over its cell `[lo, lo + width)` (`cell(b)` gives
 /// `(lo, width)`; cells in ascending order), the piecewise-linear CDF
 /// inverted at `q`, the result clipped to `[first, last]` (the first and last
-/// points). `logp` need not be normalised but needs a finite maximum
+/// points). When rounding leaves the summed masses short of `q` (`q` at or
+/// near 1) the answer is the CDF's end: the upper edge of the last cell with
+/// mass, clipped. `logp` need not be normalised but needs a finite maximum
 /// (callers check). The one implementation of the rule: a [`BetaGrid`]'s
 /// posterior ([`super::BetaPosterior::quantile`]) passes its equal cells, and
 /// [`crate::active::beta_grid_quantile`] the cells of any ascending grid.
@@ -193,15 +195,55 @@ pub(crate) fn grid_quantile(
     let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let total: f64 = logp.iter().map(|&l| math::exp64(f64::from(l - m))).sum();
     let mut cum = 0.0f64;
-    let mut x = last;
+    let mut last_with_mass = None;
     for (b, &l) in logp.iter().enumerate() {
         let p = math::exp64(f64::from(l - m)) / total;
-        if p > 0.0 && cum + p >= q {
-            let (lo, width) = cell(b);
-            x = lo + width * ((q - cum) / p).max(0.0).min(1.0);
-            break;
+        if p > 0.0 {
+            if cum + p >= q {
+                let (lo, width) = cell(b);
+                let x = lo + width * ((q - cum) / p).max(0.0).min(1.0);
+                return x.max(first).min(last);
+            }
+            last_with_mass = Some(b);
         }
         cum += p;
     }
+    // The CDF reaches 1 at the upper edge of the last cell with mass.
+    let x = last_with_mass.map_or(last, |b| {
+        let (lo, width) = cell(b);
+        lo + width
+    });
     x.max(first).min(last)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::BetaPosterior;
+
+    /// The mass ends at point 29 of the default grid: every quantile, `q = 1`
+    /// included, lies at or below the upper edge of its cell. (With the
+    /// normalised masses summing to just under 1 in f64, `q = 1` used to run
+    /// past the last point with mass and return the grid's end, 1000.)
+    #[test]
+    fn the_top_quantile_stays_in_the_last_cell_with_mass() {
+        let grid = BetaGrid::DEFAULT;
+        let h = grid.step();
+        let edge = math::exp64(grid.log_beta(29) + 0.5 * h) as f32;
+        let mut reached_the_edge = 0;
+        for k in 0..2000 {
+            let mut logp = [f32::NEG_INFINITY; BETA_GRID_POINTS];
+            for (i, l) in logp.iter_mut().enumerate().take(30).skip(10) {
+                *l = -(((i * 7 + k * 13) % 17) as f32) * 0.37;
+            }
+            let post = BetaPosterior::new(grid, &logp).unwrap();
+            let top = post.quantile(1.0).unwrap();
+            assert!(top <= edge, "pattern {k}: {top} above {edge}");
+            assert!(post.quantile(0.999).unwrap() <= top);
+            if top == edge {
+                reached_the_edge += 1;
+            }
+        }
+        assert!(reached_the_edge > 0);
+    }
 }
