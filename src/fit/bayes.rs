@@ -92,7 +92,19 @@ impl<'a> BetaPosterior<'a> {
     }
 }
 
-/// Normalise log values in place (f64 accumulation).
+/// Normalise log values in place: subtract `ln sum exp(logp)`, summed in f64
+/// with `libm`'s exponential (the fits' grid posteriors and the marginal
+/// learner's reward posterior).
+///
+/// Not [`crate::posterior::normalise`], which computes the same quantity but
+/// not the same bits: that is the reward posterior's SIMD kernel (the
+/// polynomial `exp` of `math`, f32 lane sums, the maximum and the log-sum
+/// subtracted in two f32 steps), made for thousands of weights after every
+/// update; this one runs once per fit over a grid of at most a few hundred
+/// points, so its sum is the accurate one. On random inputs the two agree to
+/// within 4e-6 but differ in the last bits of about one value in eight, so
+/// one in place of the other would change every `fit_bayes`, `BetaPosterior`
+/// and `MarginalLearner` result (and their C ABI counterparts).
 pub(super) fn normalise_f32(logp: &mut [f32]) {
     let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     if !m.is_finite() {
