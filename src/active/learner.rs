@@ -55,6 +55,80 @@ pub struct Round {
 /// with other work). Queries are scored with `select_betas` and answers are
 /// folded into the posterior with `infer_betas` (usually the same: the
 /// fitted betas of each type).
+///
+/// # Example
+///
+/// Ten questions, each the comparison of largest information gain among the
+/// pairs of four one-step trajectories, answered by a person behind a
+/// callback: the posterior over 64 rewards moves from uniform (mean near
+/// zero, entropy `ln 64`) to near the person's reward.
+///
+/// ```
+/// use betafit::active::{all_pairs, blocks_needed, demo_lanes_len, ActiveLearner};
+/// use betafit::active::{Answer, Candidates, DemoScratch, HypBlock, Offer, Query, RoundScratch};
+/// use betafit::posterior::super_fibonacci;
+/// use betafit::rng::SplitMix64;
+/// use betafit::{sample, Posterior, Trajectory, Vec4, World, WorldConfig, LANES};
+///
+/// let world = World::new(&WorldConfig {
+///     width: 3,
+///     height: 2,
+///     colours: &[0, 1, 2, 3, 0, 1],
+///     goal: 5,
+///     eps: 0.1,
+///     horizon: 4,
+///     goal_reward: 0.0,
+/// })?;
+/// // One step onto red, blue, green and yellow, and every pair of them.
+/// let pool = [
+///     Trajectory::new(&[0, 0], &[0])?,
+///     Trajectory::new(&[0, 1], &[3])?,
+///     Trajectory::new(&[1, 2], &[3])?,
+///     Trajectory::new(&[0, 3], &[1])?,
+/// ];
+/// let mut pairs = [[0u16; 2]; 6];
+/// let n = all_pairs(pool.len(), &mut pairs);
+/// let offers = [Offer::new(Candidates::Comparisons { pool: &pool, pairs: &pairs[..n] })];
+///
+/// let mut thetas = vec![Vec4::ZERO; 64];
+/// super_fibonacci(&mut thetas);
+/// let truth = thetas[17];
+/// let mut logw = vec![0.0f32; thetas.len()];
+/// let mut posterior = Posterior::uniform(&thetas, &mut logw)?;
+/// let before = posterior.summary();
+///
+/// // The person: Boltzmann-rational with beta = 4 under `truth`.
+/// let mut rng = SplitMix64::new(3);
+/// let mut person = |world: &World, query: &Query<'_>| match query {
+///     Query::Comparison { a, b } => {
+///         let ret = |t: &Trajectory| world.features(t, 1.0).ret(truth, world.goal_reward());
+///         Ok(Answer::Comparison(sample::comparison(4.0, ret(a), ret(b), &mut rng)?))
+///     }
+///     _ => unreachable!("only comparisons are offered"),
+/// };
+///
+/// let mut blocks = vec![HypBlock::EMPTY; blocks_needed(thetas.len())];
+/// let mut lanes = vec![[0.0f32; LANES]; demo_lanes_len(&world)];
+/// // No demonstration is offered: the lanes serve as the update's workspace.
+/// let demo = DemoScratch {
+///     lanes: &mut lanes,
+///     samples: &mut [],
+///     steps: &mut [],
+///     results: &mut [],
+/// };
+/// let mut scratch = RoundScratch { blocks: &mut blocks, demo };
+/// let mut learner = ActiveLearner::new(10, [4.0; 4], [4.0; 4], 1)?;
+/// let (post, ask) = (&mut posterior, &mut person);
+/// while let Some(round) = learner.round(&world, post, &offers, &mut scratch, ask)? {
+///     assert!(round.selection.eig > 0.0);
+/// }
+///
+/// let after = posterior.summary();
+/// assert!(before.mean.dot(truth).abs() < 0.05);
+/// assert!(after.mean.normalize().dot(truth) > 0.85);
+/// assert!(after.entropy < before.entropy - 2.0);
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug)]
 pub struct ActiveLearner {
     select_betas: [f32; FeedbackType::COUNT],

@@ -122,6 +122,56 @@ pub(super) fn normalise_f32(logp: &mut [f32]) {
 /// also when every calibration answer was optimal and the MLE does not exist.
 /// Calibration whose scaled returns could overflow on the grid is refused, as
 /// by [`fit_mle`](super::fit_mle).
+///
+/// # Example
+///
+/// Thirty comparisons answered with rationality 3 move the posterior from
+/// the prior's median (beta = 1) to near 3, inside its 90 % interval; five
+/// answers that are all optimal leave the MLE at its upper bound, while the
+/// posterior stays finite.
+///
+/// ```
+/// use betafit::feedback::Preference;
+/// use betafit::fit::{fit_bayes, fit_mle, BetaGrid, BetaRange, Bound};
+/// use betafit::fit::{CalibrationAnswer, CalibrationObservation};
+/// use betafit::rng::SplitMix64;
+/// use betafit::{plan, sample, Trajectory, Vec4, World, WorldConfig, LANES};
+///
+/// let world = World::new(&WorldConfig {
+///     width: 3,
+///     height: 1,
+///     colours: &[0, 1, 2],
+///     goal: 2,
+///     eps: 0.0,
+///     horizon: 4,
+///     goal_reward: 0.0,
+/// })?;
+/// let (stay, step) = (Trajectory::new(&[0, 0], &[2])?, Trajectory::new(&[0, 1], &[3])?);
+/// let reward = Vec4::new(0.5, -0.5, 0.0, 0.0);
+/// let ret = |t: &Trajectory| world.features(t, 1.0).ret(reward, world.goal_reward());
+/// let observe = |preferred| CalibrationObservation {
+///     reward,
+///     answer: CalibrationAnswer::Comparison { a: stay, b: step, preferred },
+/// };
+/// let mut ws = vec![[0.0f32; LANES]; plan::workspace_len(&world)];
+/// let mut logp = [0.0f32; 61]; // one per point of the default grid
+///
+/// let mut rng = SplitMix64::new(7);
+/// let mut calibration = Vec::new();
+/// for _ in 0..30 {
+///     calibration.push(observe(sample::comparison(3.0, ret(&stay), ret(&step), &mut rng)?));
+/// }
+/// let fit = fit_bayes(&world, &calibration, &BetaGrid::DEFAULT, &mut ws, &mut logp)?.summary();
+/// assert!(fit.q05 < 3.0 && 3.0 < fit.q95, "{fit:?}");
+/// assert!(fit.median > 2.0 && fit.median < 4.0, "{fit:?}");
+///
+/// let optimal = [observe(Preference::A); 5];
+/// let mle = fit_mle(&world, &optimal, BetaRange::DEFAULT, &mut ws)?;
+/// assert_eq!(mle.bound, Some(Bound::Upper));
+/// let post = fit_bayes(&world, &optimal, &BetaGrid::DEFAULT, &mut ws, &mut logp)?;
+/// assert!(post.median() > 1.0 && post.median() < 100.0);
+/// # Ok::<(), betafit::Error>(())
+/// ```
 pub fn fit_bayes<'a>(
     world: &World,
     calibration: &[CalibrationObservation],

@@ -15,6 +15,63 @@ use glam::Vec4;
 /// table `L_k[b][i]` of summed log-likelihoods (caller storage, laid out
 /// type-major, then grid point, then hypothesis), and the reward posterior
 /// with each type's beta marginalised exactly over the grid.
+///
+/// # Example
+///
+/// 64 reward hypotheses, a person with one of them and rationality 4 who
+/// compares one-step trajectories onto each colour; nobody calibrated their
+/// beta. The reward posterior finds their reward, and the marginal
+/// posterior of the comparisons' beta holds 4 in its 90 % interval.
+///
+/// ```
+/// use betafit::feedback::{FeedbackType, Observation};
+/// use betafit::fit::{BetaGrid, MarginalLearner};
+/// use betafit::posterior::super_fibonacci;
+/// use betafit::rng::SplitMix64;
+/// use betafit::{plan, sample, Trajectory, Vec4, World, WorldConfig, LANES};
+///
+/// let world = World::new(&WorldConfig {
+///     width: 3,
+///     height: 2,
+///     colours: &[0, 1, 2, 3, 0, 1],
+///     goal: 5,
+///     eps: 0.1,
+///     horizon: 4,
+///     goal_reward: 0.0,
+/// })?;
+/// // One step onto red, blue, green and yellow.
+/// let pool = [
+///     Trajectory::new(&[0, 0], &[0])?,
+///     Trajectory::new(&[0, 1], &[3])?,
+///     Trajectory::new(&[1, 2], &[3])?,
+///     Trajectory::new(&[0, 3], &[1])?,
+/// ];
+/// let mut thetas = vec![Vec4::ZERO; 64];
+/// super_fibonacci(&mut thetas);
+/// let truth = 17;
+/// let ret = |t: &Trajectory| world.features(t, 1.0).ret(thetas[truth], world.goal_reward());
+///
+/// let grid = BetaGrid::DEFAULT;
+/// let mut tables = vec![0.0f32; MarginalLearner::table_len(thetas.len(), &grid)];
+/// let mut learner = MarginalLearner::new(&thetas, grid, &mut tables)?;
+/// let mut ws = vec![[0.0f32; LANES]; plan::workspace_len(&world)];
+/// let mut rng = SplitMix64::new(7);
+/// for k in 0..120 {
+///     let (a, b) = (&pool[k % 4], &pool[(k + 1 + k / 4) % 4]);
+///     if a != b {
+///         let preferred = sample::comparison(4.0, ret(a), ret(b), &mut rng)?;
+///         learner.update(&world, &Observation::Comparison { a, b, preferred }, &mut ws)?;
+///     }
+/// }
+///
+/// let mut logw = vec![0.0f32; thetas.len()];
+/// let rewards = learner.reward_posterior(&mut logw)?;
+/// assert_eq!(rewards.map, truth);
+/// let mut logp = vec![0.0f32; grid.len()];
+/// let beta = learner.beta_posterior(FeedbackType::Comparison, &mut logp)?.summary();
+/// assert!(beta.q05 < 4.0 && 4.0 < beta.q95, "{beta:?}");
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Debug)]
 pub struct MarginalLearner<'a> {
     thetas: &'a [Vec4],

@@ -406,6 +406,47 @@ fn golden_search(ev: &mut Evaluator<'_, '_, '_, '_>, g: Golden) -> (f64, f64) {
 /// observation ([`Error::NotFinite`], or [`Error::Beta`] for demonstrations
 /// and a `range.min` so small that `T ln 4 / beta` passes
 /// [`crate::feedback::MAX_SCALED_RETURN`]).
+///
+/// # Example
+///
+/// A person whose rationality is 2 compares staying on a red cell (worth
+/// 0.5) with stepping onto a blue one (worth -0.5) 400 times; the fit
+/// recovers their beta.
+///
+/// ```
+/// use betafit::fit::{fit_mle, BetaRange, CalibrationAnswer, CalibrationObservation};
+/// use betafit::rng::SplitMix64;
+/// use betafit::{plan, sample, Trajectory, Vec4, World, WorldConfig, LANES};
+///
+/// let world = World::new(&WorldConfig {
+///     width: 3,
+///     height: 1,
+///     colours: &[0, 1, 2],
+///     goal: 2,
+///     eps: 0.0,
+///     horizon: 4,
+///     goal_reward: 0.0,
+/// })?;
+/// let stay = Trajectory::new(&[0, 0], &[2])?; // left into the wall: red again
+/// let step = Trajectory::new(&[0, 1], &[3])?; // right: onto blue
+/// let reward = Vec4::new(0.5, -0.5, 0.0, 0.0); // the calibration reward
+/// let ret = |t: &Trajectory| world.features(t, 1.0).ret(reward, world.goal_reward());
+///
+/// let beta_true = 2.0;
+/// let mut rng = SplitMix64::new(7);
+/// let mut calibration = Vec::new();
+/// for _ in 0..400 {
+///     let preferred = sample::comparison(beta_true, ret(&stay), ret(&step), &mut rng)?;
+///     let answer = CalibrationAnswer::Comparison { a: stay, b: step, preferred };
+///     calibration.push(CalibrationObservation { reward, answer });
+/// }
+///
+/// let mut ws = vec![[0.0f32; LANES]; plan::workspace_len(&world)];
+/// let fit = fit_mle(&world, &calibration, BetaRange::DEFAULT, &mut ws)?;
+/// assert_eq!(fit.bound, None);
+/// assert!((fit.beta / beta_true - 1.0).abs() < 0.1, "beta_hat {}", fit.beta);
+/// # Ok::<(), betafit::Error>(())
+/// ```
 pub fn fit_mle(
     world: &World,
     calibration: &[CalibrationObservation],
