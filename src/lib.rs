@@ -37,6 +37,7 @@ pub mod active;
 pub mod error;
 pub mod feedback;
 pub mod fit;
+pub mod hypotheses;
 pub mod math;
 pub mod metrics;
 #[cfg(feature = "std")]

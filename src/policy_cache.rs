@@ -51,9 +51,9 @@
 
 use crate::error::{check_beta, Error};
 use crate::feedback::{self, Observation};
+use crate::hypotheses::check_hypotheses;
 use crate::math::{self, Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
-use crate::posterior::check_hypotheses;
 use crate::world::{Trajectory, World, ACTIONS};
 use glam::Vec4;
 

@@ -18,6 +18,7 @@ pub(crate) mod avx;
 mod block;
 mod facade;
 mod kernel;
+mod normalise;
 mod quad;
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 mod sse;
@@ -35,6 +36,7 @@ pub(crate) use kernel::{
     exp_block, exp_neg_abs_block, log_sigmoid_tail_block, run_kernel, sigmoid_entropy_tail_block,
     BlockKernel,
 };
+pub use normalise::{log_sum_exp_lanes, normalise};
 pub use quad::{
     exp4, exp_neg_abs4, ln4, ln_1p_unit4, log_sigmoid4, log_sigmoid_quads, log_sigmoid_tail4,
     sigmoid_entropy4, sigmoid_entropy_tail4, STAGE_QUADS,
