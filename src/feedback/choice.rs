@@ -32,6 +32,7 @@ pub(crate) fn choice(
 
 /// Log-probability of option `pick` among `options` (at most
 /// [`MAX_OPTIONS`]; more are ignored) for a block of hypotheses.
+#[doc(hidden)]
 #[inline]
 pub fn choice_lanes(
     th: &[Vec4; LANES],

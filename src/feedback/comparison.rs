@@ -88,6 +88,7 @@ impl BlockKernel for ComparisonLik<'_> {
 
 /// `log sigma(x) = -softplus(-x) = min(x, 0) - ln(1 + e^{-|x|})`, per lane
 /// ([`math::log_sigmoid4`] on each quad).
+#[doc(hidden)]
 #[inline]
 pub fn log_sigmoid_lanes(x: &Lanes) -> Lanes {
     let mut out = [0.0f32; LANES];

@@ -45,6 +45,7 @@ pub(crate) fn demonstrations_serial(
 /// thread with the portable pass: no run-time SIMD dispatch even with the
 /// `std` feature, so what a C host or a firmware runs (the same bits as the
 /// dispatched pass). `ws` holds [`plan::workspace_len`] lanes.
+#[doc(hidden)]
 pub fn demonstrations_portable(
     world: &World,
     thetas: &[Vec4],
@@ -81,6 +82,7 @@ fn demonstrations_blocks(
 /// (hypotheses, or beta values of one hypothesis) under a planner. The pass
 /// plans only the rows of the grid the demonstrations' log-policies depend on,
 /// so `ws` holds no meaningful `V_0` afterwards.
+#[doc(hidden)]
 pub fn demonstrations_lanes(
     world: &World,
     params: &LaneParams,
@@ -94,6 +96,7 @@ pub fn demonstrations_lanes(
 
 /// [`demonstrations_lanes`] on the portable pass: no run-time SIMD dispatch
 /// even with the `std` feature (what a C host or a firmware runs; same bits).
+#[doc(hidden)]
 pub fn demonstrations_lanes_portable(
     world: &World,
     params: &LaneParams,

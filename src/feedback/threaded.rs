@@ -11,7 +11,7 @@ use glam::Vec4;
 #[cfg(feature = "std")]
 const MIN_PARALLEL_HYPOTHESES: usize = 64;
 
-/// [`demonstrations`] on several threads, whole lane blocks per thread (so
+/// [`demonstrations`](super::demonstrations) on several threads, whole lane blocks per thread (so
 /// that each hypothesis sits in the same block arrangement as in the serial
 /// pass), each with its own workspace on its stack. Returns false (and does
 /// nothing) when one thread would do.

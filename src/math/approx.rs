@@ -15,6 +15,7 @@ pub(crate) const ROUND_MAGIC: f32 = 12_582_912.0;
 /// `[-87, 88]`; inputs below -87 give a value near `e^-87` rather than a
 /// denormal (callers only add such values to terms of order one). NaN input
 /// gives an unspecified value: callers validate their inputs.
+#[doc(hidden)]
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
     let x = fmin(fmax(x, -87.0), 88.0);
@@ -36,6 +37,7 @@ pub fn fast_exp(x: f32) -> f32 {
 /// `ln(x)` for one positive normal value, branch-free, error below 3 ulp
 /// (absolute 1e-7 near `x = 1`). Zero, negative, denormal or NaN input gives
 /// an unspecified value: callers pass sums of exponentials that include a 1.
+#[doc(hidden)]
 #[inline(always)]
 pub fn fast_ln(x: f32) -> f32 {
     let bits = x.to_bits();
@@ -80,6 +82,7 @@ pub(crate) const LN_POLY: [f32; 7] = [
 
 /// Lane-wise [`fast_exp`], written stage by stage so that every stage is one
 /// vector operation (same results as [`fast_exp`] bit for bit).
+#[doc(hidden)]
 #[inline(always)]
 pub fn exp_lanes(x: &Lanes) -> Lanes {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
@@ -112,6 +115,7 @@ fn exp_lanes_generic(x: &Lanes) -> Lanes {
 }
 
 /// Lane-wise [`fast_ln`], stage by stage (same results bit for bit).
+#[doc(hidden)]
 #[inline(always)]
 pub fn ln_lanes(x: &Lanes) -> Lanes {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]

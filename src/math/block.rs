@@ -8,21 +8,25 @@ use super::{quad::exp4_in_range, quad::ln4};
 use super::{Lanes, LANES};
 
 /// Number of `glam::Vec4` in one [`Lanes`].
+#[doc(hidden)]
 pub const QUADS: usize = LANES / 4;
 
 /// [`Lanes`] as `Vec4`s, so that element-wise arithmetic on a block is explicit
 /// SIMD (SSE2 on x86_64, scalar on targets without SIMD) instead of whatever the
 /// auto-vectoriser picks: left alone it vectorises across cells with strided
 /// loads, which costs more than it saves.
+#[doc(hidden)]
 pub type Quads = [glam::Vec4; QUADS];
 
 /// Load a block into [`Quads`].
+#[doc(hidden)]
 #[inline(always)]
 pub fn load(a: &Lanes) -> Quads {
     core::array::from_fn(|q| glam::Vec4::new(a[4 * q], a[4 * q + 1], a[4 * q + 2], a[4 * q + 3]))
 }
 
 /// Store [`Quads`] into a block.
+#[doc(hidden)]
 #[inline(always)]
 pub fn store(a: &mut Lanes, v: &Quads) {
     for (q, x) in v.iter().enumerate() {
@@ -32,12 +36,14 @@ pub fn store(a: &mut Lanes, v: &Quads) {
 }
 
 /// Apply `f` to each `Vec4` of a block: `f(a)`.
+#[doc(hidden)]
 #[inline(always)]
 pub fn map1(a: &Quads, f: impl Fn(glam::Vec4) -> glam::Vec4) -> Quads {
     core::array::from_fn(|q| f(a[q]))
 }
 
 /// Apply `f` to each pair of `Vec4` of two blocks.
+#[doc(hidden)]
 #[inline(always)]
 pub fn map2(a: &Quads, b: &Quads, f: impl Fn(glam::Vec4, glam::Vec4) -> glam::Vec4) -> Quads {
     core::array::from_fn(|q| f(a[q], b[q]))

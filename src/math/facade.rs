@@ -57,6 +57,7 @@ pub fn exp64(x: f64) -> f64 {
 
 /// `max(a, b)` as one SIMD instruction (`maxps`): unlike `f32::max` it makes
 /// no promise for NaN, which the hot loops never see (inputs are validated).
+#[doc(hidden)]
 #[inline(always)]
 pub fn fmax(a: f32, b: f32) -> f32 {
     if a > b {
@@ -67,6 +68,7 @@ pub fn fmax(a: f32, b: f32) -> f32 {
 }
 
 /// `min(a, b)` as one SIMD instruction (`minps`); see [`fmax`].
+#[doc(hidden)]
 #[inline(always)]
 pub fn fmin(a: f32, b: f32) -> f32 {
     if a < b {

@@ -48,7 +48,7 @@ pub(crate) fn exp_neg_abs_block<B: KernelBlock>(x: B) -> B {
     exp_block(B::splat(0.0).sub(x.abs().min(B::splat(TAIL_CLAMP))))
 }
 
-/// [`atanh_series`](super::quad::atanh_series) on a block.
+/// `atanh_series` (`quad.rs`) on a block.
 #[inline(always)]
 fn atanh_series_block<B: KernelBlock>(t: B) -> B {
     let u = t.mul(t);

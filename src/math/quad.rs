@@ -8,6 +8,7 @@ use glam::Vec4;
 /// x86_64), integer steps on `[u32; 4]`, which LLVM vectorises as one quad.
 /// The same operations in the same order as [`fast_exp`](super::fast_exp), hence the same
 /// results bit for bit.
+#[doc(hidden)]
 #[inline(always)]
 pub fn exp4(x: Vec4) -> Vec4 {
     exp4_in_range(x.max(Vec4::splat(-87.0)).min(Vec4::splat(88.0)))
@@ -35,6 +36,7 @@ pub(crate) fn exp4_in_range(x: Vec4) -> Vec4 {
 }
 
 /// [`fast_ln`](super::fast_ln) four lanes at a time (same results bit for bit).
+#[doc(hidden)]
 #[inline(always)]
 pub fn ln4(x: Vec4) -> Vec4 {
     let xb = bits4(x);
@@ -79,6 +81,7 @@ pub(super) const ATANH_SERIES: [f32; 7] = [
 /// `ln(1 + e)` through [`fast_ln`](super::fast_ln), which loses the low bits of `e` in the
 /// sum `1 + e`, this keeps a small relative error for tiny `e` (tested below
 /// 4 ulp against f64 over `[0, 1]`); one division, no bit manipulation.
+#[doc(hidden)]
 #[inline(always)]
 pub fn ln_1p_unit4(e: Vec4) -> Vec4 {
     atanh_series(e / (Vec4::splat(2.0) + e))
@@ -102,6 +105,7 @@ fn atanh_series(t: Vec4) -> Vec4 {
 pub(super) const TAIL_CLAMP: f32 = 60.0;
 
 /// `e^-|x|` with `|x|` clamped to `TAIL_CLAMP` (60).
+#[doc(hidden)]
 #[inline(always)]
 pub fn exp_neg_abs4(x: Vec4) -> Vec4 {
     exp4(-x.abs().min(Vec4::splat(TAIL_CLAMP)))
@@ -109,24 +113,28 @@ pub fn exp_neg_abs4(x: Vec4) -> Vec4 {
 
 /// `ln sigma(x) = min(x, 0) - ln(1 + e^-|x|)`, four lanes ([`exp4`] and
 /// [`ln_1p_unit4`]): within 4 ulp or `2e-7` absolute of f64 for any finite `x`.
+#[doc(hidden)]
 #[inline(always)]
 pub fn log_sigmoid4(x: Vec4) -> Vec4 {
     log_sigmoid_tail4(x, exp_neg_abs4(x))
 }
 
 /// [`log_sigmoid4`] given `e = exp_neg_abs4(x)`.
+#[doc(hidden)]
 #[inline(always)]
 pub fn log_sigmoid_tail4(x: Vec4, e: Vec4) -> Vec4 {
     x.min(Vec4::ZERO) - ln_1p_unit4(e)
 }
 
 /// Quads per stage of [`log_sigmoid_quads`] and the staged kernels.
+#[doc(hidden)]
 pub const STAGE_QUADS: usize = 16;
 
 /// `x -> ln sigma(x)` in place, stage by stage over [`STAGE_QUADS`] quads:
 /// one quad's exponential, division and polynomial form a dependency chain
 /// of ~100 cycles, so a loop of independent iterations per stage keeps many
 /// quads in flight where a fused loop is bound by that latency.
+#[doc(hidden)]
 pub fn log_sigmoid_quads(x: &mut [Vec4]) {
     let mut e = [Vec4::ZERO; STAGE_QUADS];
     for chunk in x.chunks_mut(STAGE_QUADS) {
@@ -144,12 +152,14 @@ pub fn log_sigmoid_quads(x: &mut [Vec4]) {
 /// `sigma(x) = d` for `x >= 0` and `e d` otherwise (relative accuracy in the
 /// small tail), and `H = ln(1 + e) + a e d`. One [`exp4`], one division and a
 /// degree-7 polynomial per lane; absolute error below `2e-7` on both (tested).
+#[doc(hidden)]
 #[inline(always)]
 pub fn sigmoid_entropy4(x: Vec4) -> (Vec4, Vec4) {
     sigmoid_entropy_tail4(x, exp_neg_abs4(x))
 }
 
 /// [`sigmoid_entropy4`] given `e = exp_neg_abs4(x)`.
+#[doc(hidden)]
 #[inline(always)]
 pub fn sigmoid_entropy_tail4(x: Vec4, e: Vec4) -> (Vec4, Vec4) {
     let a = x.abs();

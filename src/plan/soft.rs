@@ -15,7 +15,7 @@ const EXP_SAFE: f32 = 80.0;
 /// Largest spread of `beta * c1 * Y` over the cells for which the factored
 /// update is used: every `E = exp(z - shift)` is then at least `exp(-80) =
 /// 1.8e-35`, a normal f32 (full precision; denormals start below 1.2e-38),
-/// inside the `[-87, 88]` that [`Block::exp_in_range`] serves.
+/// inside the `[-87, 88]` that [`Block::exp_in_range`](crate::math::Block::exp_in_range) serves.
 const FACTORED_SPREAD: f32 = 80.0;
 
 /// Run soft value iteration backwards from `V_T = 0` for one block of lanes,
@@ -121,6 +121,7 @@ mod simd {
 
 /// [`soft_backward`] for the target's default features, with no run-time
 /// dispatch: what a C host or a firmware gets.
+#[doc(hidden)]
 #[inline(always)]
 pub fn soft_backward_portable<F>(
     world: &World,

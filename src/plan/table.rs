@@ -14,7 +14,8 @@ pub fn value_table_len(world: &World) -> usize {
 
 /// Soft values of one hypothesis at every time: `table[t * S + s] = V_t(s)`
 /// for `t = 0..=T`. With it, [`log_policy_from_table`] gives `pi_t` at any
-/// `(t, s)`, which a forward sampler needs. `ws` is a [`workspace_len`] workspace.
+/// `(t, s)`, which a forward sampler needs. `ws` is a
+/// [`workspace_len`](super::workspace_len) workspace.
 pub fn soft_value_table(
     world: &World,
     agent: &Agent,
