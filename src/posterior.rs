@@ -21,6 +21,43 @@ use crate::world::{Trajectory, World};
 use glam::Vec4;
 
 /// An exact posterior over a finite hypothesis space, in caller storage.
+///
+/// ```
+/// use betafit::posterior::super_fibonacci;
+/// use betafit::{Observation, Posterior, Preference, Trajectory, Vec4, World};
+///
+/// let mut colours = [0u8; 100];
+/// colours[1] = 1; // cell 1 blue, the rest red
+/// let world = World::paper(&colours);
+///
+/// // 64 reward hypotheses on the unit sphere, and a uniform prior over them.
+/// let mut thetas = [Vec4::ZERO; 64];
+/// super_fibonacci(&mut thetas);
+/// let mut logw = [0.0f32; 64];
+/// let mut post = Posterior::uniform(&thetas, &mut logw)?;
+/// let prior = post.summary();
+/// assert!((prior.entropy - 64f32.ln()).abs() < 1e-4);
+///
+/// // The person prefers landing on red (down to cell 10) to blue (right to 1),
+/// // five times; only demonstrations need a planning workspace.
+/// let red = Trajectory::new(&[0, 10], &[1])?;
+/// let blue = Trajectory::new(&[0, 1], &[3])?;
+/// let obs = Observation::Comparison { a: &red, b: &blue, preferred: Preference::A };
+/// for _ in 0..5 {
+///     post.update(&world, 2.0, &obs, &mut [])?;
+/// }
+/// let after = post.summary();
+/// assert!(after.entropy < prior.entropy);
+/// assert!(after.mean.x > after.mean.y); // red's weight above blue's
+/// let total: f32 = post.log_weights().iter().map(|w| w.exp()).sum();
+/// assert!((total - 1.0).abs() < 1e-4);
+///
+/// // A failed update (here a negative beta) leaves the weights as they were.
+/// let before = post.log_weights().to_vec();
+/// assert!(post.update(&world, -1.0, &obs, &mut []).is_err());
+/// assert_eq!(post.log_weights(), &before[..]);
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Debug)]
 pub struct Posterior<'a> {
     thetas: &'a [Vec4],

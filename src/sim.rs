@@ -33,6 +33,46 @@ use rand_core::RngCore;
 
 /// A simulated person: true reward, true beta per feedback type, and a planner
 /// (discount `gamma_h` and bias) that the learner never sees.
+///
+/// ```
+/// use betafit::rng::SplitMix64;
+/// use betafit::sim::{Answer, Query, SimulatedHuman};
+/// use betafit::{plan, FeedbackType, Preference, Trajectory, Vec4, World};
+///
+/// let mut colours = [0u8; 100];
+/// colours[1] = 1; // cell 1 blue, the rest red
+/// let world = World::paper(&colours);
+///
+/// // Likes red, dislikes blue; beta per feedback type (demonstration,
+/// // comparison, e-stop, choice): sharp in comparisons.
+/// let likes_red = Vec4::new(1.0, -1.0, 0.0, 0.0);
+/// let person = SimulatedHuman::rational(likes_red, [1.0, 50.0, 1.0, 1.0])?;
+/// assert_eq!(person.beta(FeedbackType::Comparison), 50.0);
+///
+/// // At beta = 50 a return gap of 2 leaves blue a chance of 1 / (1 + e^100).
+/// let red = Trajectory::new(&[0, 10], &[1])?;
+/// let blue = Trajectory::new(&[0, 1], &[3])?;
+/// let ask = Query::Comparison { a: &red, b: &blue };
+/// let mut rng = SplitMix64::new(7);
+/// for _ in 0..20 {
+///     let answer = person.answer(&world, &ask, &mut [], &mut [], &mut rng)?;
+///     assert_eq!(answer, Answer::Comparison(Preference::A));
+/// }
+///
+/// // Demonstrations plan: a workspace and a value table, in caller memory.
+/// // The same seed gives the same demonstration, one the world can produce.
+/// let mut ws = Box::new(plan::workspace());
+/// let mut table = vec![0.0f32; plan::value_table_len(&world)];
+/// let mut demo = |seed| {
+///     let mut rng = SplitMix64::new(seed);
+///     person.demonstration(&world, 0, &mut ws[..], &mut table, &mut rng)
+/// };
+/// let (d1, d2) = (demo(11)?, demo(11)?);
+/// assert_eq!(d1, d2);
+/// assert_eq!(d1.start(), 0);
+/// world.check(&d1)?;
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimulatedHuman {
     theta: Vec4,

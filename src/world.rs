@@ -72,6 +72,41 @@ impl Successors {
 }
 
 /// The configuration of a world, before validation.
+///
+/// [`World::new`] checks every field and names the first that is wrong:
+///
+/// ```
+/// use betafit::{Error, World, WorldConfig, MAX_HORIZON};
+///
+/// // A 2 x 2 grid, one colour per cell (row by row), the goal bottom-right.
+/// let config = WorldConfig {
+///     width: 2,
+///     height: 2,
+///     colours: &[0, 1, 2, 3],
+///     goal: 3,
+///     eps: 0.1,
+///     horizon: 8,
+///     goal_reward: 0.0,
+/// };
+/// assert_eq!(World::new(&config)?.cells(), 4);
+///
+/// let short = WorldConfig { colours: &[0, 1, 2], ..config };
+/// assert_eq!(
+///     World::new(&short),
+///     Err(Error::ColourMapLength { expected: 4, got: 3 })
+/// );
+/// let off_grid = WorldConfig { goal: 4, ..config };
+/// assert_eq!(
+///     World::new(&off_grid),
+///     Err(Error::GoalOutOfRange { goal: 4, cells: 4 })
+/// );
+/// let too_long = WorldConfig { horizon: MAX_HORIZON + 1, ..config };
+/// assert_eq!(
+///     World::new(&too_long),
+///     Err(Error::Horizon { horizon: MAX_HORIZON + 1 })
+/// );
+/// # Ok::<(), Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldConfig<'a> {
     /// Grid width (columns).
@@ -91,6 +126,41 @@ pub struct WorldConfig<'a> {
 }
 
 /// A validated gridworld. `Copy`, a few hundred bytes, no pointers.
+///
+/// ```
+/// use betafit::world::Action;
+/// use betafit::{Vec4, World, WorldConfig};
+///
+/// // A 4 x 3 room: red floor (colour 0), a blue puddle (colour 1) in the
+/// // middle row, the goal top-right; the intended move happens with
+/// // probability 1 - eps = 0.7, each other move with eps / 3 = 0.1.
+/// let world = World::new(&WorldConfig {
+///     width: 4,
+///     height: 3,
+///     colours: &[0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0],
+///     goal: 3,
+///     eps: 0.3,
+///     horizon: 10,
+///     goal_reward: 1.0,
+/// })?;
+/// assert_eq!((world.cells(), world.goal()), (12, 3));
+///
+/// // Right from the top-left corner: cell 1 with 0.7, cell 4 below with 0.1,
+/// // and Up and Left both bump into the wall: staying, merged, has 0.2.
+/// let next = world.successors(0, Action::Right as usize);
+/// assert_eq!(next.len(), 3);
+/// for (cell, p) in [(1, 0.7), (4, 0.1), (0, 0.2)] {
+///     assert!((next.prob(cell) - p).abs() < 1e-6);
+/// }
+///
+/// // Landing rewards: the colour's weight, R_goal into the goal, and
+/// // nothing out of it (the goal is absorbing).
+/// let theta = Vec4::new(0.5, -1.0, 0.0, 0.0);
+/// assert_eq!(world.landing_reward(theta, 1, 5), -1.0);
+/// assert_eq!(world.landing_reward(theta, 2, 3), 1.0);
+/// assert_eq!(world.landing_reward(theta, 3, 3), 0.0);
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct World {
     width: u8,
@@ -567,6 +637,33 @@ impl ColumnTest {
 /// A trajectory `(s_0, a_0, ..., s_L)` with `L <= MAX_HORIZON`, stored inline.
 /// Its shape is checked on construction; whether a world can produce it is
 /// checked by [`World::check`].
+///
+/// ```
+/// use betafit::world::Action;
+/// use betafit::{Trajectory, Vec4, World};
+///
+/// // The paper's 10 x 10 world, every cell red (colour 0) but cell 2 (blue).
+/// let mut colours = [0u8; 100];
+/// colours[2] = 1;
+/// let world = World::paper(&colours);
+///
+/// // Two steps right from cell 0, built step by step or all at once.
+/// let mut walk = Trajectory::at(0);
+/// walk.push(Action::Right as u8, 1)?;
+/// walk.push(Action::Right as u8, 2)?;
+/// assert_eq!(walk, Trajectory::new(&[0, 1, 2], &[3, 3])?);
+/// assert_eq!(walk.len(), 2);
+/// assert_eq!(walk.step(1), (1, 2, Action::Right as usize)); // (s_1, s_2, a_1)
+///
+/// // The world can produce it; its features count the landings per colour.
+/// world.check(&walk)?;
+/// let f = world.features(&walk, 1.0);
+/// assert_eq!((f.phi, f.goal), (Vec4::new(1.0, 1.0, 0.0, 0.0), 0.0));
+///
+/// // A jump over a cell is no move of this world.
+/// assert!(world.check(&Trajectory::new(&[0, 2], &[3])?).is_err());
+/// # Ok::<(), betafit::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug)]
 pub struct Trajectory {
     states: [u16; MAX_HORIZON + 1],

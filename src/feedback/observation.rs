@@ -46,6 +46,41 @@ impl FeedbackType {
 }
 
 /// One observation of a person's feedback.
+///
+/// ```
+/// use betafit::feedback::add_log_likelihoods;
+/// use betafit::{Error, FeedbackType, Observation, Preference, Trajectory, Vec4, World};
+///
+/// let mut colours = [0u8; 100];
+/// colours[1] = 1; // cell 1 blue, the rest red
+/// let world = World::paper(&colours);
+/// let blue = Trajectory::new(&[0, 1], &[3])?; // right, onto blue
+/// let red = Trajectory::new(&[0, 10], &[1])?; // down, onto red
+///
+/// // B (red) preferred to A (blue).
+/// let obs = Observation::Comparison { a: &blue, b: &red, preferred: Preference::B };
+/// assert_eq!(obs.kind(), FeedbackType::Comparison);
+/// obs.check(&world)?;
+///
+/// // MODEL.md §5: log P(B | theta, beta) = log sigma(beta (r_B - r_A)). For
+/// // a hypothesis that likes red (+1) and dislikes blue (-1), r_B - r_A = 2;
+/// // for its opposite, -2.
+/// let thetas = [Vec4::new(1.0, -1.0, 0.0, 0.0), Vec4::new(-1.0, 1.0, 0.0, 0.0)];
+/// let beta = 2.0;
+/// let mut loglik = [0.0f32; 2];
+/// add_log_likelihoods(&world, &thetas, beta, &obs, &mut [], &mut loglik)?;
+/// let log_sigmoid = |x: f32| -(-x).exp().ln_1p();
+/// assert!((loglik[0] - log_sigmoid(beta * 2.0)).abs() < 1e-5);
+/// assert!((loglik[1] - log_sigmoid(-beta * 2.0)).abs() < 1e-5);
+///
+/// // An e-stop after the end of its trajectory is refused.
+/// let late = Observation::EStop { traj: &red, stop: 2 };
+/// assert_eq!(
+///     late.check(&world),
+///     Err(Error::StopOutOfRange { stop: 2, transitions: 1 })
+/// );
+/// # Ok::<(), Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Observation<'a> {
     /// Demonstrations from their start states (they share one backward pass).
