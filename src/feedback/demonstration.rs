@@ -1,34 +1,13 @@
 //! Demonstrations: one backward pass per block of hypotheses, the
 //! log-policy read at the demonstrated states.
 
-#[cfg(feature = "std")]
-use super::threaded::demonstrations_threaded;
 use crate::math::{Lanes, LANES};
 use crate::plan::{self, LaneParams, PlanSpec};
 use crate::world::{Trajectory, World};
 use glam::Vec4;
 
-/// Demonstrations: one backward pass per block of [`LANES`] hypotheses; at
-/// each time `t` the log-policy is read at the demonstrations' own `s_t`.
-/// Inputs validated by the caller; `ws` holds `3 * S` lanes.
-pub(crate) fn demonstrations(
-    world: &World,
-    thetas: &[Vec4],
-    beta: f32,
-    demos: &[Trajectory],
-    ws: &mut [Lanes],
-    out: &mut [f32],
-) {
-    #[cfg(feature = "std")]
-    {
-        if demonstrations_threaded(world, thetas, beta, demos, out) {
-            return;
-        }
-    }
-    demonstrations_serial(world, thetas, beta, demos, ws, out);
-}
-
-/// [`demonstrations`] on the calling thread.
+/// [`demonstrations`](super::likelihood::demonstrations) on the calling
+/// thread.
 pub(crate) fn demonstrations_serial(
     world: &World,
     thetas: &[Vec4],

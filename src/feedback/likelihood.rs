@@ -1,13 +1,17 @@
 //! The checked entry points: validate an observation, its scale and the
-//! buffers, then add its log-likelihood under every hypothesis.
+//! buffers, then add its log-likelihood under every hypothesis (for
+//! demonstrations, on threads under `std` or on the calling thread).
 
+#[cfg(feature = "std")]
+use super::threaded::demonstrations_threaded;
 use super::{
-    check_scale_with, choice, comparison, demonstrations, estop, theta_max, Observation, Preference,
+    check_scale_with, choice, comparison, demonstrations_serial, estop, theta_max, Observation,
+    Preference,
 };
 use crate::error::{check_beta, Error};
 use crate::math::Lanes;
 use crate::plan;
-use crate::world::World;
+use crate::world::{Trajectory, World};
 use glam::Vec4;
 
 /// Add `log P(obs | theta_i, beta)` to `out[i]` for every hypothesis.
@@ -91,4 +95,24 @@ pub(crate) fn add_validated(
             choice(thetas, beta, options, chosen, world.goal_reward(), out);
         }
     }
+}
+
+/// Demonstrations: one backward pass per block of [`LANES`](crate::math::LANES) hypotheses; at
+/// each time `t` the log-policy is read at the demonstrations' own `s_t`.
+/// Inputs validated by the caller; `ws` holds `3 * S` lanes.
+pub(crate) fn demonstrations(
+    world: &World,
+    thetas: &[Vec4],
+    beta: f32,
+    demos: &[Trajectory],
+    ws: &mut [Lanes],
+    out: &mut [f32],
+) {
+    #[cfg(feature = "std")]
+    {
+        if demonstrations_threaded(world, thetas, beta, demos, out) {
+            return;
+        }
+    }
+    demonstrations_serial(world, thetas, beta, demos, ws, out);
 }

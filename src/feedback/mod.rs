@@ -28,7 +28,7 @@ pub(crate) use choice::choice;
 pub use choice::{choice_lanes, choice_log_prob};
 pub(crate) use comparison::comparison;
 pub use comparison::{comparison_log_prob, log_sigmoid_lanes};
-pub(crate) use demonstration::demonstrations;
+pub(crate) use demonstration::demonstrations_serial;
 pub use demonstration::{
     demonstrations_lanes, demonstrations_lanes_portable, demonstrations_portable,
 };

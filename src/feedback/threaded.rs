@@ -1,7 +1,7 @@
 //! The demonstration likelihood on several threads (`std`): whole lane
 //! blocks per thread, the same bits as on one.
 
-use super::demonstration::demonstrations_serial;
+use super::demonstrations_serial;
 use crate::math::LANES;
 use crate::plan;
 use crate::world::{Trajectory, World};
@@ -11,10 +11,10 @@ use glam::Vec4;
 #[cfg(feature = "std")]
 const MIN_PARALLEL_HYPOTHESES: usize = 64;
 
-/// [`demonstrations`](super::demonstrations) on several threads, whole lane blocks per thread (so
-/// that each hypothesis sits in the same block arrangement as in the serial
-/// pass), each with its own workspace on its stack. Returns false (and does
-/// nothing) when one thread would do.
+/// [`demonstrations`](super::likelihood::demonstrations) on several
+/// threads, whole lane blocks per thread (so that each hypothesis sits in the
+/// same block arrangement as in the serial pass), each with its own workspace
+/// on its stack. Returns false (and does nothing) when one thread would do.
 #[cfg(feature = "std")]
 pub(super) fn demonstrations_threaded(
     world: &World,

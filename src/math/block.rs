@@ -1,5 +1,6 @@
-//! Blocks of [`LANES`] values in SIMD registers: the portable [`Quads`] and
-//! the [`Block`] and [`KernelBlock`] operations every block type provides.
+//! Blocks of [`LANES`] values in SIMD registers: the portable [`Quads`], the
+//! [`Block`] and [`KernelBlock`] operations every block type provides, and
+//! [`BlockKernel`], a computation written once over them.
 
 #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
 use super::{fast_exp, fast_ln};
@@ -197,4 +198,15 @@ fn ln_quad(x: glam::Vec4) -> glam::Vec4 {
     {
         glam::Vec4::from_array(x.to_array().map(fast_ln))
     }
+}
+
+/// A computation written once over [`KernelBlock`], run by [`run_kernel`](super::run_kernel)
+/// on the best block type the CPU has.
+pub(crate) trait BlockKernel {
+    /// What the computation returns.
+    type Output;
+    /// Run on block type `B`. Implementations are `#[inline(always)]` (and
+    /// so is everything they call that uses `B`), so that the AVX copy is
+    /// compiled inside the AVX2 function that calls it.
+    fn run<B: KernelBlock>(self) -> Self::Output;
 }

@@ -4,18 +4,7 @@
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 use super::avx;
 use super::quad::{ATANH_SERIES, TAIL_CLAMP};
-use super::{Block, KernelBlock, Quads};
-
-/// A computation written once over [`KernelBlock`], run by [`run_kernel`]
-/// on the best block type the CPU has.
-pub(crate) trait BlockKernel {
-    /// What the computation returns.
-    type Output;
-    /// Run on block type `B`. Implementations are `#[inline(always)]` (and
-    /// so is everything they call that uses `B`), so that the AVX copy is
-    /// compiled inside the AVX2 function that calls it.
-    fn run<B: KernelBlock>(self) -> Self::Output;
-}
+use super::{Block, BlockKernel, KernelBlock, Quads};
 
 /// Run `k` on the AVX block when the CPU has AVX2 (`std` on x86_64), else on
 /// the portable [`Quads`]; the same bits either way.

@@ -6,10 +6,11 @@
 //! relative error against `libm` is tested in this module (a few ulp).
 //!
 //! The files: the `libm` facade and scalar helpers (`facade.rs`), the
-//! branch-free approximations on one value and on [`Lanes`] (`approx.rs`) and
-//! on `glam::Vec4` quads (`quad.rs`), the SIMD block types (`block.rs`) and
-//! the kernels written once over them with their run-time dispatch
-//! (`kernel.rs`); the SSE2 (`sse.rs`) and AVX2 (`avx.rs`) backends.
+//! branch-free approximations on one value (`approx.rs`), on `glam::Vec4`
+//! quads (`quad.rs`) and on [`Lanes`] (`lanes.rs`), the SIMD block types
+//! (`block.rs`) and the kernels written once over them with their run-time
+//! dispatch (`kernel.rs`), normalisation of log-weights (`normalise.rs`);
+//! the SSE2 (`sse.rs`) and AVX2 (`avx.rs`) backends.
 
 mod approx;
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
@@ -18,14 +19,15 @@ pub(crate) mod avx;
 mod block;
 mod facade;
 mod kernel;
+mod lanes;
 mod normalise;
 mod quad;
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 mod sse;
 
-pub use approx::{exp_lanes, fast_exp, fast_ln, ln_lanes};
+pub use approx::{fast_exp, fast_ln};
 pub use block::{load, map1, map2, store, Quads, QUADS};
-pub(crate) use block::{Block, KernelBlock};
+pub(crate) use block::{Block, BlockKernel, KernelBlock};
 pub use facade::{
     cos64, exp, exp64, fmax, fmin, ln, ln64, ln_1p, log_sigmoid, log_sum_exp, sin64, softplus,
     sqrt, sqrt64,
@@ -34,8 +36,8 @@ pub use facade::{
 pub(crate) use kernel::run_kernel_portable;
 pub(crate) use kernel::{
     exp_block, exp_neg_abs_block, log_sigmoid_tail_block, run_kernel, sigmoid_entropy_tail_block,
-    BlockKernel,
 };
+pub use lanes::{exp_lanes, ln_lanes};
 pub use normalise::{log_sum_exp_lanes, normalise};
 pub use quad::{
     exp4, exp_neg_abs4, ln4, ln_1p_unit4, log_sigmoid4, log_sigmoid_quads, log_sigmoid_tail4,
