@@ -6,11 +6,14 @@
 use super::calibration::{check_calibration, check_calibration_scale, check_workspace};
 #[cfg(feature = "std")]
 use super::pair;
+use super::reward_pass::demo_reward_pass;
+#[cfg(feature = "std")]
+use super::reward_pass::is_first_demo_reward;
+use super::reward_pass::same_reward;
 use super::{CalibrationAnswer, CalibrationObservation, MAX_CALIBRATION_OPTIONS};
 use crate::error::Error;
 use crate::feedback::{self, Preference};
 use crate::math::{self, Lanes, LANES};
-use crate::plan::{self, LaneParams, PlanSpec};
 use crate::world::{Features, Trajectory, World, MAX_HORIZON};
 use glam::Vec4;
 
@@ -269,61 +272,6 @@ pub(super) fn eval_blocks(
     }
 }
 
-/// Whether observation `i` is a demonstration and the first of its reward.
-#[cfg(feature = "std")]
-pub(super) fn is_first_demo_reward(calibration: &[CalibrationObservation], i: usize) -> bool {
-    let Some(c) = calibration.get(i) else {
-        return false;
-    };
-    matches!(c.answer, CalibrationAnswer::Demonstration(_))
-        && !calibration
-            .iter()
-            .take(i)
-            .any(|e| same_reward(e.reward, c.reward))
-}
-
-/// The summed log-policies, per lane of `betas`, of every demonstration
-/// under the reward of observation `i`: one backward pass restricted to the
-/// rows those demonstrations' log-policies need.
-pub(super) fn demo_reward_pass(
-    world: &World,
-    calibration: &[CalibrationObservation],
-    i: usize,
-    betas: &Lanes,
-    ws: &mut [Lanes],
-) -> [f32; LANES] {
-    let mut acc = [0.0f32; LANES];
-    let Some(r) = calibration.get(i).map(|c| c.reward) else {
-        return acc;
-    };
-    let Ok(params) = LaneParams::new(&[r; LANES], betas) else {
-        return acc;
-    };
-    let demos = || {
-        calibration
-            .iter()
-            .skip(i)
-            .filter_map(move |e| match &e.answer {
-                CalibrationAnswer::Demonstration(d) if same_reward(e.reward, r) => Some(d),
-                _ => None,
-            })
-    };
-    // Plan only the rows these demonstrations' log-policies need.
-    let mut rows = plan::RowSpans::empty();
-    rows.add_all(world, demos());
-    let spec = &PlanSpec::UNBIASED;
-    let _ = plan::soft_backward_rows(world, &params, spec, ws, &rows, |t, view| {
-        for d in demos().filter(|d| t < d.len()) {
-            let (s, _, a) = d.step(t);
-            let la = view.log_policy_action(s, a & 3);
-            for l in 0..LANES {
-                acc[l] += la[l];
-            }
-        }
-    });
-    acc
-}
-
 /// A helper thread for the demonstration passes of [`eval_block`] (under
 /// `std`, when more than one thread is allowed); without one every pass
 /// runs on the calling thread. The result is the same bit for bit.
@@ -372,16 +320,9 @@ pub(super) fn with_helper<R>(
     f(&Helper::NONE)
 }
 
-fn same_reward(a: Vec4, b: Vec4) -> bool {
-    a.to_array()
-        .iter()
-        .zip(b.to_array().iter())
-        .all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
 /// `f(beta) = sum log P(answer | theta', beta)` of a calibration set at each of
 /// `betas` (any number, evaluated [`LANES`] at a time), into `out`.
-/// `ws` is a [`plan::workspace_len`] workspace (used by demonstrations only).
+/// `ws` is a [`crate::plan::workspace_len`] workspace (used by demonstrations only).
 pub fn log_likelihood(
     world: &World,
     calibration: &[CalibrationObservation],

@@ -30,6 +30,7 @@ mod marginal;
 mod mle;
 #[cfg(feature = "std")]
 mod pair;
+mod reward_pass;
 
 pub use bayes::{fit_bayes, BayesFit, BetaPosterior};
 pub use calibration::{

@@ -6,7 +6,7 @@
 //! that). The sums are added in reward order, so the result does not depend
 //! on which thread ran which pass.
 
-use super::likelihood::{demo_reward_pass, is_first_demo_reward};
+use super::reward_pass::{demo_reward_pass, is_first_demo_reward};
 use super::CalibrationObservation;
 use crate::math::{Lanes, LANES};
 use crate::plan;
