@@ -3,7 +3,7 @@
 //! Learn what a person wants from several kinds of feedback — demonstrations,
 //! comparisons, e-stops, general choices — while modelling how rational the
 //! person is for each kind (the rationality coefficient `beta_k`). The
-//! mathematics is fixed by `MODEL.md` (Ghosal, Zurek, Brown, Dragan, AAAI 2023).
+//! mathematics is fixed by `docs/MODEL.md` (Ghosal, Zurek, Brown, Dragan, AAAI 2023).
 //!
 //! # Getting started
 //!
