@@ -11,6 +11,9 @@
  *   in elements of the pointed type (bytes for void* and uint8_t*). A buffer of
  *   length 0 may be NULL. All pointers must be valid for the lengths given, for
  *   the duration of the call; objects must not be used from two threads at once.
+ *   A length no buffer can have (SIZE_MAX, say) gives the status of the
+ *   length's own rule (a count limit, a length that must match another) or,
+ *   for a length with no rule of its own, BF_STATUS_PARAMETER.
  * - No buffer of a call (output, scratch, or an input read after the call
  *   writes, as the image of bf_learner_load and the weights of
  *   bf_learner_set_log_weights) may share a byte with an object of the call

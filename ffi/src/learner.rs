@@ -733,6 +733,11 @@ pub unsafe extern "C" fn bf_learner_load(
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
+        // Longer than any image (`SIZE_MAX`, say): the image's length status,
+        // as for a padded image, before the bytes are looked at.
+        if len > image::image_len(BF_MAX_HYPOTHESES) {
+            return Err(bf_status::ImageLength);
+        }
         // Read while the posterior is written: must not be part of it.
         outside(image, len, &b.held())?;
         // SAFETY: the caller guarantees `len` readable bytes, disjoint from

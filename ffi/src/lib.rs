@@ -16,7 +16,9 @@
 //! per distinct failure, never renumbered); outputs are out-parameters written
 //! only on success; inputs are `const` pointers; every buffer pointer is
 //! followed by its length in elements of the pointed type; a buffer of length
-//! 0 may be NULL. A failed call changes nothing the caller can observe (the
+//! 0 may be NULL; a length no buffer can have gets the status of its own rule
+//! (a count limit, a length that must match) or `BF_STATUS_PARAMETER` ([`slice`]).
+//! A failed call changes nothing the caller can observe (the
 //! learner's workspace is scratch and not part of its state). No caller buffer
 //! may share a byte with an object of the call (its struct or lent storage)
 //! or with another output of the call (`disjoint`, checked before anything
@@ -72,6 +74,7 @@ pub use world::*;
 use betafit::error::Error;
 use betafit::world::Features;
 use core::ffi::c_char;
+use core::mem::size_of;
 use glam::Vec4;
 
 /// The result of every fallible call. Values are part of the ABI and are
@@ -493,7 +496,36 @@ pub(crate) unsafe fn write<'a, T>(p: *mut T) -> FfiResult<&'a mut T> {
     Ok(unsafe { &mut *p })
 }
 
+/// `len` values of `T` fit in one object (at most `isize::MAX` bytes), the
+/// bound of every Rust slice.
+#[inline]
+pub(crate) const fn fits_in_memory<T>(len: usize) -> bool {
+    len <= isize::MAX as usize
+        / if size_of::<T>() == 0 {
+            1
+        } else {
+            size_of::<T>()
+        }
+}
+
+/// A count of caller items with a limit of its own: `over` (the count's own
+/// status) when `n > max` or when `n` values of `T` could not be in memory
+/// at all, so that an absurd count (`SIZE_MAX`) gets the count's status
+/// rather than the slice's `Parameter`.
+#[inline]
+pub(crate) fn counted<T>(n: usize, max: usize, over: bf_status) -> FfiResult<usize> {
+    if n > max || !fits_in_memory::<T>(n) {
+        Err(over)
+    } else {
+        Ok(n)
+    }
+}
+
 /// A slice from a caller pointer and length; NULL is allowed for length 0.
+/// A length no buffer can have (more than `isize::MAX` bytes) is
+/// `Parameter`: an entry point whose length has a rule of its own (a count
+/// limit, a length that must match another) checks that rule first, so that
+/// an absurd length gets the status of that rule ([`counted`]).
 ///
 /// # Safety
 /// When `len > 0`, `p` points to `len` initialised `T`s not mutated during the call.
@@ -503,15 +535,16 @@ pub(crate) unsafe fn slice<'a, T>(p: *const T, len: usize) -> FfiResult<&'a [T]>
         return Ok(&[]);
     }
     check_ptr(p)?;
-    if len > isize::MAX as usize / core::mem::size_of::<T>().max(1) {
-        return Err(bf_status::BufferTooSmall);
+    if !fits_in_memory::<T>(len) {
+        return Err(bf_status::Parameter);
     }
     // SAFETY: non-null, aligned, `len * size_of::<T>() <= isize::MAX` (checked);
     // the caller guarantees `len` initialised elements for the duration of the call.
     Ok(unsafe { core::slice::from_raw_parts(p, len) })
 }
 
-/// A mutable slice from a caller pointer and length; NULL is allowed for length 0.
+/// A mutable slice from a caller pointer and length; NULL is allowed for
+/// length 0. An absurd length is `Parameter`, as for [`slice`].
 ///
 /// # Safety
 /// When `len > 0`, `p` points to `len` `T`s that nothing else accesses during the call.
@@ -521,8 +554,8 @@ pub(crate) unsafe fn slice_mut<'a, T>(p: *mut T, len: usize) -> FfiResult<&'a mu
         return Ok(&mut []);
     }
     check_ptr(p)?;
-    if len > isize::MAX as usize / core::mem::size_of::<T>().max(1) {
-        return Err(bf_status::BufferTooSmall);
+    if !fits_in_memory::<T>(len) {
+        return Err(bf_status::Parameter);
     }
     // SAFETY: non-null, aligned, size within isize::MAX (checked); the caller
     // guarantees exclusive access to `len` elements for the duration of the call.

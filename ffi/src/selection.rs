@@ -10,8 +10,8 @@
 use super::learner::{bf_learner, bind_ref, Bound};
 use super::object::{query, Held};
 use super::{
-    bf_status, bf_trajectory, check_ptr, disjoint, outside, overlaps, put, slice, slice_mut, span,
-    status, trajectory, FfiResult, Span,
+    bf_status, bf_trajectory, check_ptr, counted, disjoint, outside, overlaps, put, slice,
+    slice_mut, span, status, trajectory, FfiResult, Span,
 };
 use betafit::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
 use betafit::math::Lanes;
@@ -381,6 +381,9 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         if n_starts == 0 {
             return Err(bf_status::NoCandidates);
         }
+        // The count before the array: an absurd one is `Capacity` (as in
+        // `demo_samples`).
+        counted::<u16>(n_starts, u16::MAX as usize, bf_status::Capacity)?;
         // SAFETY: the caller guarantees `n_starts` cells.
         let starts_in = unsafe { slice(starts, n_starts) }?;
         if eigs_len != 0 {
@@ -681,6 +684,13 @@ impl Offered<'_> {
 /// The offered arrays are valid for their lengths, with their trajectories'
 /// and option sets' arrays.
 pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<Offered<'o>> {
+    // The counts before the arrays: an absurd count (`SIZE_MAX`) is
+    // `Capacity` (an index must fit a `bf_selection`), not the slice's status.
+    let (max, over) = (u32::MAX as usize, bf_status::Capacity);
+    counted::<u16>(o.n_starts, max, over)?;
+    counted::<bf_comparison>(o.n_comparisons, max, over)?;
+    counted::<bf_trajectory>(o.n_estops, max, over)?;
+    counted::<bf_choice_set>(o.n_choices, max, over)?;
     // SAFETY: the caller guarantees each offered array.
     let off = unsafe {
         Offered {
@@ -703,9 +713,6 @@ pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<O
     for (n, cost) in off.costs {
         if n > 0 {
             check_cost(cost)?;
-        }
-        if n > u32::MAX as usize {
-            return Err(bf_status::Capacity);
         }
     }
     if !off.starts.is_empty() {

@@ -146,6 +146,21 @@ unsafe fn store(out: *mut bf_world, world: &World) -> FfiResult<()> {
     Ok(())
 }
 
+/// The caller's colour map of `n` bytes at `p`. A map longer than any grid
+/// is not read: it is handed on empty, so that the core reports what it
+/// reports for any map of the wrong length (`ColourMapLength`, after
+/// `GridSize`), also for an absurd `n` such as `SIZE_MAX`.
+///
+/// # Safety
+/// `p` is valid for `n` bytes (see [`slice`]).
+unsafe fn colour_map<'a>(p: *const u8, n: usize) -> FfiResult<&'a [u8]> {
+    if n > MAX_CELLS {
+        return Ok(&[]);
+    }
+    // SAFETY: forwarded.
+    unsafe { slice(p, n) }
+}
+
 /// Initialise a world from a configuration.
 #[no_mangle]
 pub unsafe extern "C" fn bf_world_init(
@@ -157,7 +172,7 @@ pub unsafe extern "C" fn bf_world_init(
         // SAFETY: the caller guarantees `config` and its colour array.
         let c = unsafe { read(config) }?;
         // SAFETY: as above.
-        let colours = unsafe { slice(c.colours, c.n_colours) }?;
+        let colours = unsafe { colour_map(c.colours, c.n_colours) }?;
         check_magnitude(c.goal_reward)?;
         let w = World::new(&WorldConfig {
             width: c.width as usize,
@@ -184,7 +199,7 @@ pub unsafe extern "C" fn bf_world_init_paper(
     status((|| {
         super::check_ptr(world)?;
         // SAFETY: the caller guarantees `n_colours` bytes at `colours`.
-        let colours = unsafe { slice(colours, n_colours) }?;
+        let colours = unsafe { colour_map(colours, n_colours) }?;
         let w = World::new(&WorldConfig {
             width: 10,
             height: 10,

@@ -1412,3 +1412,226 @@ fn selection_through_the_c_api_equals_the_core_eig_bit_for_bit() {
     );
     assert_eq!(sel, untouched);
 }
+
+// ---------------------------------------------------------------------------
+// Lengths no buffer can have.
+
+#[test]
+fn an_absurd_length_gets_the_status_of_its_own_rule_and_changes_nothing() {
+    const HUGE: usize = usize::MAX;
+    let mut f = Fixture::new(4);
+    observe_some(&mut f);
+    let before = f.snapshot();
+    // Real (small) buffers behind every pointer: an entry point that reads
+    // `HUGE` elements is a bug the status check would not catch, but none
+    // gets that far (each refuses the length before forming a slice).
+    let bytes = [0u8; 64];
+    let mut out_bytes = [0u8; 64];
+    let cells = [0u16; 8];
+    let floats = [0.0f32; 8];
+    let t = traj(&PATH, &MOVES);
+    let comparisons = [bf_comparison { a: t, b: t }];
+    let sets = [bf_choice_set {
+        options: ptr::null(),
+        n_options: 0,
+    }];
+    let opts = [bf_features::default(); 2];
+    let mut scratch = vec![0u64; 1 << 14];
+    let (sp, sn) = (scratch.as_mut_ptr().cast(), scratch.len() * 8);
+    let mut sel = bf_selection::default();
+    let mut crc = 7u32;
+    let mut world: bf_world = zeroed();
+    let mut cfg = config(&COLOURS);
+    cfg.n_colours = HUGE;
+    let mut no_grid = cfg;
+    no_grid.width = 0;
+    let offers = |set: fn(&mut bf_offers)| {
+        let mut o = bf_offers {
+            starts: cells.as_ptr(),
+            n_starts: 0,
+            samples: 2,
+            demonstration_cost: 1.0,
+            comparisons: comparisons.as_ptr(),
+            n_comparisons: 0,
+            comparison_cost: 1.0,
+            estops: &t,
+            n_estops: 0,
+            estop_cost: 1.0,
+            choices: sets.as_ptr(),
+            n_choices: 0,
+            choice_cost: 1.0,
+        };
+        set(&mut o);
+        o
+    };
+    let o_starts = offers(|o| o.n_starts = HUGE);
+    let o_comparisons = offers(|o| o.n_comparisons = HUGE);
+    let o_estops = offers(|o| o.n_estops = HUGE);
+    let o_choices = offers(|o| o.n_choices = HUGE);
+    let too_long = bf_trajectory {
+        cells: PATH.as_ptr(),
+        n_cells: HUGE,
+        actions: MOVES.as_ptr(),
+        n_actions: HUGE - 1,
+    };
+    let mut cal = Cal::new(2);
+    let cal_words = cal.words();
+    let r = bf_reward::default();
+    let mut person: bf_person = zeroed();
+    let l = f.l();
+    let cases: Vec<(&str, bf_status, bf_status)> = unsafe {
+        vec![
+            // No rule of their own: the length cannot describe memory.
+            (
+                "crc32",
+                bf_crc32(bytes.as_ptr(), HUGE, &mut crc),
+                bf_status::Parameter,
+            ),
+            (
+                "colours_random",
+                bf_colours_random(1, out_bytes.as_mut_ptr(), HUGE),
+                bf_status::Parameter,
+            ),
+            // A colour map of the wrong length, after the grid size.
+            (
+                "world_init_paper",
+                bf_world_init_paper(&mut world, bytes.as_ptr(), HUGE),
+                bf_status::ColourMapLength,
+            ),
+            (
+                "world_init",
+                bf_world_init(&mut world, &cfg),
+                bf_status::ColourMapLength,
+            ),
+            (
+                "world_init (no grid)",
+                bf_world_init(&mut world, &no_grid),
+                bf_status::GridSize,
+            ),
+            // Counts with a limit: their capacity.
+            (
+                "select_comparison",
+                bf_learner_select_comparison(l, comparisons.as_ptr(), HUGE, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_estop",
+                bf_learner_select_estop(l, &t, HUGE, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_demonstration",
+                bf_learner_select_demonstration(
+                    l,
+                    cells.as_ptr(),
+                    HUGE,
+                    2,
+                    1,
+                    sp,
+                    sn,
+                    ptr::null_mut(),
+                    0,
+                    &mut sel,
+                ),
+                bf_status::Capacity,
+            ),
+            (
+                "select (starts)",
+                bf_learner_select(l, &o_starts, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (comparisons)",
+                bf_learner_select(l, &o_comparisons, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (estops)",
+                bf_learner_select(l, &o_estops, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (choices)",
+                bf_learner_select(l, &o_choices, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_scratch_size",
+                bf_learner_select_scratch_size(l, &o_comparisons, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "calibration_select",
+                bf_calibration_select(cal.c(), r, &o_estops, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "demo_selection_scratch_size",
+                bf_learner_demo_selection_scratch_size(l, HUGE, 2, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "generate_scratch_size",
+                bf_learner_generate_scratch_size(l, HUGE, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "observe_demonstrations",
+                bf_learner_observe_demonstrations(l, &t, HUGE),
+                bf_status::Capacity,
+            ),
+            (
+                "observe_choice",
+                bf_learner_observe_choice(l, opts.as_ptr(), HUGE, 0),
+                bf_status::OptionCount,
+            ),
+            (
+                "calibration_add_choice",
+                bf_calibration_add_choice(cal.c(), r, opts.as_ptr(), HUGE, 0),
+                bf_status::OptionCount,
+            ),
+            (
+                "init_hypotheses",
+                bf_learner_init_hypotheses(l, &*f.world, floats.as_ptr(), HUGE, sp, sn),
+                bf_status::HypothesisCount,
+            ),
+            (
+                "hypotheses_fibonacci",
+                bf_hypotheses_fibonacci(floats.as_ptr().cast_mut(), HUGE & !3),
+                bf_status::HypothesisCount,
+            ),
+            // Lengths that must match another.
+            (
+                "set_log_weights",
+                bf_learner_set_log_weights(l, floats.as_ptr(), HUGE),
+                bf_status::LengthMismatch,
+            ),
+            (
+                "person_init",
+                bf_person_init(&mut person, &*f.world, r, floats.as_ptr(), HUGE, 1),
+                bf_status::LengthMismatch,
+            ),
+            (
+                "load",
+                bf_learner_load(l, bytes.as_ptr(), HUGE),
+                bf_status::ImageLength,
+            ),
+            (
+                "world_check",
+                bf_world_check(&*f.world, &too_long),
+                bf_status::TrajectoryTooLong,
+            ),
+        ]
+    };
+    let wrong: Vec<String> = cases
+        .iter()
+        .filter(|(_, got, want)| got != want)
+        .map(|(name, got, want)| format!("{name}: {got:?}, want {want:?}"))
+        .collect();
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    assert_eq!(crc, 7);
+    assert!(out_bytes.iter().all(|&b| b == 0));
+    assert_eq!(sel, bf_selection::default());
+    assert_eq!(f.snapshot(), before);
+    assert_eq!(cal.words(), cal_words);
+}
