@@ -22,7 +22,7 @@ CFLAGS   += -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-r
 LDFLAGS  += -fsanitize=address,undefined
 endif
 
-PROGRAMS := $(BUILD)/quickstart $(BUILD)/firmware_loop $(BUILD)/active_study
+PROGRAMS := $(BUILD)/quickstart $(BUILD)/firmware_loop $(BUILD)/active_study $(BUILD)/header_check
 LIB      := $(LIBDIR)/libbetafit_ffi.a
 
 .PHONY: all lib programs run clean
@@ -42,6 +42,7 @@ $(LIB):
 	cd $(ROOT) && $(CARGO) build --release -p betafit-ffi --lib
 
 run: lib programs
+	$(BUILD)/header_check
 	$(BUILD)/quickstart 7
 	$(BUILD)/firmware_loop
 	$(BUILD)/active_study 7

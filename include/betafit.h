@@ -74,14 +74,14 @@
 #define BF_FEEDBACK_TYPES 4
 
 // Smallest positive beta accepted (0 is accepted too: the uniform policy).
-#define BF_BETA_MIN 1.0e-6
+#define BF_BETA_MIN 1.0e-6f
 
 // Largest beta accepted.
-#define BF_BETA_MAX 1.0e6
+#define BF_BETA_MAX 1.0e6f
 
 // Largest magnitude of a reward weight, feature or goal reward. Within these
 // bounds every likelihood the library computes is finite.
-#define BF_MAX_MAGNITUDE 1.0e6
+#define BF_MAX_MAGNITUDE 1.0e6f
 
 // The first trajectory of a comparison was preferred.
 #define BF_PREFER_A 0
@@ -154,16 +154,16 @@
 #define BF_MAX_BETA_GRID_POINTS 256
 
 // Smallest beta of the default grid.
-#define BF_BETA_GRID_MIN 0.001
+#define BF_BETA_GRID_MIN 0.001f
 
 // Largest beta of the default grid.
-#define BF_BETA_GRID_MAX 1000.0
+#define BF_BETA_GRID_MAX 1000.0f
 
 // Prior mean of `log beta` of the default grid (`log 1`).
-#define BF_BETA_GRID_PRIOR_MEAN 0.0
+#define BF_BETA_GRID_PRIOR_MEAN 0.0f
 
 // Prior standard deviation of `log beta` of the default grid.
-#define BF_BETA_GRID_PRIOR_SD 2.0
+#define BF_BETA_GRID_PRIOR_SD 2.0f
 
 // Words of a `bf_person`.
 #define BF_PERSON_WORDS 48

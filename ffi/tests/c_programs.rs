@@ -124,6 +124,39 @@ use c_study::quickstart_through_rust;
 mod active_study;
 use active_study::active_study_through_rust;
 
+/// The "ok <check>" lines of `header_check` (plain and sanitized), which
+/// exits 1 on the first broken promise of the header.
+fn header_checks() -> Option<Vec<String>> {
+    let dir = built()?;
+    let plain = run(&dir.join("plain/header_check"), &[]);
+    let sanitized = run(&dir.join("sanitized/header_check"), &[]);
+    assert_eq!(plain, sanitized);
+    assert!(plain.lines().all(|l| l.starts_with("ok ")), "{plain}");
+    Some(plain.lines().map(str::to_owned).collect())
+}
+
+#[test]
+fn float_limit_macros_are_float_literals_that_their_setters_accept_and_keep() {
+    let Some(checks) = header_checks() else {
+        return;
+    };
+    for m in [
+        "BF_BETA_MIN",
+        "BF_BETA_MAX",
+        "BF_MAX_MAGNITUDE",
+        "BF_BETA_GRID_MIN",
+        "BF_BETA_GRID_MAX",
+        "BF_BETA_GRID_PRIOR_MEAN",
+        "BF_BETA_GRID_PRIOR_SD",
+    ] {
+        let want = format!("ok {m} stored in a float equals {m}");
+        assert!(checks.contains(&want), "{want}: {checks:#?}");
+    }
+    assert!(checks.iter().any(|c| c.contains("set_beta(BF_BETA_MIN)")));
+    assert!(checks.iter().any(|c| c.contains("set_beta(BF_BETA_MAX)")));
+    assert!(checks.iter().any(|c| c.contains("default grid")));
+}
+
 #[test]
 fn quickstart_c_prints_the_posterior_of_the_same_study_through_the_rust_api() {
     let Some(dir) = built() else { return };

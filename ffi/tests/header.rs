@@ -1,6 +1,8 @@
 //! `include/betafit.h` is generated from `ffi/src` by cbindgen and committed;
 //! this test regenerates it and fails when the committed file is stale.
 //! `UPDATE_HEADER=1 cargo test --release -p betafit-ffi --test header` rewrites it.
+//! One step follows cbindgen: `f32` constants become `f` literals
+//! ([`float_literals`]).
 
 use std::path::Path;
 
@@ -15,7 +17,58 @@ fn generate() -> String {
         .expect("cbindgen failed on ffi/src");
     let mut out = Vec::new();
     bindings.write(&mut out);
-    String::from_utf8(out).expect("header is UTF-8")
+    float_literals(String::from_utf8(out).expect("header is UTF-8"))
+}
+
+/// The names of the `pub const NAME: f32` items of `ffi/src`.
+fn f32_constants() -> Vec<String> {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&src).expect("ffi/src") {
+        let text = std::fs::read_to_string(entry.expect("entry").path()).expect("source");
+        for line in text.lines() {
+            let Some(rest) = line.trim_start().strip_prefix("pub const ") else {
+                continue;
+            };
+            if let Some((name, _)) = rest.split_once(": f32 =") {
+                names.push(name.to_owned());
+            }
+        }
+    }
+    names.sort();
+    names
+}
+
+/// cbindgen writes an `f32` constant as a double literal (`1.0e-6`: it
+/// drops the suffix), and in C `float b = BF_BETA_MIN; b >= BF_BETA_MIN` is
+/// then false while the library accepts `b`. Give each `f32` constant's
+/// `#define` the `f` suffix, so that the macro is the float the library
+/// compares with.
+fn float_literals(header: String) -> String {
+    let floats = f32_constants();
+    assert!(!floats.is_empty(), "no f32 constant found in ffi/src");
+    let mut seen = Vec::new();
+    let mut out = String::with_capacity(header.len() + 16 * floats.len());
+    for line in header.split_inclusive('\n') {
+        let body = line.trim_end_matches('\n');
+        let mut words = body.splitn(3, ' ');
+        let (define, name, value) = (words.next(), words.next(), words.next());
+        match (define, name, value) {
+            (Some("#define"), Some(name), Some(value)) if floats.iter().any(|f| f == name) => {
+                assert!(
+                    value.parse::<f32>().is_ok() && !value.ends_with('f'),
+                    "{name}: not a plain float literal: {value}"
+                );
+                out.push_str(&format!("#define {name} {value}f"));
+                out.push_str(&line[body.len()..]);
+                seen.push(name.to_owned());
+            }
+            _ => out.push_str(line),
+        }
+    }
+    seen.sort();
+    assert_eq!(seen, floats, "an f32 constant is missing from the header");
+    out
 }
 
 #[test]
