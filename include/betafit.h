@@ -209,7 +209,7 @@ enum bf_status
     BF_STATUS_GRID_SIZE = 8,
     // The colour map does not have one entry per cell.
     BF_STATUS_COLOUR_MAP_LENGTH = 9,
-    // A colour outside 0..4.
+    // A colour outside 0 to 3.
     BF_STATUS_COLOUR = 10,
     // The goal cell is outside the grid.
     BF_STATUS_GOAL_OUT_OF_RANGE = 11,
@@ -230,7 +230,7 @@ enum bf_status
     BF_STATUS_TRAJECTORY_TOO_LONG = 18,
     // A cell outside the grid.
     BF_STATUS_CELL_OUT_OF_RANGE = 19,
-    // An action outside 0..4.
+    // An action outside 0 to 3.
     BF_STATUS_ACTION_OUT_OF_RANGE = 20,
     // A step after the goal was entered (the goal is terminal).
     BF_STATUS_STEP_AFTER_GOAL = 21,
@@ -316,7 +316,7 @@ typedef struct bf_trajectory {
     const uint16_t *cells;
     // `L + 1`.
     size_t n_cells;
-    // The actions `a_0 .. a_{L-1}`, each 0..4 (up, down, left, right).
+    // The actions `a_0 .. a_{L-1}`, each 0 to 3 (up, down, left, right).
     const uint8_t *actions;
     // `L`.
     size_t n_actions;
@@ -505,7 +505,7 @@ typedef struct bf_world_config {
     uint32_t width;
     // Rows, 1..=16.
     uint32_t height;
-    // Colour of every cell (`y * width + x`), each 0..4.
+    // Colour of every cell (`y * width + x`), each 0 to 3.
     const uint8_t *colours;
     // `width * height`.
     size_t n_colours;

@@ -100,7 +100,7 @@ impl fmt::Display for Error {
                 write!(f, "colour map has {got} cells, the grid has {expected}")
             }
             Error::Colour { cell, colour } => {
-                write!(f, "cell {cell} has colour {colour}, colours are 0..4")
+                write!(f, "cell {cell} has colour {colour}, colours are 0 to 3")
             }
             Error::GoalOutOfRange { goal, cells } => {
                 write!(f, "goal cell {goal} is outside the grid of {cells} cells")
@@ -126,7 +126,7 @@ impl fmt::Display for Error {
                 write!(f, "state {index} of the trajectory is cell {cell}, outside the grid")
             }
             Error::ActionOutOfRange { step, action } => {
-                write!(f, "step {step} has action {action}, actions are 0..4")
+                write!(f, "step {step} has action {action}, actions are 0 to 3")
             }
             Error::StepAfterGoal { step } => {
                 write!(f, "step {step} comes after the goal was entered")

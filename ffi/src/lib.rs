@@ -104,7 +104,7 @@ pub enum bf_status {
     GridSize = 8,
     /// The colour map does not have one entry per cell.
     ColourMapLength = 9,
-    /// A colour outside 0..4.
+    /// A colour outside 0 to 3.
     Colour = 10,
     /// The goal cell is outside the grid.
     GoalOutOfRange = 11,
@@ -125,7 +125,7 @@ pub enum bf_status {
     TrajectoryTooLong = 18,
     /// A cell outside the grid.
     CellOutOfRange = 19,
-    /// An action outside 0..4.
+    /// An action outside 0 to 3.
     ActionOutOfRange = 20,
     /// A step after the goal was entered (the goal is terminal).
     StepAfterGoal = 21,
@@ -240,7 +240,7 @@ impl bf_status {
             bf_status::Moved => "the object was copied or moved after initialisation\0",
             bf_status::GridSize => "the grid is empty or larger than 16 x 16\0",
             bf_status::ColourMapLength => "the colour map does not have one entry per cell\0",
-            bf_status::Colour => "a colour is outside 0..4\0",
+            bf_status::Colour => "a colour is outside 0 to 3\0",
             bf_status::GoalOutOfRange => "the goal cell is outside the grid\0",
             bf_status::Noise => "transition noise must be a finite value in [0, 1]\0",
             bf_status::Horizon => "the horizon must be in 1..=64\0",
@@ -252,7 +252,7 @@ impl bf_status {
             }
             bf_status::TrajectoryTooLong => "a trajectory is longer than the horizon\0",
             bf_status::CellOutOfRange => "a cell is outside the grid\0",
-            bf_status::ActionOutOfRange => "an action is outside 0..4\0",
+            bf_status::ActionOutOfRange => "an action is outside 0 to 3\0",
             bf_status::StepAfterGoal => "a step comes after the goal was entered\0",
             bf_status::ImpossibleTransition => "a transition the dynamics cannot produce\0",
             bf_status::ChoiceOutOfRange => "a choice, preference or stop index is out of range\0",
@@ -435,7 +435,7 @@ pub struct bf_trajectory {
     pub cells: *const u16,
     /// `L + 1`.
     pub n_cells: usize,
-    /// The actions `a_0 .. a_{L-1}`, each 0..4 (up, down, left, right).
+    /// The actions `a_0 .. a_{L-1}`, each 0 to 3 (up, down, left, right).
     pub actions: *const u8,
     /// `L`.
     pub n_actions: usize,

@@ -27,7 +27,7 @@ pub struct bf_world_config {
     pub width: u32,
     /// Rows, 1..=16.
     pub height: u32,
-    /// Colour of every cell (`y * width + x`), each 0..4.
+    /// Colour of every cell (`y * width + x`), each 0 to 3.
     pub colours: *const u8,
     /// `width * height`.
     pub n_colours: usize,

@@ -118,3 +118,41 @@ fn header_has_only_bf_names_and_complete_object_types() {
         assert!(h.contains(&words), "{obj} is not `{words}`");
     }
 }
+
+/// `a..b` with `b` excluded, as Rust writes it (`0..4`): to a C reader that
+/// reads as 0 to 4. Inclusive ranges (`1..=64`) and sequences (`a_0 .. a_L`,
+/// `cells[j ..]`) are not matched.
+fn exclusive_range(text: &str) -> Option<&str> {
+    let b = text.as_bytes();
+    (1..b.len().saturating_sub(2)).find_map(|i| {
+        let hit = &b[i..i + 2] == b".."
+            && b[i - 1].is_ascii_alphanumeric()
+            && b[i + 2].is_ascii_alphanumeric();
+        hit.then(|| &text[i - 1..(i + 3).min(text.len())])
+    })
+}
+
+#[test]
+fn messages_and_header_write_ranges_a_c_reader_reads_right() {
+    assert_eq!(exclusive_range("colours are 0..4"), Some("0..4"));
+    assert_eq!(exclusive_range("in 1..=64, a_0 .. a_L, x[j ..]"), None);
+    for (i, line) in generate().lines().enumerate() {
+        assert_eq!(exclusive_range(line), None, "header line {}: {line}", i + 1);
+    }
+    for status in 0..=u32::from(u8::MAX) {
+        // SAFETY: bf_status_str returns a static NUL-terminated string for any value.
+        let msg = unsafe { std::ffi::CStr::from_ptr(betafit_ffi::bf_status_str(status)) };
+        let msg = msg.to_str().expect("UTF-8");
+        assert_eq!(exclusive_range(msg), None, "status {status}: {msg}");
+    }
+    // The core's messages, which Rust callers print.
+    use betafit::Error;
+    for e in [
+        Error::Colour { cell: 3, colour: 7 },
+        Error::ActionOutOfRange { step: 2, action: 9 },
+    ] {
+        let msg = e.to_string();
+        assert!(msg.contains("0 to 3"), "{msg}");
+        assert_eq!(exclusive_range(&msg), None, "{msg}");
+    }
+}
