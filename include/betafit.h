@@ -33,7 +33,8 @@
  *   move or persist a posterior, bf_learner_save an image and bf_learner_load it.
  * - bf_calibration likewise must not be copied or moved after bf_calibration_init;
  *   its storage (BF_CALIBRATION_STORAGE_BYTES) is lent to it the same way and holds
- *   the records the library wrote: do not write into it.
+ *   the records the library wrote: do not write into it (a record changed
+ *   outside the library gives BF_STATUS_STORAGE_CORRUPT).
  * - bf_marginal likewise must not be copied or moved after its _init; its storage
  *   (BF_MARGINAL_STORAGE_BYTES) is lent to it the same way.
  * - Trajectories, options and images are borrowed for the duration of a call only.
@@ -254,8 +255,9 @@ enum bf_status
     // A finite value beyond `BF_MAX_MAGNITUDE`, where the library cannot
     // guarantee finite posteriors.
     BF_STATUS_MAGNITUDE = 30,
-    // The learner's storage was changed outside the library (NaN or
-    // out-of-range values found in it).
+    // An object or the storage lent to it was changed outside the library
+    // (values the library never writes found in it: a NaN weight, an
+    // out-of-range count, a calibration record it did not write).
     BF_STATUS_STORAGE_CORRUPT = 31,
     // Not a learner image, or an image whose contents are invalid.
     BF_STATUS_BAD_IMAGE = 32,

@@ -10,11 +10,12 @@
 //! `capacity` records of `BF_CALIBRATION_STORAGE_PER_RECORD` bytes, then
 //! `3 S` lanes of workspace (`BF_CALIBRATION_STORAGE_PER_CELL` bytes per cell).
 //! The records are written only by the library and only after they were
-//! validated against the world; the storage is lent, not shared: a caller
-//! that writes into it breaks the contract (unlike a learner's, a record is
-//! not plain data that could be re-validated).
+//! validated against the world, as plain bytes (`record.rs`) that every call
+//! that reads them re-validates, as a learner's bind re-validates its
+//! storage: bytes changed outside the library give `BF_STATUS_STORAGE_CORRUPT`.
 
 use super::object::{self, query, Held, Lent};
+use super::record::{self, Record, RECORD_BYTES};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
@@ -101,7 +102,8 @@ const fn storage_bytes(capacity: usize, cells: usize) -> usize {
 pub(crate) struct Bound_<'a> {
     h: &'a mut CalibrationHandle,
     world: World,
-    records: *mut CalibrationObservation,
+    /// The first record slot (16-aligned, inside the lent storage).
+    records: *mut u8,
     ws: &'a mut [Lanes],
 }
 
@@ -134,7 +136,7 @@ unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
         let base = storage.add(pad);
         let ws = base.add(BF_CALIBRATION_STORAGE_PER_RECORD * capacity);
         (
-            base.cast::<CalibrationObservation>(),
+            base,
             core::slice::from_raw_parts_mut(ws.cast::<Lanes>(), 3 * world.cells()),
         )
     };
@@ -152,13 +154,65 @@ impl Held for Bound_<'_> {
     }
 }
 
-impl<'a> Bound_<'a> {
-    /// The world, the records added so far, and the workspace.
-    fn split(self) -> (World, &'a [CalibrationObservation], &'a mut [Lanes]) {
-        // SAFETY: the first `count <= capacity` records were written by `add`
-        // (validated) into the lent storage; the workspace is a disjoint region.
-        let set = unsafe { core::slice::from_raw_parts(self.records, self.h.count as usize) };
-        (self.world, set, self.ws)
+impl Bound_<'_> {
+    /// Record slot `i` (`i < capacity`): `RECORD_BYTES` bytes of the lent storage.
+    fn slot(&self, i: usize) -> *mut Record {
+        debug_assert!(i < self.h.capacity as usize);
+        // SAFETY: `i < capacity` (callers), so the slot is inside the records
+        // region of the lent storage (checked by `bind`).
+        unsafe { self.records.add(RECORD_BYTES * i).cast::<Record>() }
+    }
+
+    /// Run `f` on the world, the records added so far as the core's type,
+    /// and the workspace. The records are first decoded and re-validated
+    /// (`StorageCorrupt`, and nothing written, when any was changed outside
+    /// the library), then held in place as `CalibrationObservation`s for the
+    /// call, and written back as the same bytes whatever `f` returns.
+    fn with_set<R>(
+        &mut self,
+        f: impl FnOnce(&World, &[CalibrationObservation], &mut [Lanes]) -> FfiResult<R>,
+    ) -> FfiResult<R> {
+        let n = self.h.count as usize;
+        if n == 0 {
+            return f(&self.world, &[], self.ws);
+        }
+        let kind = super::feedback_type(self.h.kind).map_err(|_| bf_status::StorageCorrupt)?;
+        for i in 0..n {
+            // SAFETY: slot `i < count <= capacity` was written by `add` with a
+            // whole `Record` (plain bytes: any value is one), and nothing else
+            // accesses the storage during the call.
+            let r = unsafe { self.slot(i).read() };
+            record::decoded(&r, &self.world, kind)?;
+        }
+        let typed = self.records.cast::<CalibrationObservation>();
+        // Typed record `i` takes bytes `[i s, (i + 1) s)` with `s <= RECORD_BYTES`
+        // (asserted): in increasing `i` it overwrites only slots `<= i`, whose
+        // records were read before, and in decreasing `i` the way back
+        // overwrites only typed records already read back.
+        for i in 0..n {
+            // SAFETY: as above; record `i` is read before typed record `i` is
+            // written, 16-aligned (the records region is, and `s` is a
+            // multiple of the type's alignment), inside the records region.
+            unsafe {
+                let r = self.slot(i).read();
+                if let Ok(o) = record::decoded(&r, &self.world, kind) {
+                    typed.add(i).write(o);
+                }
+            }
+        }
+        // SAFETY: typed records `0..n` were all written just above (every one
+        // decoded in the first pass), and are not written while `set` lives.
+        let set = unsafe { core::slice::from_raw_parts(typed, n) };
+        let result = f(&self.world, set, self.ws);
+        for i in (0..n).rev() {
+            // SAFETY: typed record `i` is read before record `i` is written
+            // back over it (and over typed records `> i`, already read back).
+            unsafe {
+                let o = typed.add(i).read();
+                self.slot(i).write(record::encode(&o));
+            }
+        }
+        result
     }
 
     /// Add one record completely or not at all.
@@ -172,13 +226,10 @@ impl<'a> Bound_<'a> {
         if self.h.count >= self.h.capacity {
             return Err(bf_status::Capacity);
         }
+        let rec = record::encode(&CalibrationObservation { reward, answer });
         // SAFETY: `count < capacity` (checked): the slot is inside the records
-        // region of the lent storage, 16-aligned, and not borrowed elsewhere.
-        unsafe {
-            self.records
-                .add(self.h.count as usize)
-                .write(CalibrationObservation { reward, answer });
-        }
+        // region of the lent storage and not borrowed elsewhere.
+        unsafe { self.slot(self.h.count as usize).write(rec) };
         self.h.count += 1;
         self.h.kind = kind;
         Ok(())
@@ -381,10 +432,10 @@ pub unsafe extern "C" fn bf_calibration_fit_mle(
     status((|| {
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         outside(out, 1, &b.held())?;
-        let (world, set, ws) = b.split();
-        let f = fit::fit_mle(&world, set, BetaRange::DEFAULT, ws)?;
+        let f =
+            b.with_set(|world, set, ws| Ok(fit::fit_mle(world, set, BetaRange::DEFAULT, ws)?))?;
         let value = bf_beta_mle {
             beta: f.beta,
             log_likelihood: f.log_likelihood,
@@ -452,12 +503,13 @@ pub unsafe extern "C" fn bf_calibration_fit_bayes(
         check_quantile(q)?;
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         outside(out, 1, &b.held())?;
-        let (world, set, ws) = b.split();
         let mut logp = [0.0f32; BF_BETA_GRID_POINTS];
-        let p = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
-        let value = beta_bayes(&p, q)?;
+        let value = b.with_set(|world, set, ws| {
+            let p = fit::fit_bayes(world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
+            beta_bayes(&p, q)
+        })?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, value) }
     })())
@@ -548,11 +600,10 @@ pub unsafe extern "C" fn bf_calibration_select(
         // SAFETY: the caller guarantees `offers`.
         let o = unsafe { read(offers) }?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         let owner = b.held();
         outside(out, 1, &owner)?;
-        let (count, kind) = (b.h.count, b.h.kind);
-        let (world, set, ws) = b.split();
+        let (count, kind, world) = (b.h.count, b.h.kind, b.world);
         // SAFETY: the caller guarantees the offered arrays.
         let off = unsafe { offered(o, &world) }?;
         let mut kinds = off.kinds();
@@ -566,7 +617,7 @@ pub unsafe extern "C" fn bf_calibration_select(
         // SAFETY: validated by `offered` above.
         unsafe { sc.disjoint_from_offers(offers, &off) }?;
         sc.disjoint_from(out, 1)?;
-        let (betas, logp) = grid_posterior(&world, set, ws)?;
+        let (betas, logp) = b.with_set(grid_posterior)?;
         let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<betafit::active::HypBlock>();
         let storage = sc.take(blocks, betafit::active::HypBlock::EMPTY)?;
         let belief = betafit::active::Belief::betas(theta, &betas, &logp, storage)?;

@@ -59,6 +59,8 @@ pub mod marginal;
 pub(crate) mod object;
 pub mod person;
 pub mod policy_cache;
+/// cbindgen:ignore
+pub(crate) mod record;
 pub mod selection;
 pub mod world;
 
@@ -149,8 +151,9 @@ pub enum bf_status {
     /// A finite value beyond `BF_MAX_MAGNITUDE`, where the library cannot
     /// guarantee finite posteriors.
     Magnitude = 30,
-    /// The learner's storage was changed outside the library (NaN or
-    /// out-of-range values found in it).
+    /// An object or the storage lent to it was changed outside the library
+    /// (values the library never writes found in it: a NaN weight, an
+    /// out-of-range count, a calibration record it did not write).
     StorageCorrupt = 31,
     /// Not a learner image, or an image whose contents are invalid.
     BadImage = 32,
@@ -265,7 +268,9 @@ impl bf_status {
             bf_status::Parameter => "a parameter is outside its documented range\0",
             bf_status::BadFeedbackType => "unknown feedback type\0",
             bf_status::Magnitude => "a value is beyond BF_MAX_MAGNITUDE\0",
-            bf_status::StorageCorrupt => "the learner's storage was modified outside the library\0",
+            bf_status::StorageCorrupt => {
+                "an object or its storage was modified outside the library\0"
+            }
             bf_status::BadImage => "not a valid learner image\0",
             bf_status::VersionMismatch => "the image has another format version\0",
             bf_status::ConfigMismatch => {

@@ -1060,6 +1060,104 @@ fn calibration_fits_through_the_c_api_equal_the_core_fits_bit_for_bit() {
 }
 
 #[test]
+fn random_bytes_in_calibration_storage_are_storage_corrupt_and_change_nothing() {
+    let t = traj(&PATH, &MOVES);
+    let starts = [0u16];
+    let comparisons = [bf_comparison {
+        a: t,
+        b: traj(&PATH_B, &MOVES_B),
+    }];
+    let opts = [bf_features::default(); 2];
+    let sets = [bf_choice_set {
+        options: opts.as_ptr(),
+        n_options: 2,
+    }];
+    // One design of the set's own type.
+    let offers_of = |kind: FeedbackType| {
+        let n = |k: FeedbackType| usize::from(k == kind);
+        bf_offers {
+            starts: starts.as_ptr(),
+            n_starts: n(FeedbackType::Demonstration),
+            samples: 2,
+            demonstration_cost: 1.0,
+            comparisons: comparisons.as_ptr(),
+            n_comparisons: n(FeedbackType::Comparison),
+            comparison_cost: 1.0,
+            estops: &t,
+            n_estops: n(FeedbackType::EStop),
+            estop_cost: 1.0,
+            choices: sets.as_ptr(),
+            n_choices: n(FeedbackType::Choice),
+            choice_cost: 1.0,
+        }
+    };
+    let theta = bf_reward {
+        w: [1.0, 0.0, -1.0, 0.5],
+    };
+    let mut scratch = vec![0u64; 1 << 16];
+    let (sp, sn) = (scratch.as_mut_ptr().cast(), scratch.len() * 8);
+    for (kind, _, mut cal) in calibration_sets() {
+        // The records, up to the workspace (which is scratch).
+        let pad = cal.storage.as_ptr() as usize % 16;
+        let records = (pad + BF_CALIBRATION_STORAGE_PER_RECORD * 24) / 8;
+        let mut want = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut want) },
+            bf_status::Ok
+        );
+        let (words, kept) = (cal.words(), cal.storage[..records].to_vec());
+        let mut rng = betafit::rng::SplitMix64::new(kind.index() as u64);
+        for round in 0..8 {
+            for w in &mut cal.storage {
+                *w = betafit::rand_core::RngCore::next_u64(&mut rng);
+            }
+            let noise = cal.storage.clone();
+            let (mut mle, mut bayes, mut sel) = (
+                bf_beta_mle::default(),
+                bf_beta_bayes::default(),
+                bf_selection::default(),
+            );
+            let offers = offers_of(kind);
+            let calls = unsafe {
+                [
+                    bf_calibration_fit_mle(cal.c(), &mut mle),
+                    bf_calibration_fit_bayes(cal.c(), 0.5, &mut bayes),
+                    bf_calibration_select(cal.c(), theta, &offers, 1, sp, sn, &mut sel),
+                ]
+            };
+            assert_eq!(
+                calls,
+                [bf_status::StorageCorrupt; 3],
+                "{kind:?} round {round}"
+            );
+            assert_eq!(cal.storage, noise, "{kind:?}: a refused call wrote");
+            assert_eq!(cal.words(), words);
+            assert_eq!(
+                (mle, bayes, sel),
+                Default::default(),
+                "{kind:?}: an output was written"
+            );
+        }
+        // The records back: the fit is the same bit for bit, and leaves the
+        // records as it found them.
+        cal.storage[..records].copy_from_slice(&kept);
+        let mut again = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut again) },
+            bf_status::Ok
+        );
+        assert_eq!(again, want);
+        let offers = offers_of(kind);
+        let mut sel = bf_selection::default();
+        assert_eq!(
+            unsafe { bf_calibration_select(cal.c(), theta, &offers, 1, sp, sn, &mut sel) },
+            bf_status::Ok
+        );
+        assert_eq!(cal.storage[..records], kept[..], "{kind:?}");
+    }
+}
+
+#[test]
 fn invalid_calibration_calls_return_their_status_and_change_nothing() {
     let world = core_world();
     let pool = walks(&world, 2, 3);
