@@ -984,7 +984,9 @@ bf_status bf_policy_cache_build(struct bf_policy_cache *cache,
 // `bf_learner_observe_demonstrations` up to f32 rounding of the cached
 // log-policies, without planning. `BF_STATUS_CONFIG_MISMATCH` when the
 // learner's world, hypotheses or demonstration beta are not those the cache
-// was built for. One observation: all or nothing.
+// was built for; `BF_STATUS_STORAGE_CORRUPT`, with the learner unchanged,
+// when an entry the update reads was changed outside the library to NaN or
+// an infinity. One observation: all or nothing.
 bf_status bf_learner_observe_demonstrations_cached(struct bf_learner *learner,
                                                    const struct bf_policy_cache *cache,
                                                    const struct bf_trajectory *demonstrations,

@@ -18,12 +18,12 @@ use super::object::{query, Held};
 use super::world::WorldRaw;
 use super::{
     bf_status, bf_trajectory, check_ptr, disjoint, read, slice, slice_mut, span, status, tag,
-    write, BF_MAX_DEMONSTRATIONS,
+    write, BF_MAX_DEMONSTRATIONS, BF_MAX_HYPOTHESES,
 };
 use betafit::feedback::FeedbackType;
 use betafit::policy_cache::{policy_cache_len, PolicyCache};
 use betafit::world::Trajectory;
-use core::mem::size_of;
+use core::mem::{size_of, MaybeUninit};
 
 /// Words of a `bf_policy_cache`.
 pub const BF_POLICY_CACHE_WORDS: usize = 48;
@@ -58,6 +58,27 @@ const _: () = {
     assert!(size_of::<CacheHandle>() <= size_of::<bf_policy_cache>());
     assert!(align_of::<CacheHandle>() <= align_of::<bf_policy_cache>());
 };
+
+/// A log-weight `w` plus a sum of cached log-policies is `s`, and those are
+/// finite in a table the library built (its entries are, and the core's
+/// scale check bounds their sum): not NaN, not `+inf`, and `-inf` only
+/// where `w` already was (a hypothesis the posterior had ruled out).
+fn finite_sum(s: f32, w: f32) -> bool {
+    s.is_finite() || (s == f32::NEG_INFINITY && w == f32::NEG_INFINITY)
+}
+
+/// `src` copied into the front of `room` (`src.len() <= BF_MAX_HYPOTHESES`,
+/// as a bound learner's posterior is; the rest of `room` stays unwritten,
+/// so that a small posterior does not pay for clearing 16 KiB).
+fn copy_into<'r>(room: &'r mut [MaybeUninit<f32>], src: &[f32]) -> &'r mut [f32] {
+    let n = src.len().min(room.len());
+    for (d, s) in room.iter_mut().zip(src) {
+        d.write(*s);
+    }
+    // SAFETY: the first `n` values were written just above; `MaybeUninit<f32>`
+    // has the layout of `f32`.
+    unsafe { core::slice::from_raw_parts_mut(room.as_mut_ptr().cast::<f32>(), n) }
+}
 
 /// The learner's beta for demonstrations.
 fn demo_beta(b: &Bound<'_>) -> f32 {
@@ -131,7 +152,9 @@ pub unsafe extern "C" fn bf_policy_cache_build(
 /// `bf_learner_observe_demonstrations` up to f32 rounding of the cached
 /// log-policies, without planning. `BF_STATUS_CONFIG_MISMATCH` when the
 /// learner's world, hypotheses or demonstration beta are not those the cache
-/// was built for. One observation: all or nothing.
+/// was built for; `BF_STATUS_STORAGE_CORRUPT`, with the learner unchanged,
+/// when an entry the update reads was changed outside the library to NaN or
+/// an infinity. One observation: all or nothing.
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
     learner: *mut bf_learner,
@@ -170,7 +193,22 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
         // cache, `table_len` floats) and is disjoint from the learner (checked).
         let table = unsafe { slice(h.table, h.table_len) }?;
         let pc = PolicyCache::from_parts(b.world, b.thetas, beta, h.worst, table);
-        pc.add_log_likelihoods(&b.world, b.thetas, beta, trajs, b.logw)?;
+        // The core trusts the table; the caller's memory may not deserve it.
+        // Sum into a copy of the posterior and commit only finite sums: an
+        // entry changed to NaN or an infinity shows in them (an entry the
+        // update does not read cannot harm it), at O(N) per call where
+        // scanning the table would be O(N T S).
+        let mut room = [MaybeUninit::<f32>::uninit(); BF_MAX_HYPOTHESES];
+        let sums = copy_into(&mut room, b.logw);
+        pc.add_log_likelihoods(&b.world, b.thetas, beta, trajs, sums)?;
+        if !sums
+            .iter()
+            .zip(b.logw.iter())
+            .all(|(s, w)| finite_sum(*s, *w))
+        {
+            return Err(bf_status::StorageCorrupt);
+        }
+        b.logw.copy_from_slice(sums);
         b.taken(FeedbackType::Demonstration.index());
         Ok(())
     })())

@@ -263,3 +263,36 @@ fn mismatched_or_malformed_uses_give_their_status_and_change_nothing() {
     assert_eq!(observe(&mut f, &*cache), bf_status::Ok);
     drop(table);
 }
+
+#[test]
+fn a_table_changed_to_nan_or_infinity_is_refused_and_the_learner_is_unchanged() {
+    let n = 20;
+    let mut f = Fixture::new(n, &COLOURS);
+    let (cache, mut table) = f.cache();
+    let demo = [traj(&PATH, &MOVES)];
+    let observe = |f: &mut Fixture| unsafe {
+        bf_learner_observe_demonstrations_cached(f.l(), &*cache, demo.as_ptr(), 1)
+    };
+    assert_eq!(observe(&mut f), bf_status::Ok);
+    let before = (bits(&f.log_weights()), f.demo_count());
+    // The table is `[t][s][a][i]` (N floats per step): the entries of the
+    // demonstration's step `t` for hypothesis `i`, which the update adds.
+    let read =
+        |t: usize, i: usize| ((t * CELLS + PATH[t] as usize) * 4 + MOVES[t] as usize) * n + i;
+    let kept = table.clone();
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        for (t, i) in [(0, 0), (2, 7), (4, n - 1)] {
+            table[read(t, i)] = bad;
+            assert_eq!(
+                observe(&mut f),
+                bf_status::StorageCorrupt,
+                "{bad} at step {t}, hypothesis {i}"
+            );
+            assert_eq!((bits(&f.log_weights()), f.demo_count()), before);
+            table[read(t, i)] = kept[read(t, i)];
+        }
+    }
+    // Restored, the table serves again.
+    assert_eq!(observe(&mut f), bf_status::Ok);
+    assert!(f.log_weights().iter().all(|w| w.is_finite()));
+}
