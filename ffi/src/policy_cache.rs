@@ -208,7 +208,10 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations_cached(
         {
             return Err(bf_status::StorageCorrupt);
         }
-        b.logw.copy_from_slice(sums);
+        // zip, not copy_from_slice: the lengths agree, and no length assert remains.
+        for (w, s) in b.logw.iter_mut().zip(sums.iter()) {
+            *w = *s;
+        }
         b.taken(FeedbackType::Demonstration.index());
         Ok(())
     })())
