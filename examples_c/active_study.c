@@ -48,7 +48,7 @@ static uint64_t scratch[24 * 1024];
 static float person_scratch[3 * 8 * N_CELLS + (HORIZON + 1) * N_CELLS];
 
 /* The candidates of one round, in the layout bf_learner_generate_trajectories writes. */
-static uint16_t cells[K * (HORIZON + 1)];
+static bf_cell cells[K * (HORIZON + 1)];
 static uint8_t actions[K * HORIZON];
 static size_t lens[K];
 
@@ -74,7 +74,7 @@ int main(int argc, char **argv) {
     bf_person person;
     CHECK(bf_person_init(&person, &world, truth, betas, BF_FEEDBACK_TYPES, seed));
 
-    const uint16_t starts[3] = {0, 45, 90};
+    const bf_cell starts[3] = {0, 45, 90};
     for (int round = 1; round <= ROUNDS; round++) {
         size_t need = 0;
         CHECK(bf_learner_generate_scratch_size(&learner, K, &need));
@@ -109,7 +109,7 @@ int main(int argc, char **argv) {
                sel.best_eig[2]);
 
         if (sel.kind == BF_FEEDBACK_DEMONSTRATION) {
-            uint16_t c[BF_MAX_HORIZON + 1];
+            bf_cell c[BF_MAX_HORIZON + 1];
             uint8_t a[BF_MAX_HORIZON];
             size_t n;
             CHECK(bf_person_demonstrate(&person, starts[sel.index], person_scratch,

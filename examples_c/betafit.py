@@ -23,7 +23,8 @@ lib = ctypes.CDLL(_lib_path)
 MAX_HORIZON = 64
 FEEDBACK_DEMONSTRATION, FEEDBACK_COMPARISON, FEEDBACK_ESTOP, FEEDBACK_CHOICE = 0, 1, 2, 3
 PREFER_A, PREFER_B = 0, 1
-START_RANDOM = 0xFFFFFFFF  # BF_START_RANDOM: a random non-goal start per trajectory
+Cell = ctypes.c_uint16  # bf_cell: a cell or start cell, y * width + x
+START_RANDOM = 0xFFFF  # BF_START_RANDOM (a bf_cell): a random non-goal start per trajectory
 BIAS_NONE, BIAS_EXTREMAL, BIAS_OPTIMISM = 0, 1, 2
 # Object sizes in u64 words (BF_*_WORDS in the header).
 WORLD_WORDS, LEARNER_WORDS, PERSON_WORDS, MARGINAL_WORDS = 40, 64, 48, 64
@@ -36,7 +37,7 @@ class Reward(ctypes.Structure):
 
 class Trajectory(ctypes.Structure):
     _fields_ = [
-        ("cells", ctypes.POINTER(ctypes.c_uint16)),
+        ("cells", ctypes.POINTER(Cell)),
         ("n_cells", ctypes.c_size_t),
         ("actions", ctypes.POINTER(ctypes.c_uint8)),
         ("n_actions", ctypes.c_size_t),
@@ -87,7 +88,7 @@ _sigs = {
     "bf_learner_observe_estop": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
     "bf_learner_summary": ([P, ctypes.POINTER(Summary)], ctypes.c_uint32),
     "bf_learner_log_weights": ([P, P, ctypes.c_size_t], ctypes.c_uint32),
-    "bf_learner_regret": ([P, Reward, ctypes.c_size_t, ctypes.POINTER(Regret)], ctypes.c_uint32),
+    "bf_learner_regret": ([P, Reward, Cell, ctypes.POINTER(Regret)], ctypes.c_uint32),
     "bf_learner_demo_selection_scratch_size": (
         [P, ctypes.c_size_t, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
     "bf_learner_select_demonstration": (
@@ -98,7 +99,7 @@ _sigs = {
     "bf_learner_generate_scratch_size": (
         [P, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
     "bf_learner_generate_trajectories": (
-        [P, ctypes.c_float, ctypes.c_uint32, ctypes.c_uint64, P, ctypes.c_size_t, P,
+        [P, ctypes.c_float, Cell, ctypes.c_uint64, P, ctypes.c_size_t, P,
          ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t],
         ctypes.c_uint32,
     ),
@@ -118,7 +119,7 @@ _sigs = {
     "bf_person_set_bias": ([P, ctypes.c_float, ctypes.c_uint32, ctypes.c_float], ctypes.c_uint32),
     "bf_person_scratch_len": ([P, ctypes.POINTER(ctypes.c_size_t)], ctypes.c_uint32),
     "bf_person_demonstrate": (
-        [P, ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t,
+        [P, Cell, P, ctypes.c_size_t, P, ctypes.c_size_t, P, ctypes.c_size_t,
          ctypes.POINTER(ctypes.c_size_t)],
         ctypes.c_uint32,
     ),
@@ -155,7 +156,7 @@ class Path:
     """A trajectory with its own arrays."""
 
     def __init__(self, cells, actions):
-        self.cells = (ctypes.c_uint16 * len(cells))(*cells)
+        self.cells = (Cell * len(cells))(*cells)
         self.actions = (ctypes.c_uint8 * max(1, len(actions)))(*actions)
         self.traj = Trajectory(self.cells, len(cells), self.actions, len(actions))
 
@@ -219,7 +220,7 @@ class Learner:
         _check(lib.bf_learner_demo_selection_scratch_size(self.obj, len(starts), samples,
                                                           ctypes.byref(need)))
         scratch = _words((need.value + 7) // 8)
-        cells = (ctypes.c_uint16 * len(starts))(*starts)
+        cells = (Cell * len(starts))(*starts)
         eigs = (DemoEig * len(starts))()
         sel = Selection()
         _check(lib.bf_learner_select_demonstration(self.obj, cells, len(starts), samples, seed,
@@ -233,7 +234,7 @@ class Learner:
         _check(lib.bf_learner_generate_scratch_size(self.obj, k, ctypes.byref(need)))
         scratch = _words((need.value + 7) // 8)
         t = self.horizon
-        cells = (ctypes.c_uint16 * (k * (t + 1)))()
+        cells = (Cell * (k * (t + 1)))()
         actions = (ctypes.c_uint8 * (k * t))()
         lens = (ctypes.c_size_t * k)()
         s = START_RANDOM if start is None else start
@@ -315,7 +316,7 @@ class Person:
         _check(lib.bf_person_set_bias(self.obj, gamma_h, kind, param))
 
     def demonstrate(self, start=0):
-        cells = (ctypes.c_uint16 * (MAX_HORIZON + 1))()
+        cells = (Cell * (MAX_HORIZON + 1))()
         actions = (ctypes.c_uint8 * MAX_HORIZON)()
         n = ctypes.c_size_t()
         _check(lib.bf_person_demonstrate(self.obj, start, self.scratch, len(self.scratch), cells,

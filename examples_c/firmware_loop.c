@@ -36,7 +36,7 @@ static uint32_t flash_tick;
 
 /* Four routes of the robot from cell 0 to the goal (cell 99), built at start-up. */
 #define N_ROUTES 4
-static uint16_t route_cells[N_ROUTES][BF_MAX_HORIZON + 1];
+static bf_cell route_cells[N_ROUTES][BF_MAX_HORIZON + 1];
 static uint8_t route_actions[N_ROUTES][BF_MAX_HORIZON];
 static size_t route_len[N_ROUTES];
 
@@ -52,12 +52,12 @@ static const char *const route_moves[N_ROUTES] = {
 
 static void build_routes(void) {
     for (int r = 0; r < N_ROUTES; r++) {
-        uint16_t cell = 0;
+        bf_cell cell = 0;
         size_t n = 0;
         route_cells[r][0] = cell;
         for (const char *m = route_moves[r]; *m; m++, n++) {
             uint8_t a = *m == 'R' ? RIGHT : DOWN;
-            cell = (uint16_t)(a == RIGHT ? cell + 1 : cell + 10);
+            cell = (bf_cell)(a == RIGHT ? cell + 1 : cell + 10);
             route_actions[r][n] = a;
             route_cells[r][n + 1] = cell;
         }

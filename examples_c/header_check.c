@@ -7,6 +7,11 @@
  *   `float b = BF_BETA_MIN; b >= BF_BETA_MIN` would be false) and is accepted
  *   by the call it bounds, which hands it back unchanged.
  *
+ * - BF_VERSION ("MAJOR.MINOR.PATCH", from BF_VERSION_MAJOR, _MINOR, _PATCH,
+ *   which #if can test) is the linked library's bf_version().
+ * - A cell is a bf_cell everywhere, and BF_START_RANDOM is one: a start the
+ *   generator accepts, which no cell of a world equals.
+ *
  * Prints one "ok <check>" line per check and exits 0, or names the first
  * failed check on stderr and exits 1. tests/c_programs.rs runs it (plain and
  * with sanitizers).
@@ -99,6 +104,51 @@ static void float_limits(void) {
     }
 }
 
+#if !defined(BF_VERSION_MAJOR) || !defined(BF_VERSION_MINOR) || !defined(BF_VERSION_PATCH) || \
+    BF_VERSION_MAJOR < 0 || BF_VERSION_MINOR < 0 || BF_VERSION_PATCH < 0
+#error "BF_VERSION_MAJOR, _MINOR and _PATCH are integer macros"
+#endif
+
+static void version(void) {
+    const char *lib = bf_version();
+    check(lib != NULL && strcmp(lib, BF_VERSION) == 0, "bf_version() is BF_VERSION");
+    char built[32];
+    snprintf(built, sizeof built, "%d.%d.%d", BF_VERSION_MAJOR, BF_VERSION_MINOR,
+             BF_VERSION_PATCH);
+    check(strcmp(built, BF_VERSION) == 0, "BF_VERSION is BF_VERSION_MAJOR.MINOR.PATCH");
+    printf("version %s\n", BF_VERSION);
+}
+
+/* The cells of a trajectory, the offered starts and the start parameters are
+ * one type, and BF_START_RANDOM is a value of it that no world has. */
+static uint64_t scratch[32 * 1024];
+static void start_cells(void) {
+    bf_trajectory t;
+    bf_offers o;
+    _Static_assert(sizeof t.cells[0] == sizeof(bf_cell), "trajectory cells are bf_cell");
+    _Static_assert(sizeof o.starts[0] == sizeof(bf_cell), "offered starts are bf_cell");
+    (void)t;
+    (void)o;
+    bf_cell r = BF_START_RANDOM;
+    check(r == BF_START_RANDOM && r >= BF_MAX_CELLS, "BF_START_RANDOM is a bf_cell beyond every cell");
+    size_t need = 0;
+    bf_cell cells[2 * 26];
+    uint8_t actions[2 * 25];
+    size_t lens[2];
+    int ok = bf_learner_generate_scratch_size(&learner, 2, &need) == BF_STATUS_OK &&
+             need <= sizeof scratch &&
+             bf_learner_generate_trajectories(&learner, 1.0f, BF_START_RANDOM, 3, scratch,
+                                              sizeof scratch, cells, 2 * 26, actions, 2 * 25,
+                                              lens, 2) == BF_STATUS_OK &&
+             bf_learner_generate_trajectories(&learner, 1.0f, (bf_cell)(N_CELLS - 1), 3, scratch,
+                                              sizeof scratch, cells, 2 * 26, actions, 2 * 25,
+                                              lens, 2) == BF_STATUS_OK &&
+             bf_learner_generate_trajectories(&learner, 1.0f, (bf_cell)N_CELLS, 3, scratch,
+                                              sizeof scratch, cells, 2 * 26, actions, 2 * 25,
+                                              lens, 2) == BF_STATUS_START_OUT_OF_RANGE;
+    check(ok, "generation takes a bf_cell start: BF_START_RANDOM, the last cell, not one past");
+}
+
 int main(void) {
     uint8_t colours[N_CELLS];
     if (bf_colours_random(7, colours, N_CELLS) != BF_STATUS_OK ||
@@ -110,5 +160,7 @@ int main(void) {
         return 1;
     }
     float_limits();
+    version();
+    start_cells();
     return failed;
 }

@@ -35,7 +35,7 @@
 
 /* A trajectory with its own arrays. */
 typedef struct {
-    uint16_t cells[BF_MAX_HORIZON + 1];
+    bf_cell cells[BF_MAX_HORIZON + 1];
     uint8_t actions[BF_MAX_HORIZON];
     size_t n_actions;
 } path;

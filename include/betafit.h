@@ -7,10 +7,14 @@
  *   never renumbered. bf_status_str() gives a static message.
  * - Outputs are out-parameters, written only on success. A failed call changes
  *   nothing the caller can observe.
- * - Pointers to inputs are const. Every buffer pointer is followed by its length
- *   in elements of the pointed type (bytes for void* and uint8_t*). A buffer of
+ * - Pointers to inputs are const. Every buffer pointer is followed by its
+ *   length: `<buffer>_len` or `n_<items>` counts elements of the pointed type
+ *   (bytes for uint8_t*), `<buffer>_size` counts bytes of a void* buffer
+ *   (storage, scratch: what the matching *_size function returns). A buffer of
  *   length 0 may be NULL. All pointers must be valid for the lengths given, for
  *   the duration of the call; objects must not be used from two threads at once.
+ * - A cell, start cell included, is a bf_cell (uint16_t, `y * width + x`);
+ *   BF_START_RANDOM is a bf_cell that no world has.
  *   A length no buffer can have (SIZE_MAX, say) gives the status of the
  *   length's own rule (a count limit, a length that must match another) or,
  *   for a length with no rule of its own, BF_STATUS_PARAMETER.
@@ -52,6 +56,17 @@
 
 #include <stddef.h>
 #include <stdint.h>
+
+// Major version of the library this header belongs to (`BF_VERSION` is
+// the three as a string). The ABI may change between minor versions while
+// the major version is 0.
+#define BF_VERSION_MAJOR 0
+
+// Minor version of the library this header belongs to.
+#define BF_VERSION_MINOR 1
+
+// Patch version of the library this header belongs to.
+#define BF_VERSION_PATCH 0
 
 // Largest grid width and height.
 #define BF_MAX_SIDE 16
@@ -174,10 +189,6 @@
 
 // Scratch bytes per block of 8 hypotheses for query selection.
 #define BF_SELECTION_SCRATCH_PER_BLOCK 224
-
-// `start` of `bf_learner_generate_trajectories`: a uniformly drawn non-goal
-// cell for each trajectory.
-#define BF_START_RANDOM UINT32_MAX
 
 // Words of a `bf_world`.
 #define BF_WORLD_WORDS 40
@@ -310,12 +321,16 @@ typedef struct bf_reward {
     float w[4];
 } bf_reward;
 
+// A cell of a world, `y * width + x`: the type of every cell and start cell
+// the ABI passes (trajectories, offered starts, start parameters).
+typedef uint16_t bf_cell;
+
 // A trajectory `(s_0, a_0, ..., s_L)` borrowed from the caller for the call:
 // `n_cells = L + 1` cells and `n_actions = L` actions (`actions` may be NULL
 // when `L = 0`).
 typedef struct bf_trajectory {
     // The cells `s_0 .. s_L`.
-    const uint16_t *cells;
+    const bf_cell *cells;
     // `L + 1`.
     size_t n_cells;
     // The actions `a_0 .. a_{L-1}`, each 0 to 3 (up, down, left, right).
@@ -382,7 +397,7 @@ typedef struct bf_choice_set {
 // other fields are ignored, so a zeroed struct offers nothing.
 typedef struct bf_offers {
     // Demonstration start cells.
-    const uint16_t *starts;
+    const bf_cell *starts;
     // Their number.
     size_t n_starts;
     // Monte Carlo samples per start (`>= 1` when starts are offered).
@@ -562,6 +577,11 @@ typedef struct bf_world_info {
 // probabilities tilted by `exp(tau (r + gamma_h V'))`.
 #define BF_BIAS_OPTIMISM 2
 
+// A start cell that asks for a uniformly drawn non-goal cell for each
+// trajectory (`start` of `bf_learner_generate_trajectories`). No cell of a
+// world is this value (`BF_MAX_CELLS` < 65535).
+#define BF_START_RANDOM UINT16_MAX
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -570,7 +590,10 @@ extern "C" {
 // value gives "unknown status".
 const char *bf_status_str(uint32_t status);
 
-// The library version, e.g. "0.1.0" (static, NUL-terminated).
+// The version of the linked library, "MAJOR.MINOR.PATCH" (static,
+// NUL-terminated): the `BF_VERSION` of the header it was built with, so
+// that `strcmp(bf_version(), BF_VERSION) != 0` finds a program compiled
+// against the header of another version.
 const char *bf_version(void);
 
 // Bytes of storage a calibration set of `capacity` records needs on `world`
@@ -581,13 +604,13 @@ bf_status bf_calibration_storage_size(const struct bf_world *world,
 
 // Initialise an empty calibration set of up to `capacity` records
 // (1..=`BF_MAX_CALIBRATION`) on a copy of `world`. `storage` (8-aligned,
-// `storage_len` bytes, at least `bf_calibration_storage_size`) is lent to it
+// `storage_size` bytes, at least `bf_calibration_storage_size`) is lent to it
 // until it is initialised again or abandoned.
 bf_status bf_calibration_init(struct bf_calibration *cal,
                               const struct bf_world *world,
                               size_t capacity,
                               void *storage,
-                              size_t storage_len);
+                              size_t storage_size);
 
 // Remove every record (the set may then take another feedback type).
 bf_status bf_calibration_clear(struct bf_calibration *cal);
@@ -661,11 +684,11 @@ bf_status bf_calibration_select(struct bf_calibration *cal,
                                 const struct bf_offers *offers,
                                 uint64_t seed,
                                 void *scratch,
-                                size_t scratch_len,
+                                size_t scratch_size,
                                 struct bf_selection *out);
 
-// CRC-32 of `data[..len]`, for firmware that checks its own flash records.
-bf_status bf_crc32(const uint8_t *data, size_t len, uint32_t *out);
+// CRC-32 of `data[..data_len]`, for firmware that checks its own flash records.
+bf_status bf_crc32(const uint8_t *data, size_t data_len, uint32_t *out);
 
 // Bytes of storage a learner with `n_hypotheses` hypotheses needs on `world`
 // (also `BF_LEARNER_STORAGE_BYTES(n, cells)`, a constant expression).
@@ -675,7 +698,7 @@ bf_status bf_learner_storage_size(const struct bf_world *world,
 
 // Initialise a learner on a copy of `world` with the `n_hypotheses`-point
 // super-Fibonacci hypothesis space, a uniform prior and beta = 1 for every
-// feedback type. `storage` (8-aligned, `storage_len` bytes, at least
+// feedback type. `storage` (8-aligned, `storage_size` bytes, at least
 // `bf_learner_storage_size`) is lent to the learner until it is initialised
 // again or abandoned: keep it alive and do not touch it. Re-initialising a
 // learner is allowed.
@@ -683,7 +706,7 @@ bf_status bf_learner_init(struct bf_learner *learner,
                           const struct bf_world *world,
                           size_t n_hypotheses,
                           void *storage,
-                          size_t storage_len);
+                          size_t storage_size);
 
 // As `bf_learner_init`, with the hypotheses given as `hypotheses_len / 4`
 // rewards of 4 floats each (copied into the storage).
@@ -692,7 +715,7 @@ bf_status bf_learner_init_hypotheses(struct bf_learner *learner,
                                      const float *hypotheses,
                                      size_t hypotheses_len,
                                      void *storage,
-                                     size_t storage_len);
+                                     size_t storage_size);
 
 // Set the rationality assumed for one feedback type (`BF_FEEDBACK_*`):
 // 0 or within `[BF_BETA_MIN, BF_BETA_MAX]`. Affects later observations only.
@@ -753,7 +776,7 @@ bf_status bf_learner_hypotheses(const struct bf_learner *learner, float *out, si
 // here; no NaN or +inf; not all -inf). Observation counts are reset.
 bf_status bf_learner_set_log_weights(struct bf_learner *learner,
                                      const float *log_weights,
-                                     size_t len);
+                                     size_t log_weights_len);
 
 // Back to the uniform prior, with no observations (betas are kept).
 bf_status bf_learner_reset(struct bf_learner *learner);
@@ -762,7 +785,7 @@ bf_status bf_learner_reset(struct bf_learner *learner);
 // cell `start`. Uses the learner's workspace (scratch); the posterior is unchanged.
 bf_status bf_learner_regret(struct bf_learner *learner,
                             struct bf_reward theta_star,
-                            size_t start,
+                            bf_cell start,
                             struct bf_regret *out);
 
 // Bytes of the image `bf_learner_save` writes (`60 + 4 N`).
@@ -782,7 +805,7 @@ bf_status bf_learner_save(const struct bf_learner *learner,
 // corrupted, other-version or other-configuration image gives its status
 // and leaves the learner untouched; on success the posterior is bit for bit
 // the saved one.
-bf_status bf_learner_load(struct bf_learner *learner, const uint8_t *image, size_t len);
+bf_status bf_learner_load(struct bf_learner *learner, const uint8_t *image, size_t image_len);
 
 // Reward error `|a - b|^2`.
 bf_status bf_reward_mse(struct bf_reward a, struct bf_reward b, float *out);
@@ -800,13 +823,13 @@ bf_status bf_marginal_storage_size(const struct bf_world *world,
 // the default beta grid (`BF_BETA_GRID_POINTS` points over
 // `[BF_BETA_GRID_MIN, BF_BETA_GRID_MAX]`, normal prior on `log beta` with
 // mean 0 and sd 2), for every feedback type. `storage` (8-aligned,
-// `storage_len` bytes, at least `bf_marginal_storage_size`) is lent to it
+// `storage_size` bytes, at least `bf_marginal_storage_size`) is lent to it
 // until it is initialised again or abandoned, as a learner's is.
 bf_status bf_marginal_init(struct bf_marginal *m,
                            const struct bf_world *world,
                            size_t n_hypotheses,
                            void *storage,
-                           size_t storage_len);
+                           size_t storage_size);
 
 // As `bf_marginal_init`, with the hypotheses given as `hypotheses_len / 4`
 // rewards of 4 floats each (copied into the storage).
@@ -815,7 +838,7 @@ bf_status bf_marginal_init_hypotheses(struct bf_marginal *m,
                                       const float *hypotheses,
                                       size_t hypotheses_len,
                                       void *storage,
-                                      size_t storage_len);
+                                      size_t storage_size);
 
 // As `bf_marginal_init_hypotheses`, on the caller's beta grid (bounds within
 // `[BF_BETA_MIN, BF_BETA_MAX]`, 2..=`BF_MAX_BETA_GRID_POINTS` points, prior
@@ -827,7 +850,7 @@ bf_status bf_marginal_init_custom(struct bf_marginal *m,
                                   size_t hypotheses_len,
                                   const struct bf_beta_grid *grid,
                                   void *storage,
-                                  size_t storage_len);
+                                  size_t storage_size);
 
 // The beta grid of a marginal learner.
 bf_status bf_marginal_grid(const struct bf_marginal *m, struct bf_beta_grid *out);
@@ -934,10 +957,10 @@ bf_status bf_person_scratch_len(const struct bf_world *world, size_t *out_floats
 // `*n_actions = L`; needs `cells_len >= L + 1`, `actions_len >= L`
 // (`T + 1` and `T` always suffice) and `bf_person_scratch_len` floats of scratch.
 bf_status bf_person_demonstrate(struct bf_person *person,
-                                size_t start,
+                                bf_cell start,
                                 float *scratch,
-                                size_t scratch_floats,
-                                uint16_t *cells,
+                                size_t scratch_len,
+                                bf_cell *cells,
                                 size_t cells_len,
                                 uint8_t *actions,
                                 size_t actions_len,
@@ -966,7 +989,7 @@ bf_status bf_person_choose(struct bf_person *person,
                            size_t *chosen);
 
 // Floats of the table a policy cache for `learner` needs: `N T S 4`.
-bf_status bf_policy_cache_len(const struct bf_learner *learner, size_t *out_len);
+bf_status bf_policy_cache_len(const struct bf_learner *learner, size_t *out_floats);
 
 // Build a policy cache for the learner's hypotheses, world and current
 // demonstration beta: fills `table` (`table_len >= bf_policy_cache_len`
@@ -1005,7 +1028,7 @@ bf_status bf_learner_select_comparison(const struct bf_learner *learner,
                                        const struct bf_comparison *candidates,
                                        size_t n_candidates,
                                        void *scratch,
-                                       size_t scratch_len,
+                                       size_t scratch_size,
                                        struct bf_selection *out);
 
 // Choose the e-stop design (a robot trajectory to show) of largest expected
@@ -1015,7 +1038,7 @@ bf_status bf_learner_select_estop(const struct bf_learner *learner,
                                   const struct bf_trajectory *candidates,
                                   size_t n_candidates,
                                   void *scratch,
-                                  size_t scratch_len,
+                                  size_t scratch_size,
                                   struct bf_selection *out);
 
 // Bytes of scratch `bf_learner_select_demonstration` needs for `n_starts`
@@ -1037,12 +1060,12 @@ bf_status bf_learner_demo_selection_scratch_size(const struct bf_learner *learne
 // sampler. `eigs` receives every start's estimate when `eigs_len > 0`
 // (then `eigs_len >= n_starts`); NULL with 0 when not wanted.
 bf_status bf_learner_select_demonstration(const struct bf_learner *learner,
-                                          const uint16_t *starts,
+                                          const bf_cell *starts,
                                           size_t n_starts,
                                           size_t samples,
                                           uint64_t seed,
                                           void *scratch,
-                                          size_t scratch_len,
+                                          size_t scratch_size,
                                           struct bf_demo_eig *eigs,
                                           size_t eigs_len,
                                           struct bf_selection *out);
@@ -1066,11 +1089,11 @@ bf_status bf_learner_generate_scratch_size(const struct bf_learner *learner,
 // `SplitMix64::new(seed)`); scratch as `bf_learner_generate_scratch_size`.
 bf_status bf_learner_generate_trajectories(const struct bf_learner *learner,
                                            float beta_gen,
-                                           uint32_t start,
+                                           bf_cell start,
                                            uint64_t seed,
                                            void *scratch,
-                                           size_t scratch_len,
-                                           uint16_t *cells,
+                                           size_t scratch_size,
+                                           bf_cell *cells,
                                            size_t cells_len,
                                            uint8_t *actions,
                                            size_t actions_len,
@@ -1098,7 +1121,7 @@ bf_status bf_learner_select(const struct bf_learner *learner,
                             const struct bf_offers *offers,
                             uint64_t seed,
                             void *scratch,
-                            size_t scratch_len,
+                            size_t scratch_size,
                             struct bf_selection *out);
 
 // Initialise a world from a configuration.
@@ -1108,9 +1131,9 @@ bf_status bf_world_init(struct bf_world *world, const struct bf_world_config *co
 // T = 25, R_goal = 0) with the given colours (`n_colours` = 100).
 bf_status bf_world_init_paper(struct bf_world *world, const uint8_t *colours, size_t n_colours);
 
-// Fill `colours[..len]` with a random colour map from a seed (a convenience:
-// the same map as the Rust `world::random_colours`).
-bf_status bf_colours_random(uint64_t seed, uint8_t *colours, size_t len);
+// Fill `colours[..colours_len]` with a random colour map from a seed (a
+// convenience: the same map as the Rust `world::random_colours`).
+bf_status bf_colours_random(uint64_t seed, uint8_t *colours, size_t colours_len);
 
 // Describe a world.
 bf_status bf_world_get_info(const struct bf_world *world, struct bf_world_info *out);
@@ -1126,9 +1149,9 @@ bf_status bf_world_features(const struct bf_world *world,
                             float gamma,
                             struct bf_features *out);
 
-// Fill `out[..len]` (`len = 4 N`, N in 1..=4096) with the N points of the
+// Fill `out[..out_len]` (`out_len = 4 N`, N in 1..=4096) with the N points of the
 // super-Fibonacci spiral on the unit sphere, the default hypothesis space.
-bf_status bf_hypotheses_fibonacci(float *out, size_t len);
+bf_status bf_hypotheses_fibonacci(float *out, size_t out_len);
 
 #ifdef __cplusplus
 }  // extern "C"
@@ -1136,6 +1159,13 @@ bf_status bf_hypotheses_fibonacci(float *out, size_t len);
 
 #endif  /* BETAFIT_H */
 
+/* The version of this header as a string, "MAJOR.MINOR.PATCH" (from
+ * BF_VERSION_MAJOR, _MINOR and _PATCH); bf_version() returns the linked
+ * library's: strcmp(bf_version(), BF_VERSION) != 0 finds a program built
+ * against the header of another version. */
+#define BF_VERSION_STRING_(major, minor, patch) #major "." #minor "." #patch
+#define BF_VERSION_EXPAND_(major, minor, patch) BF_VERSION_STRING_(major, minor, patch)
+#define BF_VERSION BF_VERSION_EXPAND_(BF_VERSION_MAJOR, BF_VERSION_MINOR, BF_VERSION_PATCH)
 /* Bytes of learner storage for n hypotheses on a world of `cells` cells, as a
  * constant expression for static arrays (equal to bf_learner_storage_size). */
 #define BF_LEARNER_STORAGE_BYTES(n, cells) \

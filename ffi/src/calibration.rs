@@ -258,7 +258,7 @@ pub unsafe extern "C" fn bf_calibration_storage_size(
 
 /// Initialise an empty calibration set of up to `capacity` records
 /// (1..=`BF_MAX_CALIBRATION`) on a copy of `world`. `storage` (8-aligned,
-/// `storage_len` bytes, at least `bf_calibration_storage_size`) is lent to it
+/// `storage_size` bytes, at least `bf_calibration_storage_size`) is lent to it
 /// until it is initialised again or abandoned.
 #[no_mangle]
 pub unsafe extern "C" fn bf_calibration_init(
@@ -266,7 +266,7 @@ pub unsafe extern "C" fn bf_calibration_init(
     world: *const bf_world,
     capacity: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     status((|| {
         check_ptr(cal)?;
@@ -278,7 +278,7 @@ pub unsafe extern "C" fn bf_calibration_init(
         let held = object::lend(
             cal,
             storage,
-            storage_len,
+            storage_size,
             storage_bytes(capacity, w.cells()),
         )?;
         // The world must survive the writes below.
@@ -287,7 +287,7 @@ pub unsafe extern "C" fn bf_calibration_init(
         // `bf_calibration` memory.
         let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
         *h = CalibrationHandle {
-            lent: Lent::new(tag::CALIBRATION, cal, storage.cast::<u8>(), storage_len),
+            lent: Lent::new(tag::CALIBRATION, cal, storage.cast::<u8>(), storage_size),
             capacity: capacity as u32,
             count: 0,
             kind: NO_KIND,
@@ -590,7 +590,7 @@ pub unsafe extern "C" fn bf_calibration_select(
     offers: *const super::bf_offers,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut super::bf_selection,
 ) -> bf_status {
     use super::selection::{belief_bytes, choose_among, offered, Scratch};
@@ -612,8 +612,8 @@ pub unsafe extern "C" fn bf_calibration_select(
             return Err(bf_status::MixedFeedback);
         }
         let needed = off.bytes(BF_BETA_GRID_POINTS, &world)?;
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_len, needed) }?;
+        // SAFETY: the caller lends `scratch_size` bytes of scratch.
+        let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_size, needed) }?;
         // SAFETY: validated by `offered` above.
         unsafe { sc.disjoint_from_offers(offers, &off) }?;
         sc.disjoint_from(out, 1)?;

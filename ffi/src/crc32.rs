@@ -60,12 +60,16 @@ pub fn crc32(bytes: &[u8]) -> u32 {
     c.finish()
 }
 
-/// CRC-32 of `data[..len]`, for firmware that checks its own flash records.
+/// CRC-32 of `data[..data_len]`, for firmware that checks its own flash records.
 #[no_mangle]
-pub unsafe extern "C" fn bf_crc32(data: *const u8, len: usize, out: *mut u32) -> super::bf_status {
+pub unsafe extern "C" fn bf_crc32(
+    data: *const u8,
+    data_len: usize,
+    out: *mut u32,
+) -> super::bf_status {
     super::status((|| {
-        // SAFETY: the caller guarantees `len` readable bytes at `data`.
-        let bytes = unsafe { super::slice(data, len) }?;
+        // SAFETY: the caller guarantees `data_len` readable bytes at `data`.
+        let bytes = unsafe { super::slice(data, data_len) }?;
         // SAFETY: the caller guarantees `out` is writable.
         unsafe { super::put(out, crc32(bytes)) }
     })())

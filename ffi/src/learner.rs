@@ -18,9 +18,9 @@ use super::image::{self, Header};
 use super::object::{self, query, Held, Lent};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
-    bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr, disjoint,
-    feedback_type, out_array, outside, put, put_outside, reward, slice, slice_mut, span, status,
-    tag, write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
+    bf_cell, bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
+    disjoint, feedback_type, out_array, outside, put, put_outside, reward, slice, slice_mut, span,
+    status, tag, write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
 };
 use betafit::feedback::{self, Observation};
 use betafit::math::{self, Lanes};
@@ -141,7 +141,7 @@ pub(crate) unsafe fn bind<'a>(learner: *mut bf_learner) -> FfiResult<Bound<'a>> 
     // SAFETY: the storage was checked at init (valid, 8-aligned, long enough,
     // not overlapping the learner) and is lent to this learner; non-null,
     // alignment and length re-checked by `Lent::storage`.
-    let r = unsafe { regions(storage, h.lent.storage_len, n, world.cells()) };
+    let r = unsafe { regions(storage, h.lent.storage_size, n, world.cells()) };
     let theta_max = super::stored_theta_max(r.thetas)?;
     let logw_ok = r.logw.iter().all(|w| !w.is_nan() && *w != f32::INFINITY);
     if !logw_ok {
@@ -292,29 +292,29 @@ unsafe fn init(
     world: *const bf_world,
     source: Source<'_>,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> FfiResult<()> {
     check_ptr(learner)?;
     // SAFETY: the caller guarantees `world`.
     let w = unsafe { world_of(world) }?;
     let n = source.count()?;
-    let held = object::lend(learner, storage, storage_len, storage_bytes(n, w.cells()))?;
+    let held = object::lend(learner, storage, storage_size, storage_bytes(n, w.cells()))?;
     // The inputs must survive the writes below: not in the learner or its storage.
     outside(world, 1, &held)?;
     source.outside(&held)?;
     // Everything is valid: fill the storage, then the handle.
     let storage = storage.cast::<u8>();
     // SAFETY: `storage` is non-null, 8-aligned, `storage_bytes(n, S) <=
-    // storage_len` bytes (checked by `lend`), lent to the learner by the
+    // storage_size` bytes (checked by `lend`), lent to the learner by the
     // caller, disjoint from the learner and from the given hypotheses (checked).
-    let r = unsafe { regions(storage, storage_len, n, w.cells()) };
+    let r = unsafe { regions(storage, storage_size, n, w.cells()) };
     source.fill(r.thetas);
     r.logw.fill(-math::ln(n as f32));
     // SAFETY: `learner` checked non-null and aligned; the caller guarantees it
     // is writable memory of a `bf_learner`.
     let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
     *h = LearnerHandle {
-        lent: Lent::new(tag::LEARNER, learner, storage, storage_len),
+        lent: Lent::new(tag::LEARNER, learner, storage, storage_size),
         n: n as u32,
         _pad: 0,
         betas: [1.0; 4],
@@ -344,7 +344,7 @@ pub unsafe extern "C" fn bf_learner_storage_size(
 
 /// Initialise a learner on a copy of `world` with the `n_hypotheses`-point
 /// super-Fibonacci hypothesis space, a uniform prior and beta = 1 for every
-/// feedback type. `storage` (8-aligned, `storage_len` bytes, at least
+/// feedback type. `storage` (8-aligned, `storage_size` bytes, at least
 /// `bf_learner_storage_size`) is lent to the learner until it is initialised
 /// again or abandoned: keep it alive and do not touch it. Re-initialising a
 /// learner is allowed.
@@ -354,7 +354,7 @@ pub unsafe extern "C" fn bf_learner_init(
     world: *const bf_world,
     n_hypotheses: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     // SAFETY: forwarded contract.
     status(unsafe {
@@ -363,7 +363,7 @@ pub unsafe extern "C" fn bf_learner_init(
             world,
             Source::Fibonacci(n_hypotheses),
             storage,
-            storage_len,
+            storage_size,
         )
     })
 }
@@ -377,13 +377,13 @@ pub unsafe extern "C" fn bf_learner_init_hypotheses(
     hypotheses: *const f32,
     hypotheses_len: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     status((|| {
         // SAFETY: the caller guarantees `hypotheses_len` floats.
         let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
         // SAFETY: forwarded contract.
-        unsafe { init(learner, world, source, storage, storage_len) }
+        unsafe { init(learner, world, source, storage, storage_size) }
     })())
 }
 
@@ -593,18 +593,18 @@ pub unsafe extern "C" fn bf_learner_hypotheses(
 pub unsafe extern "C" fn bf_learner_set_log_weights(
     learner: *mut bf_learner,
     log_weights: *const f32,
-    len: usize,
+    log_weights_len: usize,
 ) -> bf_status {
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
-        if len != b.logw.len() {
+        if log_weights_len != b.logw.len() {
             return Err(bf_status::LengthMismatch);
         }
         // Read after the posterior is written: must not be part of it.
-        outside(log_weights, len, &b.held())?;
-        // SAFETY: the caller guarantees `len` floats.
-        let given = unsafe { slice(log_weights, len) }?;
+        outside(log_weights, log_weights_len, &b.held())?;
+        // SAFETY: the caller guarantees `log_weights_len` floats.
+        let given = unsafe { slice(log_weights, log_weights_len) }?;
         if given.iter().any(|w| w.is_nan() || *w == f32::INFINITY) {
             return Err(bf_status::NotFinite);
         }
@@ -657,7 +657,7 @@ pub struct bf_regret {
 pub unsafe extern "C" fn bf_learner_regret(
     learner: *mut bf_learner,
     theta_star: bf_reward,
-    start: usize,
+    start: bf_cell,
     out: *mut bf_regret,
 ) -> bf_status {
     status((|| {
@@ -667,7 +667,7 @@ pub unsafe extern "C" fn bf_learner_regret(
         let b = unsafe { bind(learner) }?;
         outside(out, 1, &b.held())?;
         let mean = posterior::summarise(b.thetas, b.logw).mean;
-        let r = betafit::metrics::regret(&b.world, star, mean, start, b.ws)?;
+        let r = betafit::metrics::regret(&b.world, star, mean, usize::from(start), b.ws)?;
         let out_value = bf_regret {
             r_true: r.r_true,
             r_hat: r.r_hat,
@@ -728,21 +728,21 @@ pub unsafe extern "C" fn bf_learner_save(
 pub unsafe extern "C" fn bf_learner_load(
     learner: *mut bf_learner,
     image: *const u8,
-    len: usize,
+    image_len: usize,
 ) -> bf_status {
     status((|| {
         // SAFETY: the caller guarantees `learner`.
         let b = unsafe { bind(learner) }?;
         // Longer than any image (`SIZE_MAX`, say): the image's length status,
         // as for a padded image, before the bytes are looked at.
-        if len > image::image_len(BF_MAX_HYPOTHESES) {
+        if image_len > image::image_len(BF_MAX_HYPOTHESES) {
             return Err(bf_status::ImageLength);
         }
         // Read while the posterior is written: must not be part of it.
-        outside(image, len, &b.held())?;
-        // SAFETY: the caller guarantees `len` readable bytes, disjoint from
+        outside(image, image_len, &b.held())?;
+        // SAFETY: the caller guarantees `image_len` readable bytes, disjoint from
         // the learner (checked).
-        let bytes = unsafe { slice(image, len) }?;
+        let bytes = unsafe { slice(image, image_len) }?;
         let (h, weights) = image::decode(bytes, &b.header())?;
         for (w, c) in b.logw.iter_mut().zip(weights.chunks_exact(4)) {
             *w = f32::from_bits(<[u8; 4]>::try_from(c).map_or(0, u32::from_le_bytes));

@@ -15,7 +15,8 @@
 //! fallible function returns a [`bf_status`] (`BF_STATUS_OK` = 0, one value
 //! per distinct failure, never renumbered); outputs are out-parameters written
 //! only on success; inputs are `const` pointers; every buffer pointer is
-//! followed by its length in elements of the pointed type; a buffer of length
+//! followed by its length (`<buffer>_len` or `n_<items>` in elements of the
+//! pointed type, `<buffer>_size` in bytes of a `void *` buffer); a buffer of length
 //! 0 may be NULL; a length no buffer can have gets the status of its own rule
 //! (a count limit, a length that must match) or `BF_STATUS_PARAMETER` ([`slice`]).
 //! A failed call changes nothing the caller can observe (the
@@ -350,11 +351,44 @@ pub extern "C" fn bf_status_str(status: u32) -> *const c_char {
     msg.as_ptr().cast()
 }
 
-/// The library version, e.g. "0.1.0" (static, NUL-terminated).
+/// The version of the linked library, "MAJOR.MINOR.PATCH" (static,
+/// NUL-terminated): the `BF_VERSION` of the header it was built with, so
+/// that `strcmp(bf_version(), BF_VERSION) != 0` finds a program compiled
+/// against the header of another version.
 #[no_mangle]
 pub extern "C" fn bf_version() -> *const c_char {
     concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
 }
+
+/// Major version of the library this header belongs to (`BF_VERSION` is
+/// the three as a string). The ABI may change between minor versions while
+/// the major version is 0.
+pub const BF_VERSION_MAJOR: u32 = 0;
+/// Minor version of the library this header belongs to.
+pub const BF_VERSION_MINOR: u32 = 1;
+/// Patch version of the library this header belongs to.
+pub const BF_VERSION_PATCH: u32 = 0;
+
+/// A decimal number, at compile time (0 for anything else).
+const fn decimal(s: &str) -> u32 {
+    let b = s.as_bytes();
+    let mut i = 0;
+    let mut n = 0u32;
+    while i < b.len() {
+        n = n * 10 + (b[i] - b'0') as u32;
+        i += 1;
+    }
+    n
+}
+
+// The header's version is the package's, which `bf_version` returns; a
+// pre-release suffix would not be in `BF_VERSION`.
+const _: () = {
+    assert!(BF_VERSION_MAJOR == decimal(env!("CARGO_PKG_VERSION_MAJOR")));
+    assert!(BF_VERSION_MINOR == decimal(env!("CARGO_PKG_VERSION_MINOR")));
+    assert!(BF_VERSION_PATCH == decimal(env!("CARGO_PKG_VERSION_PATCH")));
+    assert!(env!("CARGO_PKG_VERSION_PRE").is_empty());
+};
 
 // ---------------------------------------------------------------------------
 // Limits of the ABI. Literal values (cbindgen evaluates no paths), asserted
@@ -429,6 +463,11 @@ pub struct bf_features {
     pub goal: f32,
 }
 
+/// A cell of a world, `y * width + x`: the type of every cell and start cell
+/// the ABI passes (trajectories, offered starts, start parameters).
+#[allow(non_camel_case_types)]
+pub type bf_cell = u16;
+
 /// A trajectory `(s_0, a_0, ..., s_L)` borrowed from the caller for the call:
 /// `n_cells = L + 1` cells and `n_actions = L` actions (`actions` may be NULL
 /// when `L = 0`).
@@ -437,7 +476,7 @@ pub struct bf_features {
 #[derive(Clone, Copy, Debug)]
 pub struct bf_trajectory {
     /// The cells `s_0 .. s_L`.
-    pub cells: *const u16,
+    pub cells: *const bf_cell,
     /// `L + 1`.
     pub n_cells: usize,
     /// The actions `a_0 .. a_{L-1}`, each 0 to 3 (up, down, left, right).

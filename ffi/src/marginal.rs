@@ -230,7 +230,7 @@ unsafe fn bind<'a>(m: *mut bf_marginal) -> FfiResult<Bound<'a>> {
     // not overlapping the object) and is lent to it; non-null, alignment and
     // length are re-checked by `Lent::storage` for the validated `n`, grid
     // and world.
-    let r = unsafe { regions(storage, h.lent.storage_len, n, grid.len(), world.cells()) };
+    let r = unsafe { regions(storage, h.lent.storage_size, n, grid.len(), world.cells()) };
     super::stored_theta_max(r.thetas)?;
     let finite = |x: &f32| !x.is_nan() && *x != f32::INFINITY;
     if !r.logw.iter().all(finite) || !r.tables.iter().all(finite) {
@@ -313,7 +313,7 @@ unsafe fn init(
     source: Source<'_>,
     grid: &bf_beta_grid,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> FfiResult<()> {
     check_ptr(m)?;
     // SAFETY: the caller guarantees `world`.
@@ -321,18 +321,18 @@ unsafe fn init(
     let n = source.count()?;
     let g = grid_of(grid)?;
     let need = storage_bytes(n, g.len(), w.cells());
-    let held = object::lend(m, storage, storage_len, need)?;
+    let held = object::lend(m, storage, storage_size, need)?;
     // The inputs must survive the writes below: not in the object or its storage.
     outside(world, 1, &held)?;
     outside(grid, 1, &held)?;
     source.outside(&held)?;
     // Everything is valid: fill the storage, then the handle.
     let storage = storage.cast::<u8>();
-    // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_len` bytes
+    // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_size` bytes
     // (checked by `lend`), lent to the object by the caller, disjoint from the
     // object and from the given hypotheses (checked); n, B and S are within
     // bounds.
-    let r = unsafe { regions(storage, storage_len, n, g.len(), w.cells()) };
+    let r = unsafe { regions(storage, storage_size, n, g.len(), w.cells()) };
     source.fill(r.thetas);
     // Cannot fail: hypotheses, grid and table length were validated above.
     let learner = MarginalLearner::new(r.thetas, g, r.tables)?;
@@ -341,7 +341,7 @@ unsafe fn init(
     // writable memory of a `bf_marginal`.
     let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
     *h = MarginalHandle {
-        lent: Lent::new(tag::MARGINAL, m, storage, storage_len),
+        lent: Lent::new(tag::MARGINAL, m, storage, storage_size),
         n: n as u32,
         _pad: 0,
         grid: *grid,
@@ -382,7 +382,7 @@ pub unsafe extern "C" fn bf_marginal_storage_size(
 /// the default beta grid (`BF_BETA_GRID_POINTS` points over
 /// `[BF_BETA_GRID_MIN, BF_BETA_GRID_MAX]`, normal prior on `log beta` with
 /// mean 0 and sd 2), for every feedback type. `storage` (8-aligned,
-/// `storage_len` bytes, at least `bf_marginal_storage_size`) is lent to it
+/// `storage_size` bytes, at least `bf_marginal_storage_size`) is lent to it
 /// until it is initialised again or abandoned, as a learner's is.
 #[no_mangle]
 pub unsafe extern "C" fn bf_marginal_init(
@@ -390,7 +390,7 @@ pub unsafe extern "C" fn bf_marginal_init(
     world: *const bf_world,
     n_hypotheses: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     // SAFETY: forwarded contract.
     status(unsafe {
@@ -400,7 +400,7 @@ pub unsafe extern "C" fn bf_marginal_init(
             Source::Fibonacci(n_hypotheses),
             &bf_beta_grid::DEFAULT,
             storage,
-            storage_len,
+            storage_size,
         )
     })
 }
@@ -414,7 +414,7 @@ pub unsafe extern "C" fn bf_marginal_init_hypotheses(
     hypotheses: *const f32,
     hypotheses_len: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     // SAFETY: forwarded contract.
     status(unsafe {
@@ -425,7 +425,7 @@ pub unsafe extern "C" fn bf_marginal_init_hypotheses(
             hypotheses_len,
             &bf_beta_grid::DEFAULT,
             storage,
-            storage_len,
+            storage_size,
         )
     })
 }
@@ -442,7 +442,7 @@ pub unsafe extern "C" fn bf_marginal_init_custom(
     hypotheses_len: usize,
     grid: *const bf_beta_grid,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     status((|| {
         // SAFETY: the caller guarantees `grid`; it is copied before any write.
@@ -456,7 +456,7 @@ pub unsafe extern "C" fn bf_marginal_init_custom(
                 hypotheses_len,
                 &g,
                 storage,
-                storage_len,
+                storage_size,
             )
         }
     })())
@@ -471,12 +471,12 @@ unsafe fn init_given(
     hypotheses_len: usize,
     grid: &bf_beta_grid,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> FfiResult<()> {
     // SAFETY: the caller guarantees `hypotheses_len` floats.
     let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
     // SAFETY: forwarded contract.
-    unsafe { init(m, world, source, grid, storage, storage_len) }
+    unsafe { init(m, world, source, grid, storage, storage_size) }
 }
 
 /// The beta grid of a marginal learner.

@@ -16,18 +16,18 @@ pub(crate) struct Lent {
     magic: u64,
     this: usize,
     pub(crate) storage: *mut u8,
-    pub(crate) storage_len: usize,
+    pub(crate) storage_size: usize,
 }
 
 impl Lent {
-    /// The words of a new object at `obj` with tag `magic`, holding `storage_len`
+    /// The words of a new object at `obj` with tag `magic`, holding `storage_size`
     /// bytes at `storage` (checked by [`lend`]).
-    pub(crate) fn new<O>(magic: u64, obj: *const O, storage: *mut u8, storage_len: usize) -> Self {
+    pub(crate) fn new<O>(magic: u64, obj: *const O, storage: *mut u8, storage_size: usize) -> Self {
         Lent {
             magic,
             this: obj as usize,
             storage,
-            storage_len,
+            storage_size,
         }
     }
 
@@ -41,7 +41,7 @@ impl Lent {
     /// 8-aligned and at least `need` bytes. `StorageCorrupt` otherwise (the
     /// handle was overwritten).
     pub(crate) fn storage(&self, need: usize) -> FfiResult<*mut u8> {
-        if self.storage.is_null() || self.storage.align_offset(8) != 0 || self.storage_len < need {
+        if self.storage.is_null() || self.storage.align_offset(8) != 0 || self.storage_size < need {
             Err(bf_status::StorageCorrupt)
         } else {
             Ok(self.storage)
@@ -53,29 +53,29 @@ impl Lent {
     pub(crate) fn held<O>(&self) -> [Span; 2] {
         [
             (self.this, size_of::<O>()),
-            (self.storage as usize, self.storage_len),
+            (self.storage as usize, self.storage_size),
         ]
     }
 }
 
 /// Check the storage an `_init` lends to a new object at `obj`, before
 /// anything is written: non-null and 8-aligned, at least `need` of its
-/// `storage_len` bytes (`BufferTooSmall`), not overlapping the object
+/// `storage_size` bytes (`BufferTooSmall`), not overlapping the object
 /// (`Parameter`). Returns the bytes of the object and of the storage, which
 /// every input of the call must stay out of: inputs are read after the
 /// writes begin.
 pub(crate) fn lend<O>(
     obj: *const O,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
     need: usize,
 ) -> FfiResult<[Span; 2]> {
     let storage = storage.cast::<u8>();
     check_ptr(storage.cast::<u64>())?;
-    if storage_len < need {
+    if storage_size < need {
         return Err(bf_status::BufferTooSmall);
     }
-    let lent = span(storage, storage_len);
+    let lent = span(storage, storage_size);
     outside(obj, 1, &[lent])?;
     Ok([span(obj, 1), lent])
 }

@@ -9,9 +9,9 @@
 
 use super::world::{world_of, WorldRaw};
 use super::{
-    bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    disjoint, outside, put, put_outside, read, reward, slice, slice_mut, span, status, tag,
-    trajectory, write, FfiResult, Span, BF_MAX_OPTIONS,
+    bf_cell, bf_features, bf_reward, bf_status, bf_trajectory, check_beta, check_magnitude,
+    check_ptr, disjoint, outside, put, put_outside, read, reward, slice, slice_mut, span, status,
+    tag, trajectory, write, FfiResult, Span, BF_MAX_OPTIONS,
 };
 use betafit::feedback::Preference;
 use betafit::math::LANES;
@@ -232,11 +232,12 @@ pub unsafe extern "C" fn bf_person_scratch_len(
         // SAFETY: the caller guarantees `world`.
         let w = unsafe { world_of(world) }?;
         // SAFETY: the caller guarantees `out_floats`.
-        unsafe { put_outside(out_floats, &[span(world, 1)], scratch_len(&w)) }
+        unsafe { put_outside(out_floats, &[span(world, 1)], scratch_floats(&w)) }
     })())
 }
 
-fn scratch_len(w: &World) -> usize {
+/// Floats of scratch a demonstration needs on `w`.
+fn scratch_floats(w: &World) -> usize {
     plan::workspace_len(w) * LANES + plan::value_table_len(w)
 }
 
@@ -248,10 +249,10 @@ fn scratch_len(w: &World) -> usize {
 #[no_mangle]
 pub unsafe extern "C" fn bf_person_demonstrate(
     person: *mut bf_person,
-    start: usize,
+    start: bf_cell,
     scratch: *mut f32,
-    scratch_floats: usize,
-    cells: *mut u16,
+    scratch_len: usize,
+    cells: *mut bf_cell,
     cells_len: usize,
     actions: *mut u8,
     actions_len: usize,
@@ -262,21 +263,22 @@ pub unsafe extern "C" fn bf_person_demonstrate(
         // SAFETY: the caller guarantees `person`.
         let p = unsafe { bind(person) }?;
         let world = p.world;
+        let start = usize::from(start);
         if start >= world.cells() {
             return Err(bf_status::StartOutOfRange);
         }
-        let need = scratch_len(&world);
-        if scratch_floats < need {
+        let need = scratch_floats(&world);
+        if scratch_len < need {
             return Err(bf_status::BufferTooSmall);
         }
         let buffers = [
-            span(scratch, scratch_floats),
+            span(scratch, scratch_len),
             span(cells, cells_len),
             span(actions, actions_len),
             span(n_actions, 1),
         ];
         disjoint(&buffers, &p.held())?;
-        // SAFETY: the caller guarantees `scratch_floats >= need` writable floats.
+        // SAFETY: the caller guarantees `scratch_len >= need` writable floats.
         let scratch = unsafe { slice_mut(scratch, need) }?;
         let (ws, table) = scratch
             .split_at_mut_checked(plan::workspace_len(&world) * LANES)

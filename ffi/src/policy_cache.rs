@@ -90,11 +90,11 @@ fn demo_beta(b: &Bound<'_>) -> f32 {
 #[no_mangle]
 pub unsafe extern "C" fn bf_policy_cache_len(
     learner: *const bf_learner,
-    out_len: *mut usize,
+    out_floats: *mut usize,
 ) -> bf_status {
     let len = |b: &Bound<'_>| Ok(policy_cache_len(&b.world, b.thetas.len()));
-    // SAFETY: the caller guarantees `learner` and `out_len`; the call only reads them.
-    status(unsafe { query(bind_ref(learner), out_len, len) })
+    // SAFETY: the caller guarantees `learner` and `out_floats`; the call only reads them.
+    status(unsafe { query(bind_ref(learner), out_floats, len) })
 }
 
 /// Build a policy cache for the learner's hypotheses, world and current

@@ -10,7 +10,7 @@
 use super::learner::{bf_learner, bind_ref, Bound};
 use super::object::{query, Held};
 use super::{
-    bf_status, bf_trajectory, check_ptr, counted, disjoint, outside, overlaps, put, slice,
+    bf_cell, bf_status, bf_trajectory, check_ptr, counted, disjoint, outside, overlaps, put, slice,
     slice_mut, span, status, trajectory, FfiResult, Span,
 };
 use betafit::active::{self, Candidates, DemoEig, DemoSample, DemoScratch, HypBlock, Offer};
@@ -259,7 +259,7 @@ pub unsafe extern "C" fn bf_learner_select_comparison(
     candidates: *const bf_comparison,
     n_candidates: usize,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut bf_selection,
 ) -> bf_status {
     let offers = bf_offers {
@@ -269,7 +269,7 @@ pub unsafe extern "C" fn bf_learner_select_comparison(
         ..NO_OFFERS
     };
     // SAFETY: the caller's guarantees, forwarded (no starts offered).
-    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_len, out) })
+    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_size, out) })
 }
 
 /// Choose the e-stop design (a robot trajectory to show) of largest expected
@@ -281,7 +281,7 @@ pub unsafe extern "C" fn bf_learner_select_estop(
     candidates: *const bf_trajectory,
     n_candidates: usize,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut bf_selection,
 ) -> bf_status {
     let offers = bf_offers {
@@ -291,7 +291,7 @@ pub unsafe extern "C" fn bf_learner_select_estop(
         ..NO_OFFERS
     };
     // SAFETY: the caller's guarantees, forwarded (no starts offered).
-    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_len, out) })
+    status(unsafe { select_with::<false>(learner, &offers, 0, scratch, scratch_size, out) })
 }
 
 // ---------------------------------------------------------------------------
@@ -366,12 +366,12 @@ pub unsafe extern "C" fn bf_learner_demo_selection_scratch_size(
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_select_demonstration(
     learner: *const bf_learner,
-    starts: *const u16,
+    starts: *const bf_cell,
     n_starts: usize,
     samples: usize,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     eigs: *mut bf_demo_eig,
     eigs_len: usize,
     out: *mut bf_selection,
@@ -383,7 +383,7 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
         }
         // The count before the array: an absurd one is `Capacity` (as in
         // `demo_samples`).
-        counted::<u16>(n_starts, u16::MAX as usize, bf_status::Capacity)?;
+        counted::<bf_cell>(n_starts, u16::MAX as usize, bf_status::Capacity)?;
         // SAFETY: the caller guarantees `n_starts` cells.
         let starts_in = unsafe { slice(starts, n_starts) }?;
         if eigs_len != 0 {
@@ -406,8 +406,8 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
             return Err(bf_status::StartOutOfRange);
         }
         let needed = demo_selection_bytes(&b, n_starts, samples)?;
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        // SAFETY: the caller lends `scratch_size` bytes of scratch.
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_size, needed) }?;
         sc.disjoint_from(starts, n_starts)?;
         sc.disjoint_from(eigs, eigs_len)?;
         sc.disjoint_from(out, 1)?;
@@ -452,9 +452,12 @@ pub unsafe extern "C" fn bf_learner_select_demonstration(
 // ---------------------------------------------------------------------------
 // Candidate trajectories
 
-/// `start` of `bf_learner_generate_trajectories`: a uniformly drawn non-goal
-/// cell for each trajectory.
-pub const BF_START_RANDOM: u32 = u32::MAX;
+/// A start cell that asks for a uniformly drawn non-goal cell for each
+/// trajectory (`start` of `bf_learner_generate_trajectories`). No cell of a
+/// world is this value (`BF_MAX_CELLS` < 65535).
+pub const BF_START_RANDOM: bf_cell = u16::MAX;
+
+const _: () = assert!(BF_START_RANDOM as usize >= super::BF_MAX_CELLS);
 
 /// Scratch bytes of generating `k` trajectories.
 fn generate_bytes(b: &Bound<'_>, k: usize) -> FfiResult<usize> {
@@ -500,11 +503,11 @@ pub unsafe extern "C" fn bf_learner_generate_scratch_size(
 pub unsafe extern "C" fn bf_learner_generate_trajectories(
     learner: *const bf_learner,
     beta_gen: f32,
-    start: u32,
+    start: bf_cell,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
-    cells: *mut u16,
+    scratch_size: usize,
+    cells: *mut bf_cell,
     cells_len: usize,
     actions: *mut u8,
     actions_len: usize,
@@ -538,8 +541,8 @@ pub unsafe extern "C" fn bf_learner_generate_trajectories(
         let actions_out = unsafe { slice_mut(actions, actions_len) }?;
         // SAFETY: the caller guarantees `n_trajectories` writable lengths.
         let lens_out = unsafe { slice_mut(n_actions, n_trajectories) }?;
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+        // SAFETY: the caller lends `scratch_size` bytes of scratch.
+        let mut sc = unsafe { Scratch::new(&b, scratch, scratch_size, needed) }?;
         sc.disjoint_from(cells, cells_len)?;
         sc.disjoint_from(actions, actions_len)?;
         sc.disjoint_from(n_actions, n_trajectories)?;
@@ -597,7 +600,7 @@ pub struct bf_choice_set {
 #[derive(Clone, Copy, Debug)]
 pub struct bf_offers {
     /// Demonstration start cells.
-    pub starts: *const u16,
+    pub starts: *const bf_cell,
     /// Their number.
     pub n_starts: usize,
     /// Monte Carlo samples per start (`>= 1` when starts are offered).
@@ -687,7 +690,7 @@ pub(crate) unsafe fn offered<'o>(o: &'o bf_offers, world: &World) -> FfiResult<O
     // The counts before the arrays: an absurd count (`SIZE_MAX`) is
     // `Capacity` (an index must fit a `bf_selection`), not the slice's status.
     let (max, over) = (u32::MAX as usize, bf_status::Capacity);
-    counted::<u16>(o.n_starts, max, over)?;
+    counted::<bf_cell>(o.n_starts, max, over)?;
     counted::<bf_comparison>(o.n_comparisons, max, over)?;
     counted::<bf_trajectory>(o.n_estops, max, over)?;
     counted::<bf_choice_set>(o.n_choices, max, over)?;
@@ -905,11 +908,11 @@ pub unsafe extern "C" fn bf_learner_select(
     offers: *const bf_offers,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut bf_selection,
 ) -> bf_status {
     // SAFETY: the caller's guarantees, forwarded.
-    status(unsafe { select_with::<true>(learner, offers, seed, scratch, scratch_len, out) })
+    status(unsafe { select_with::<true>(learner, offers, seed, scratch, scratch_size, out) })
 }
 
 /// [`bf_learner_select`]; with `DEMOS = false` for offers without starts.
@@ -921,7 +924,7 @@ unsafe fn select_with<const DEMOS: bool>(
     offers: *const bf_offers,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut bf_selection,
 ) -> FfiResult<()> {
     check_ptr(out)?;
@@ -933,8 +936,8 @@ unsafe fn select_with<const DEMOS: bool>(
     let off = unsafe { offered(o, &b.world) }?;
     let needed = off.bytes(b.thetas.len(), &b.world)?;
     outside(out, 1, &b.held())?;
-    // SAFETY: the caller lends `scratch_len` bytes of scratch.
-    let mut sc = unsafe { Scratch::new(&b, scratch, scratch_len, needed) }?;
+    // SAFETY: the caller lends `scratch_size` bytes of scratch.
+    let mut sc = unsafe { Scratch::new(&b, scratch, scratch_size, needed) }?;
     // SAFETY: validated by `offered` above.
     unsafe { sc.disjoint_from_offers(offers, &off) }?;
     sc.disjoint_from(out, 1)?;

@@ -214,13 +214,17 @@ pub unsafe extern "C" fn bf_world_init_paper(
     })())
 }
 
-/// Fill `colours[..len]` with a random colour map from a seed (a convenience:
-/// the same map as the Rust `world::random_colours`).
+/// Fill `colours[..colours_len]` with a random colour map from a seed (a
+/// convenience: the same map as the Rust `world::random_colours`).
 #[no_mangle]
-pub unsafe extern "C" fn bf_colours_random(seed: u64, colours: *mut u8, len: usize) -> bf_status {
+pub unsafe extern "C" fn bf_colours_random(
+    seed: u64,
+    colours: *mut u8,
+    colours_len: usize,
+) -> bf_status {
     status((|| {
-        // SAFETY: the caller guarantees `len` writable bytes.
-        let out = unsafe { slice_mut(colours, len) }?;
+        // SAFETY: the caller guarantees `colours_len` writable bytes.
+        let out = unsafe { slice_mut(colours, colours_len) }?;
         betafit::world::random_colours(seed, out);
         Ok(())
     })())
@@ -312,18 +316,18 @@ pub unsafe extern "C" fn bf_world_features(
     })())
 }
 
-/// Fill `out[..len]` (`len = 4 N`, N in 1..=4096) with the N points of the
+/// Fill `out[..out_len]` (`out_len = 4 N`, N in 1..=4096) with the N points of the
 /// super-Fibonacci spiral on the unit sphere, the default hypothesis space.
 #[no_mangle]
-pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> bf_status {
+pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, out_len: usize) -> bf_status {
     status((|| {
-        if !len.is_multiple_of(4) {
+        if !out_len.is_multiple_of(4) {
             return Err(bf_status::LengthMismatch);
         }
-        let n = len / 4;
+        let n = out_len / 4;
         super::hypothesis_count(n)?;
-        // SAFETY: the caller guarantees `len` writable floats.
-        let out = unsafe { slice_mut(out, len) }?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { slice_mut(out, out_len) }?;
         let (points, _) = out.as_chunks_mut::<4>();
         for (i, p) in points.iter_mut().enumerate() {
             *p = betafit::posterior::super_fibonacci_point(i, n).to_array();

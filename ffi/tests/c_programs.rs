@@ -131,8 +131,41 @@ fn header_checks() -> Option<Vec<String>> {
     let plain = run(&dir.join("plain/header_check"), &[]);
     let sanitized = run(&dir.join("sanitized/header_check"), &[]);
     assert_eq!(plain, sanitized);
-    assert!(plain.lines().all(|l| l.starts_with("ok ")), "{plain}");
+    assert!(
+        plain
+            .lines()
+            .all(|l| l.starts_with("ok ") || l.starts_with("version ")),
+        "{plain}"
+    );
     Some(plain.lines().map(str::to_owned).collect())
+}
+
+#[test]
+fn version_macros_are_the_package_version_and_bf_version() {
+    let Some(checks) = header_checks() else {
+        return;
+    };
+    let want = format!("version {}", env!("CARGO_PKG_VERSION"));
+    assert!(checks.contains(&want), "{want}: {checks:#?}");
+    for c in [
+        "ok bf_version() is BF_VERSION",
+        "ok BF_VERSION is BF_VERSION_MAJOR.MINOR.PATCH",
+    ] {
+        assert!(checks.iter().any(|l| l == c), "{c}: {checks:#?}");
+    }
+}
+
+#[test]
+fn start_cells_are_one_type_and_bf_start_random_is_a_value_of_it() {
+    let Some(checks) = header_checks() else {
+        return;
+    };
+    for c in [
+        "ok BF_START_RANDOM is a bf_cell beyond every cell",
+        "ok generation takes a bf_cell start: BF_START_RANDOM, the last cell, not one past",
+    ] {
+        assert!(checks.iter().any(|l| l == c), "{c}: {checks:#?}");
+    }
 }
 
 #[test]

@@ -28,7 +28,7 @@ enum Op {
     /// Start cells, samples per start, seed, scratch bytes short of the need.
     SelectDemo(Vec<u16>, usize, u64, usize),
     /// beta_gen, start, count, seed.
-    Generate(f32, u32, usize, u64),
+    Generate(f32, bf_cell, usize, u64),
     /// Every type at once: starts, a comparison, an e-stop, a choice set, costs.
     SelectAll(
         Vec<u16>,
@@ -90,7 +90,7 @@ fn op() -> impl Strategy<Value = Op> {
             .prop_map(|(st, m, seed, short)| Op::SelectDemo(st, m, seed, short)),
         (
             value(),
-            prop_oneof![4 => 0u32..9, 1 => Just(BF_START_RANDOM), 1 => any::<u32>()],
+            prop_oneof![4 => 0u16..9, 1 => Just(BF_START_RANDOM), 1 => any::<u16>()],
             0usize..5,
             any::<u64>()
         )

@@ -438,7 +438,7 @@ proptest! {
 enum POp {
     SetBias(f32, u32, f32),
     /// Start, scratch floats short, cells short, actions short.
-    Demonstrate(usize, usize, usize, usize),
+    Demonstrate(u16, usize, usize, usize),
     Compare(WalkSpec, WalkSpec),
     EStop(WalkSpec),
     Choose(Vec<[f32; 5]>),
@@ -469,7 +469,7 @@ fn person_op() -> impl Strategy<Value = POp> {
     prop_oneof![
         3 => (unit(), prop_oneof![6 => 0u32..3, 1 => any::<u32>()], param)
             .prop_map(|(g, k, p)| POp::SetBias(g, k, p)),
-        4 => (prop_oneof![8 => 0usize..9, 1 => any::<usize>()], short(), short(), short())
+        4 => (prop_oneof![8 => 0u16..9, 1 => any::<u16>()], short(), short(), short())
             .prop_map(|(s, a, b, c)| POp::Demonstrate(s, a, b, c)),
         3 => (walk(), walk()).prop_map(|(a, b)| POp::Compare(a, b)),
         3 => walk().prop_map(POp::EStop),
@@ -538,7 +538,7 @@ proptest! {
                             prop_assert!(n <= HORIZON);
                             let t = traj(&cells[..n + 1], &acts[..n]);
                             prop_assert_eq!(bf_world_check(&*world, &t), bf_status::Ok, "{:?} {:?}", &cells[..n + 1], &acts[..n]);
-                            prop_assert_eq!(cells[0] as usize, *start);
+                            prop_assert_eq!(cells[0], *start);
                         } else {
                             prop_assert!(n == usize::MAX && cells.iter().all(|&c| c == u16::MAX) && acts.iter().all(|&a| a == u8::MAX));
                         }

@@ -145,7 +145,7 @@ fn c_session(p: &mut bf_person, world: &World, paths: &[Trajectory], ask: Ask) -
             let s = unsafe {
                 bf_person_demonstrate(
                     p,
-                    start_of(r, world),
+                    start_of(r, world) as bf_cell,
                     scratch.as_mut_ptr(),
                     n,
                     cells.as_mut_ptr(),

@@ -361,7 +361,7 @@ fn c_generate(
     f: &Fixture,
     k: usize,
     beta: f32,
-    start: u32,
+    start: bf_cell,
     seed: u64,
 ) -> (bf_status, Vec<u16>, Vec<u8>, Vec<usize>) {
     let mut bytes = 0;
@@ -509,7 +509,7 @@ fn generation_refuses_bad_input_and_writes_nothing() {
                 bf_learner_generate_trajectories(
                     f.l(),
                     1.0,
-                    CELLS as u32,
+                    CELLS as bf_cell,
                     1,
                     s,
                     bytes,

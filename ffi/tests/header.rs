@@ -156,3 +156,102 @@ fn messages_and_header_write_ranges_a_c_reader_reads_right() {
         assert_eq!(exclusive_range(&msg), None, "{msg}");
     }
 }
+
+/// The C prototypes of the header: each function's name and its parameters
+/// as `(type, name)`, e.g. `("const struct bf_world *", "world")`.
+fn prototypes(header: &str) -> Vec<(String, Vec<(String, String)>)> {
+    let mut out = Vec::new();
+    let mut pending = String::new();
+    for line in header.lines() {
+        let starts = line.starts_with("bf_status bf_") || line.starts_with("const char *bf_");
+        if pending.is_empty() && !starts {
+            continue;
+        }
+        pending.push_str(line.trim());
+        pending.push(' ');
+        if !line.trim_end().ends_with(");") {
+            continue;
+        }
+        let open = pending.find('(').expect("(");
+        let name = pending[..open]
+            .rsplit([' ', '*'])
+            .next()
+            .unwrap_or("")
+            .to_owned();
+        let inner = &pending[open + 1..pending.rfind(')').expect(")")];
+        let params = inner
+            .split(',')
+            .map(str::trim)
+            .filter(|p| *p != "void")
+            .map(|p| {
+                let at = p.rfind([' ', '*']).expect("a named parameter") + 1;
+                (p[..at].trim().to_owned(), p[at..].to_owned())
+            })
+            .collect();
+        out.push((name, params));
+        pending.clear();
+    }
+    out
+}
+
+#[test]
+fn every_length_follows_its_buffer_and_says_its_unit_and_every_start_is_a_bf_cell() {
+    let h = generate();
+    let protos = prototypes(&h);
+    assert!(protos.len() > 80, "{} prototypes found", protos.len());
+    let mut wrong = Vec::new();
+    for (f, params) in &protos {
+        for (i, (ty, name)) in params.iter().enumerate() {
+            let before = i.checked_sub(1).and_then(|j| params.get(j));
+            let after = params.get(i + 1);
+            let is_ptr = |p: Option<&(String, String)>, stem: &str| {
+                p.is_some_and(|(t, n)| t.ends_with('*') && n == stem)
+            };
+            // `<buffer>_len`: elements, right after a typed buffer of that name.
+            if let Some(stem) = name.strip_suffix("_len") {
+                let void = before.is_some_and(|(t, _)| t == "void *");
+                if ty != "size_t" || !is_ptr(before, stem) || void {
+                    wrong.push(format!(
+                        "{f}: {name} is not the length of `{stem}` before it"
+                    ));
+                }
+            }
+            // `<buffer>_size`: bytes, right after the `void *` buffer of that name.
+            if let Some(stem) = name.strip_suffix("_size") {
+                if ty != "size_t" || before != Some(&("void *".to_owned(), stem.to_owned())) {
+                    wrong.push(format!(
+                        "{f}: {name} is not the size of `void *{stem}` before it"
+                    ));
+                }
+            }
+            // A `void *` buffer is followed by its size in bytes.
+            let size = format!("{name}_size");
+            if ty == "void *" && after.map(|(_, n)| n) != Some(&size) {
+                wrong.push(format!("{f}: void *{name} is not followed by {size}"));
+            }
+            // An input array of numbers is followed by its length.
+            let numbers = ["const float *", "const uint8_t *", "const bf_cell *"];
+            let counted = after.is_some_and(|(t, n)| {
+                t == "size_t" && (*n == format!("{name}_len") || n.starts_with("n_"))
+            });
+            if numbers.contains(&ty.as_str()) && !counted {
+                wrong.push(format!("{f}: {ty}{name} is not followed by its length"));
+            }
+            if name.contains("start")
+                && !name.starts_with("n_")
+                && ty != "bf_cell"
+                && ty != "const bf_cell *"
+            {
+                wrong.push(format!("{f}: {name} is a {ty}, not a bf_cell"));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    // Cells are bf_cell everywhere: uint16_t is named once, in its typedef.
+    let named: Vec<&str> = h
+        .lines()
+        .filter(|l| l.contains("uint16_t") && !l.trim_start().starts_with(['*', '/']))
+        .collect();
+    assert_eq!(named, ["typedef uint16_t bf_cell;"]);
+    assert!(h.contains("#define BF_START_RANDOM UINT16_MAX"));
+}

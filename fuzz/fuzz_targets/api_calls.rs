@@ -93,7 +93,7 @@ fuzz_target!(|data: &[u8]| {
                     }
                     assert_eq!(rig.snapshot(), before, "selection changed the learner");
                     let k = (b.u8() % 4) as usize;
-                    let (beta, start) = (b.f32(), b.u32() % 20);
+                    let (beta, start) = (b.f32(), (b.u32() % 20) as bf_cell);
                     let _ = bf_learner_generate_scratch_size(l, k, &mut need);
                     let mut scratch = vec![0u64; need.div_ceil(8) + 1];
                     let (mut cells, mut acts, mut lens) =
@@ -161,7 +161,7 @@ fuzz_target!(|data: &[u8]| {
                     let star = bf_reward {
                         w: [b.f32(), b.f32(), b.f32(), b.f32()],
                     };
-                    let s = bf_learner_regret(l, star, (b.u8() % 20) as usize, &mut r);
+                    let s = bf_learner_regret(l, star, bf_cell::from(b.u8() % 20), &mut r);
                     if s == bf_status::Ok {
                         assert!(
                             r.r_true.is_finite() && r.r_hat.is_finite() && r.normalised.is_finite()

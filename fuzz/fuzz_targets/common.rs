@@ -236,7 +236,8 @@ impl Person {
             let s = unsafe {
                 bf_person_demonstrate(
                     p,
-                    start,
+                    // A start beyond every cell stays beyond them (BF_MAX_CELLS < 65535).
+                    bf_cell::try_from(start).unwrap_or(bf_cell::MAX),
                     sp,
                     sl,
                     cells.as_mut_ptr(),
