@@ -15,12 +15,13 @@
 //! has room to spare (`BF_LEARNER_WORDS`), so it can grow without an ABI change.
 
 use super::image::{self, Header};
-use super::object::{self, query, Held, Lent};
-use super::world::{bf_world, world_of, WorldRaw};
+use super::object::{query, Held, Lent};
+use super::reward_learner::{self, Posterior, RewardLearner, Source};
+use super::world::{bf_world, WorldRaw};
 use super::{
     bf_cell, bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_beta, check_ptr,
-    disjoint, feedback_type, out_array, outside, put, put_outside, reward, slice, slice_mut, span,
-    status, tag, write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
+    disjoint, feedback_type, out_array, outside, put, reward, slice, slice_mut, span, status, tag,
+    write, FfiResult, Span, BF_MAX_HYPOTHESES, BF_MAX_MAGNITUDE,
 };
 use betafit::feedback::{self, Observation};
 use betafit::math::{self, Lanes};
@@ -218,110 +219,80 @@ impl Bound<'_> {
     }
 }
 
-/// Where the hypotheses of a new learner or marginal learner come from.
-pub(crate) enum Source<'a> {
-    /// The super-Fibonacci spiral of this many points.
-    Fibonacci(usize),
-    /// The caller's, 4 floats each.
-    Given(&'a [f32]),
+impl Posterior for Bound<'_> {
+    fn thetas(&self) -> &[Vec4] {
+        self.thetas
+    }
+
+    fn logw(&self) -> &[f32] {
+        self.logw
+    }
+
+    fn counts(&self) -> [u32; 4] {
+        self.h.counts
+    }
+
+    fn observe(&mut self, obs: &Observation<'_>) -> FfiResult<()> {
+        Bound::observe(self, obs)
+    }
+
+    fn reset(&mut self) -> FfiResult<()> {
+        self.logw.fill(-math::ln(self.thetas.len() as f32));
+        self.h.counts = [0; 4];
+        Ok(())
+    }
 }
 
-impl Source<'_> {
-    /// The caller's `len` floats at `p`; `HypothesisCount` before they are
-    /// read when there are more than `4 BF_MAX_HYPOTHESES`.
-    ///
-    /// # Safety
-    /// `p` is valid for `len` floats (see [`slice`]).
-    pub(crate) unsafe fn given(p: *const f32, len: usize) -> FfiResult<Self> {
-        if len > 4 * BF_MAX_HYPOTHESES {
-            return Err(bf_status::HypothesisCount);
-        }
+impl RewardLearner for bf_learner {
+    type Bound<'a> = Bound<'a>;
+    type Shape = ();
+    type Config = ();
+
+    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
         // SAFETY: forwarded.
-        Ok(Source::Given(unsafe { slice(p, len) }?))
+        unsafe { bind(p) }
     }
 
-    /// The number of hypotheses, checked: whole 4-vectors
-    /// (`LengthMismatch`), 1..=`BF_MAX_HYPOTHESES` of them, each weight
-    /// within `BF_MAX_MAGNITUDE`.
-    pub(crate) fn count(&self) -> FfiResult<usize> {
-        let n = match self {
-            Source::Fibonacci(n) => *n,
-            Source::Given(v) => {
-                if !v.len().is_multiple_of(4) {
-                    return Err(bf_status::LengthMismatch);
-                }
-                v.len() / 4
-            }
+    fn check_shape((): ()) -> FfiResult<()> {
+        Ok(())
+    }
+
+    fn storage_bytes(n: usize, cells: usize, (): ()) -> usize {
+        storage_bytes(n, cells)
+    }
+
+    fn configure((): &()) -> FfiResult<()> {
+        Ok(())
+    }
+
+    unsafe fn fill(
+        learner: *mut Self,
+        world: &World,
+        n: usize,
+        source: &Source<'_>,
+        (): &(),
+        storage: *mut u8,
+        storage_size: usize,
+    ) -> FfiResult<()> {
+        // SAFETY: `storage` is non-null, 8-aligned, `storage_bytes(n, S) <=
+        // storage_size` bytes (checked by the init), lent to the learner by
+        // the caller, disjoint from the learner and from the given hypotheses.
+        let r = unsafe { regions(storage, storage_size, n, world.cells()) };
+        source.fill(r.thetas);
+        r.logw.fill(-math::ln(n as f32));
+        // SAFETY: `learner` checked non-null and aligned; the caller guarantees
+        // it is writable memory of a `bf_learner`.
+        let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
+        *h = LearnerHandle {
+            lent: Lent::new(tag::LEARNER, learner, storage, storage_size),
+            n: n as u32,
+            _pad: 0,
+            betas: [1.0; 4],
+            counts: [0; 4],
+            world: WorldRaw::from_world(world),
         };
-        super::hypothesis_count(n)?;
-        if let Source::Given(v) = self {
-            for &x in *v {
-                super::check_magnitude(x)?;
-            }
-        }
-        Ok(n)
+        Ok(())
     }
-
-    /// Given hypotheses are read after the init's writes begin: they must
-    /// not share a byte with the new object or its storage (`held`).
-    pub(crate) fn outside(&self, held: &[Span]) -> FfiResult<()> {
-        match self {
-            Source::Fibonacci(_) => Ok(()),
-            Source::Given(v) => outside(v.as_ptr(), v.len(), held),
-        }
-    }
-
-    /// Fill `thetas` (of the counted length) with the hypotheses.
-    pub(crate) fn fill(&self, thetas: &mut [Vec4]) {
-        match self {
-            Source::Fibonacci(_) => posterior::super_fibonacci(thetas),
-            Source::Given(v) => {
-                let (points, _) = v.as_chunks::<4>();
-                for (t, p) in thetas.iter_mut().zip(points) {
-                    *t = Vec4::from_array(*p);
-                }
-            }
-        }
-    }
-}
-
-/// # Safety
-/// See [`bf_learner_init`].
-unsafe fn init(
-    learner: *mut bf_learner,
-    world: *const bf_world,
-    source: Source<'_>,
-    storage: *mut c_void,
-    storage_size: usize,
-) -> FfiResult<()> {
-    check_ptr(learner)?;
-    // SAFETY: the caller guarantees `world`.
-    let w = unsafe { world_of(world) }?;
-    let n = source.count()?;
-    let held = object::lend(learner, storage, storage_size, storage_bytes(n, w.cells()))?;
-    // The inputs must survive the writes below: not in the learner or its storage.
-    outside(world, 1, &held)?;
-    source.outside(&held)?;
-    // Everything is valid: fill the storage, then the handle.
-    let storage = storage.cast::<u8>();
-    // SAFETY: `storage` is non-null, 8-aligned, `storage_bytes(n, S) <=
-    // storage_size` bytes (checked by `lend`), lent to the learner by the
-    // caller, disjoint from the learner and from the given hypotheses (checked).
-    let r = unsafe { regions(storage, storage_size, n, w.cells()) };
-    source.fill(r.thetas);
-    r.logw.fill(-math::ln(n as f32));
-    // SAFETY: `learner` checked non-null and aligned; the caller guarantees it
-    // is writable memory of a `bf_learner`.
-    let h = unsafe { write(learner.cast::<LearnerHandle>()) }?;
-    *h = LearnerHandle {
-        lent: Lent::new(tag::LEARNER, learner, storage, storage_size),
-        n: n as u32,
-        _pad: 0,
-        betas: [1.0; 4],
-        counts: [0; 4],
-        world: WorldRaw::from_world(&w),
-    };
-    Ok(())
 }
 
 /// Bytes of storage a learner with `n_hypotheses` hypotheses needs on `world`
@@ -332,14 +303,8 @@ pub unsafe extern "C" fn bf_learner_storage_size(
     n_hypotheses: usize,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `world`.
-        let w = unsafe { world_of(world) }?;
-        super::hypothesis_count(n_hypotheses)?;
-        let bytes = storage_bytes(n_hypotheses, w.cells());
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put_outside(out_bytes, &[span(world, 1)], bytes) }
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::storage_size::<bf_learner>(world, n_hypotheses, (), out_bytes) }
 }
 
 /// Initialise a learner on a copy of `world` with the `n_hypotheses`-point
@@ -357,15 +322,9 @@ pub unsafe extern "C" fn bf_learner_init(
     storage_size: usize,
 ) -> bf_status {
     // SAFETY: forwarded contract.
-    status(unsafe {
-        init(
-            learner,
-            world,
-            Source::Fibonacci(n_hypotheses),
-            storage,
-            storage_size,
-        )
-    })
+    unsafe {
+        reward_learner::init_fibonacci(learner, world, n_hypotheses, &(), storage, storage_size)
+    }
 }
 
 /// As `bf_learner_init`, with the hypotheses given as `hypotheses_len / 4`
@@ -379,12 +338,18 @@ pub unsafe extern "C" fn bf_learner_init_hypotheses(
     storage: *mut c_void,
     storage_size: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `hypotheses_len` floats.
-        let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
-        // SAFETY: forwarded contract.
-        unsafe { init(learner, world, source, storage, storage_size) }
-    })())
+    // SAFETY: forwarded contract.
+    unsafe {
+        reward_learner::init_given(
+            learner,
+            world,
+            hypotheses,
+            hypotheses_len,
+            &(),
+            storage,
+            storage_size,
+        )
+    }
 }
 
 /// Set the rationality assumed for one feedback type (`BF_FEEDBACK_*`):
@@ -429,12 +394,8 @@ pub unsafe extern "C" fn bf_learner_observation_count(
     feedback: bf_feedback,
     out: *mut u32,
 ) -> bf_status {
-    status((|| {
-        let k = feedback_type(feedback)?.index();
-        let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
-        // SAFETY: the caller guarantees `learner` and `out`.
-        unsafe { query(bind_ref(learner), out, count) }
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observation_count(learner, feedback, out) }
 }
 
 /// The number of hypotheses.
@@ -443,8 +404,8 @@ pub unsafe extern "C" fn bf_learner_hypothesis_count(
     learner: *const bf_learner,
     out: *mut usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `learner` and `out`.
-    status(unsafe { query(bind_ref(learner), out, |b| Ok(b.thetas.len())) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::hypothesis_count(learner, out) }
 }
 
 /// Observe one demonstration (the person's own trajectory from its start).
@@ -454,7 +415,7 @@ pub unsafe extern "C" fn bf_learner_observe_demonstration(
     demonstration: *const bf_trajectory,
 ) -> bf_status {
     // SAFETY: forwarded contract; one trajectory is an array of one.
-    unsafe { bf_learner_observe_demonstrations(learner, demonstration, 1) }
+    unsafe { reward_learner::observe_demonstrations(learner, demonstration, 1) }
 }
 
 /// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations at once (one planning
@@ -466,12 +427,8 @@ pub unsafe extern "C" fn bf_learner_observe_demonstrations(
     demonstrations: *const bf_trajectory,
     n_demonstrations: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees the trajectories and `learner`.
-    status(unsafe {
-        super::observe::demonstrations(demonstrations, n_demonstrations, |o| {
-            bind(learner)?.observe(o)
-        })
-    })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_demonstrations(learner, demonstrations, n_demonstrations) }
 }
 
 /// Observe a comparison of trajectories `a` and `b`: `preferred` is
@@ -483,8 +440,8 @@ pub unsafe extern "C" fn bf_learner_observe_comparison(
     b: *const bf_trajectory,
     preferred: u32,
 ) -> bf_status {
-    // SAFETY: the caller guarantees both trajectories and `learner`.
-    status(unsafe { super::observe::comparison(a, b, preferred, |o| bind(learner)?.observe(o)) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_comparison(learner, a, b, preferred) }
 }
 
 /// Observe an e-stop: the person stopped the robot's `trajectory` after
@@ -495,8 +452,8 @@ pub unsafe extern "C" fn bf_learner_observe_estop(
     trajectory: *const bf_trajectory,
     stop: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees the trajectory and `learner`.
-    status(unsafe { super::observe::estop(trajectory, stop, |o| bind(learner)?.observe(o)) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_estop(learner, trajectory, stop) }
 }
 
 /// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
@@ -508,10 +465,8 @@ pub unsafe extern "C" fn bf_learner_observe_choice(
     n_options: usize,
     chosen: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `n_options` options and `learner`.
-    status(unsafe {
-        super::observe::choice(options, n_options, chosen, |o| bind(learner)?.observe(o))
-    })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_choice(learner, options, n_options, chosen) }
 }
 
 /// Summaries of a posterior (MODEL.md §6).
@@ -535,19 +490,8 @@ pub unsafe extern "C" fn bf_learner_summary(
     learner: *const bf_learner,
     out: *mut bf_summary,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `learner` and `out`.
-    status(unsafe { query(bind_ref(learner), out, |b| Ok(summary_of(b.thetas, b.logw))) })
-}
-
-/// The summary of a posterior over `thetas` with normalised `logw`.
-pub(crate) fn summary_of(thetas: &[Vec4], logw: &[f32]) -> bf_summary {
-    let s = posterior::summarise(thetas, logw);
-    bf_summary {
-        mean: s.mean.to_array(),
-        map_theta: thetas.get(s.map).copied().unwrap_or(Vec4::ZERO).to_array(),
-        entropy: s.entropy,
-        map_index: s.map as u32,
-    }
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::summary(learner, out) }
 }
 
 /// Copy the normalised log-weights into `out[..N]` (`out_len >= N`).
@@ -557,14 +501,8 @@ pub unsafe extern "C" fn bf_learner_log_weights(
     out: *mut f32,
     out_len: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind_ref(learner) }?;
-        // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { out_array(out, out_len, b.logw.len(), &b.held()) }?;
-        out.copy_from_slice(b.logw);
-        Ok(())
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::log_weights(learner, out, out_len) }
 }
 
 /// Copy the hypotheses into `out[..4 N]` (`out_len >= 4 N`).
@@ -625,13 +563,8 @@ pub unsafe extern "C" fn bf_learner_set_log_weights(
 /// Back to the uniform prior, with no observations (betas are kept).
 #[no_mangle]
 pub unsafe extern "C" fn bf_learner_reset(learner: *mut bf_learner) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `learner`.
-        let b = unsafe { bind(learner) }?;
-        b.logw.fill(-math::ln(b.thetas.len() as f32));
-        b.h.counts = [0; 4];
-        Ok(())
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::reset(learner) }
 }
 
 /// Regret of the posterior mean against a true reward (MODEL.md §10).

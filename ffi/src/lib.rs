@@ -62,6 +62,8 @@ pub mod person;
 pub mod policy_cache;
 /// cbindgen:ignore
 pub(crate) mod record;
+/// cbindgen:ignore
+pub(crate) mod reward_learner;
 pub mod selection;
 pub mod world;
 

@@ -18,13 +18,14 @@
 //! `bf_marginal_log_weights` only read them.
 
 use super::calibration::{beta_bayes, bf_beta_bayes, check_quantile, BF_BETA_GRID_POINTS};
-use super::learner::{bf_summary, summary_of, Source};
-use super::object::{self, query, Held, Lent};
-use super::world::{bf_world, world_of, WorldRaw};
+use super::learner::bf_summary;
+use super::object::{query, Held, Lent};
+use super::reward_learner::{self, Posterior, RewardLearner, Source};
+use super::world::{bf_world, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_status, bf_trajectory, check_beta, check_magnitude, check_ptr,
-    feedback_type, out_array, outside, put, put_outside, read, span, status, tag, write, FfiResult,
-    Span, BF_MAX_HYPOTHESES,
+    feedback_type, out_array, outside, put, read, status, tag, write, FfiResult, Span,
+    BF_MAX_HYPOTHESES,
 };
 use betafit::feedback::{FeedbackType, Observation};
 use betafit::fit::{BetaGrid, BetaRange, MarginalLearner};
@@ -305,50 +306,93 @@ impl Bound<'_> {
     }
 }
 
-/// # Safety
-/// See [`bf_marginal_init`].
-unsafe fn init(
-    m: *mut bf_marginal,
-    world: *const bf_world,
-    source: Source<'_>,
-    grid: &bf_beta_grid,
-    storage: *mut c_void,
-    storage_size: usize,
-) -> FfiResult<()> {
-    check_ptr(m)?;
-    // SAFETY: the caller guarantees `world`.
-    let w = unsafe { world_of(world) }?;
-    let n = source.count()?;
-    let g = grid_of(grid)?;
-    let need = storage_bytes(n, g.len(), w.cells());
-    let held = object::lend(m, storage, storage_size, need)?;
-    // The inputs must survive the writes below: not in the object or its storage.
-    outside(world, 1, &held)?;
-    outside(grid, 1, &held)?;
-    source.outside(&held)?;
-    // Everything is valid: fill the storage, then the handle.
-    let storage = storage.cast::<u8>();
-    // SAFETY: `storage` is non-null, 8-aligned, `need <= storage_size` bytes
-    // (checked by `lend`), lent to the object by the caller, disjoint from the
-    // object and from the given hypotheses (checked); n, B and S are within
-    // bounds.
-    let r = unsafe { regions(storage, storage_size, n, g.len(), w.cells()) };
-    source.fill(r.thetas);
-    // Cannot fail: hypotheses, grid and table length were validated above.
-    let learner = MarginalLearner::new(r.thetas, g, r.tables)?;
-    learner.reward_posterior(r.logw)?;
-    // SAFETY: `m` checked non-null and aligned; the caller guarantees it is
-    // writable memory of a `bf_marginal`.
-    let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
-    *h = MarginalHandle {
-        lent: Lent::new(tag::MARGINAL, m, storage, storage_size),
-        n: n as u32,
-        _pad: 0,
-        grid: *grid,
-        counts: [0; 4],
-        world: WorldRaw::from_world(&w),
-    };
-    Ok(())
+impl Posterior for Bound<'_> {
+    fn thetas(&self) -> &[Vec4] {
+        self.thetas
+    }
+
+    fn logw(&self) -> &[f32] {
+        self.logw
+    }
+
+    fn counts(&self) -> [u32; 4] {
+        self.h.counts
+    }
+
+    fn observe(&mut self, obs: &Observation<'_>) -> FfiResult<()> {
+        Bound::observe(self, obs)
+    }
+
+    fn reset(&mut self) -> FfiResult<()> {
+        let mut learner = MarginalLearner::resume(self.thetas, self.grid, self.tables, [false; 4])?;
+        learner.reset();
+        learner.reward_posterior(self.logw)?;
+        self.h.counts = [0; 4];
+        Ok(())
+    }
+}
+
+impl RewardLearner for bf_marginal {
+    type Bound<'a> = Bound<'a>;
+    /// The beta grid's points.
+    type Shape = usize;
+    type Config = bf_beta_grid;
+
+    unsafe fn bind<'a>(p: *mut Self) -> FfiResult<Bound<'a>> {
+        // SAFETY: forwarded.
+        unsafe { bind(p) }
+    }
+
+    fn check_shape(points: usize) -> FfiResult<()> {
+        if points < 2 {
+            return Err(bf_status::BetaGridPoints);
+        }
+        if points > BF_MAX_BETA_GRID_POINTS {
+            return Err(bf_status::Capacity);
+        }
+        Ok(())
+    }
+
+    fn storage_bytes(n: usize, cells: usize, points: usize) -> usize {
+        storage_bytes(n, points, cells)
+    }
+
+    fn configure(grid: &bf_beta_grid) -> FfiResult<usize> {
+        Ok(grid_of(grid)?.len())
+    }
+
+    unsafe fn fill(
+        m: *mut Self,
+        world: &World,
+        n: usize,
+        source: &Source<'_>,
+        grid: &bf_beta_grid,
+        storage: *mut u8,
+        storage_size: usize,
+    ) -> FfiResult<()> {
+        let g = grid_of(grid)?;
+        // SAFETY: `storage` is non-null, 8-aligned, `storage_bytes(n, B, S) <=
+        // storage_size` bytes (checked by the init), lent to the object by
+        // the caller, disjoint from the object and from the given hypotheses;
+        // n, B and S are within bounds.
+        let r = unsafe { regions(storage, storage_size, n, g.len(), world.cells()) };
+        source.fill(r.thetas);
+        // Cannot fail: hypotheses, grid and table length were validated.
+        let learner = MarginalLearner::new(r.thetas, g, r.tables)?;
+        learner.reward_posterior(r.logw)?;
+        // SAFETY: `m` checked non-null and aligned; the caller guarantees it
+        // is writable memory of a `bf_marginal`.
+        let h = unsafe { write(m.cast::<MarginalHandle>()) }?;
+        *h = MarginalHandle {
+            lent: Lent::new(tag::MARGINAL, m, storage, storage_size),
+            n: n as u32,
+            _pad: 0,
+            grid: *grid,
+            counts: [0; 4],
+            world: WorldRaw::from_world(world),
+        };
+        Ok(())
+    }
 }
 
 /// Bytes of storage a marginal learner with `n_hypotheses` hypotheses and a
@@ -361,20 +405,10 @@ pub unsafe extern "C" fn bf_marginal_storage_size(
     grid_points: usize,
     out_bytes: *mut usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `world`.
-        let w = unsafe { world_of(world) }?;
-        super::hypothesis_count(n_hypotheses)?;
-        if grid_points < 2 {
-            return Err(bf_status::BetaGridPoints);
-        }
-        if grid_points > BF_MAX_BETA_GRID_POINTS {
-            return Err(bf_status::Capacity);
-        }
-        let bytes = storage_bytes(n_hypotheses, grid_points, w.cells());
-        // SAFETY: the caller guarantees `out_bytes`.
-        unsafe { put_outside(out_bytes, &[span(world, 1)], bytes) }
-    })())
+    // SAFETY: forwarded contract.
+    unsafe {
+        reward_learner::storage_size::<bf_marginal>(world, n_hypotheses, grid_points, out_bytes)
+    }
 }
 
 /// Initialise a marginal learner on a copy of `world` with the
@@ -392,17 +426,9 @@ pub unsafe extern "C" fn bf_marginal_init(
     storage: *mut c_void,
     storage_size: usize,
 ) -> bf_status {
+    let grid = &bf_beta_grid::DEFAULT;
     // SAFETY: forwarded contract.
-    status(unsafe {
-        init(
-            m,
-            world,
-            Source::Fibonacci(n_hypotheses),
-            &bf_beta_grid::DEFAULT,
-            storage,
-            storage_size,
-        )
-    })
+    unsafe { reward_learner::init_fibonacci(m, world, n_hypotheses, grid, storage, storage_size) }
 }
 
 /// As `bf_marginal_init`, with the hypotheses given as `hypotheses_len / 4`
@@ -416,18 +442,19 @@ pub unsafe extern "C" fn bf_marginal_init_hypotheses(
     storage: *mut c_void,
     storage_size: usize,
 ) -> bf_status {
+    let grid = &bf_beta_grid::DEFAULT;
     // SAFETY: forwarded contract.
-    status(unsafe {
-        init_given(
+    unsafe {
+        reward_learner::init_given(
             m,
             world,
             hypotheses,
             hypotheses_len,
-            &bf_beta_grid::DEFAULT,
+            grid,
             storage,
             storage_size,
         )
-    })
+    }
 }
 
 /// As `bf_marginal_init_hypotheses`, on the caller's beta grid (bounds within
@@ -444,39 +471,23 @@ pub unsafe extern "C" fn bf_marginal_init_custom(
     storage: *mut c_void,
     storage_size: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `grid`; it is copied before any write.
-        let g = *unsafe { read(grid) }?;
-        // SAFETY: forwarded contract.
-        unsafe {
-            init_given(
-                m,
-                world,
-                hypotheses,
-                hypotheses_len,
-                &g,
-                storage,
-                storage_size,
-            )
-        }
-    })())
-}
-
-/// # Safety
-/// See [`bf_marginal_init_hypotheses`].
-unsafe fn init_given(
-    m: *mut bf_marginal,
-    world: *const bf_world,
-    hypotheses: *const f32,
-    hypotheses_len: usize,
-    grid: &bf_beta_grid,
-    storage: *mut c_void,
-    storage_size: usize,
-) -> FfiResult<()> {
-    // SAFETY: the caller guarantees `hypotheses_len` floats.
-    let source = unsafe { Source::given(hypotheses, hypotheses_len) }?;
+    // SAFETY: the caller guarantees `grid`; it is copied before any write.
+    let g = match unsafe { read(grid) } {
+        Ok(g) => *g,
+        Err(s) => return s,
+    };
     // SAFETY: forwarded contract.
-    unsafe { init(m, world, source, grid, storage, storage_size) }
+    unsafe {
+        reward_learner::init_given(
+            m,
+            world,
+            hypotheses,
+            hypotheses_len,
+            &g,
+            storage,
+            storage_size,
+        )
+    }
 }
 
 /// The beta grid of a marginal learner.
@@ -514,8 +525,8 @@ pub unsafe extern "C" fn bf_marginal_hypothesis_count(
     m: *const bf_marginal,
     out: *mut usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `m` and `out`.
-    status(unsafe { query(bind_ref(m), out, |b| Ok(b.thetas.len())) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::hypothesis_count(m, out) }
 }
 
 /// How many observations of one type the marginal learner has taken.
@@ -525,12 +536,8 @@ pub unsafe extern "C" fn bf_marginal_observation_count(
     feedback: bf_feedback,
     out: *mut u32,
 ) -> bf_status {
-    status((|| {
-        let k = feedback_type(feedback)?.index();
-        let count = |b: &Bound<'_>| Ok(b.h.counts.get(k).copied().unwrap_or(0));
-        // SAFETY: the caller guarantees `m` and `out`.
-        unsafe { query(bind_ref(m), out, count) }
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observation_count(m, feedback, out) }
 }
 
 /// Observe one demonstration. Costs `B` planning passes (one per grid beta).
@@ -540,7 +547,7 @@ pub unsafe extern "C" fn bf_marginal_observe_demonstration(
     demonstration: *const bf_trajectory,
 ) -> bf_status {
     // SAFETY: forwarded contract; one trajectory is an array of one.
-    unsafe { bf_marginal_observe_demonstrations(m, demonstration, 1) }
+    unsafe { reward_learner::observe_demonstrations(m, demonstration, 1) }
 }
 
 /// Observe up to `BF_MAX_DEMONSTRATIONS` demonstrations at once (one planning
@@ -551,10 +558,8 @@ pub unsafe extern "C" fn bf_marginal_observe_demonstrations(
     demonstrations: *const bf_trajectory,
     n_demonstrations: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees the trajectories and `m`.
-    status(unsafe {
-        super::observe::demonstrations(demonstrations, n_demonstrations, |o| bind(m)?.observe(o))
-    })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_demonstrations(m, demonstrations, n_demonstrations) }
 }
 
 /// Observe a comparison of trajectories `a` and `b`: `preferred` is
@@ -566,8 +571,8 @@ pub unsafe extern "C" fn bf_marginal_observe_comparison(
     b: *const bf_trajectory,
     preferred: u32,
 ) -> bf_status {
-    // SAFETY: the caller guarantees both trajectories and `m`.
-    status(unsafe { super::observe::comparison(a, b, preferred, |o| bind(m)?.observe(o)) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_comparison(m, a, b, preferred) }
 }
 
 /// Observe an e-stop: the person stopped the robot's `trajectory` after
@@ -578,8 +583,8 @@ pub unsafe extern "C" fn bf_marginal_observe_estop(
     trajectory: *const bf_trajectory,
     stop: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees the trajectory and `m`.
-    status(unsafe { super::observe::estop(trajectory, stop, |o| bind(m)?.observe(o)) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_estop(m, trajectory, stop) }
 }
 
 /// Observe a general choice: option `chosen` of `n_options` (1..=`BF_MAX_OPTIONS`),
@@ -591,8 +596,8 @@ pub unsafe extern "C" fn bf_marginal_observe_choice(
     n_options: usize,
     chosen: usize,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `n_options` options and `m`.
-    status(unsafe { super::observe::choice(options, n_options, chosen, |o| bind(m)?.observe(o)) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::observe_choice(m, options, n_options, chosen) }
 }
 
 /// Mean, MAP and entropy of the reward posterior with every type's beta
@@ -602,8 +607,8 @@ pub unsafe extern "C" fn bf_marginal_summary(
     m: *const bf_marginal,
     out: *mut bf_summary,
 ) -> bf_status {
-    // SAFETY: the caller guarantees `m` and `out`.
-    status(unsafe { query(bind_ref(m), out, |b| Ok(summary_of(b.thetas, b.logw))) })
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::summary(m, out) }
 }
 
 /// Copy the reward posterior's normalised log-weights into `out[..N]`
@@ -614,14 +619,8 @@ pub unsafe extern "C" fn bf_marginal_log_weights(
     out: *mut f32,
     out_len: usize,
 ) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind_ref(m) }?;
-        // SAFETY: the caller guarantees `out_len` writable floats.
-        let out = unsafe { out_array(out, out_len, b.logw.len(), &b.held()) }?;
-        out.copy_from_slice(b.logw);
-        Ok(())
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::log_weights(m, out, out_len) }
 }
 
 /// The beta marginal of one feedback type (`BF_FEEDBACK_*`): median, 5 % /
@@ -676,15 +675,8 @@ pub unsafe extern "C" fn bf_marginal_beta_log_probs(
 /// Forget every observation: the uniform prior over the hypotheses again.
 #[no_mangle]
 pub unsafe extern "C" fn bf_marginal_reset(m: *mut bf_marginal) -> bf_status {
-    status((|| {
-        // SAFETY: the caller guarantees `m`.
-        let b = unsafe { bind(m) }?;
-        let mut learner = MarginalLearner::resume(b.thetas, b.grid, b.tables, [false; 4])?;
-        learner.reset();
-        learner.reward_posterior(b.logw)?;
-        b.h.counts = [0; 4];
-        Ok(())
-    })())
+    // SAFETY: forwarded contract.
+    unsafe { reward_learner::reset(m) }
 }
 
 #[cfg(test)]

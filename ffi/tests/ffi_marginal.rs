@@ -1037,3 +1037,249 @@ fn storage_size_is_the_documented_formula_and_exactly_enough_at_either_alignment
         );
     }
 }
+
+/// A learner beside the marginal learner, on its own storage.
+struct Learner {
+    l: Box<bf_learner>,
+    storage: Vec<u64>,
+}
+
+impl Learner {
+    fn new(world: &bf_world, n: usize) -> Self {
+        let mut bytes = 0;
+        assert_eq!(
+            unsafe { bf_learner_storage_size(world, n, &mut bytes) },
+            bf_status::Ok
+        );
+        let mut storage = vec![0u64; bytes.div_ceil(8)];
+        let mut l: Box<bf_learner> = Box::new(zeroed());
+        let s = unsafe { bf_learner_init(&mut *l, world, n, storage.as_mut_ptr().cast(), bytes) };
+        assert_eq!(s, bf_status::Ok);
+        Learner { l, storage }
+    }
+
+    fn snapshot(&self) -> (Vec<u64>, Vec<u64>) {
+        let words: &[u64] = unsafe {
+            std::slice::from_raw_parts((&*self.l as *const bf_learner).cast(), BF_LEARNER_WORDS)
+        };
+        (words.to_vec(), self.storage.clone())
+    }
+}
+
+#[test]
+fn the_mirrored_entry_points_refuse_the_same_calls_with_the_same_status() {
+    let (cw, _) = small_world();
+    let n = 8;
+    let mut f = Fixture::new(small_world().0, n);
+    let mut lf = Learner::new(&cw, n);
+    let (l, m) = (&mut *lf.l as *mut bf_learner, f.m());
+    let (lz, mz): (*mut bf_learner, *mut bf_marginal) = (
+        Box::into_raw(Box::new(zeroed())),
+        Box::into_raw(Box::new(zeroed())),
+    );
+    let before = (lf.snapshot(), f.snapshot());
+    let (t, jump) = (traj(&PATH, &MOVES), traj(&[0, 2], &[3]));
+    let opts = [bf_features::default(); 2];
+    let mut out = [0.0f32; 64];
+    let (mut count, mut k, mut s) = (0usize, 0u32, bf_summary::default());
+    let nan = [f32::NAN; 8];
+    let fib = {
+        let mut v = vec![0.0f32; 4 * n];
+        assert_eq!(
+            unsafe { bf_hypotheses_fibonacci(v.as_mut_ptr(), v.len()) },
+            bf_status::Ok
+        );
+        v
+    };
+    let mut st = vec![0u64; 1 << 16];
+    let (sp, sn) = (st.as_mut_ptr().cast::<u8>(), st.len() * 8);
+    let odd = unsafe { sp.add(4) }.cast();
+    let (lnew, mnew): (*mut bf_learner, *mut bf_marginal) = (
+        Box::into_raw(Box::new(zeroed())),
+        Box::into_raw(Box::new(zeroed())),
+    );
+    let cells = BF_BETA_GRID_POINTS;
+    let null = ptr::null_mut::<f32>();
+    let inside = f.storage.as_mut_ptr().cast::<bf_summary>();
+    let linside = lf.storage.as_mut_ptr().cast::<bf_summary>();
+    let cases: Vec<(&str, bf_status, bf_status)> = unsafe {
+        vec![
+            (
+                "storage_size: no hypotheses",
+                bf_learner_storage_size(&*cw, 0, &mut count),
+                bf_marginal_storage_size(&*cw, 0, cells, &mut count),
+            ),
+            (
+                "storage_size: NULL world",
+                bf_learner_storage_size(ptr::null(), n, &mut count),
+                bf_marginal_storage_size(ptr::null(), n, cells, &mut count),
+            ),
+            (
+                "storage_size: NULL out",
+                bf_learner_storage_size(&*cw, n, ptr::null_mut()),
+                bf_marginal_storage_size(&*cw, n, cells, ptr::null_mut()),
+            ),
+            (
+                "init: NULL object",
+                bf_learner_init(ptr::null_mut(), &*cw, n, sp.cast(), sn),
+                bf_marginal_init(ptr::null_mut(), &*cw, n, sp.cast(), sn),
+            ),
+            (
+                "init: a learner passed as the world",
+                bf_learner_init(lnew, l.cast(), n, sp.cast(), sn),
+                bf_marginal_init(mnew, l.cast(), n, sp.cast(), sn),
+            ),
+            (
+                "init: too many hypotheses",
+                bf_learner_init(lnew, &*cw, BF_MAX_HYPOTHESES + 1, sp.cast(), sn),
+                bf_marginal_init(mnew, &*cw, BF_MAX_HYPOTHESES + 1, sp.cast(), sn),
+            ),
+            (
+                "init: storage too small",
+                bf_learner_init(lnew, &*cw, n, sp.cast(), 64),
+                bf_marginal_init(mnew, &*cw, n, sp.cast(), 64),
+            ),
+            (
+                "init: misaligned storage",
+                bf_learner_init(lnew, &*cw, n, odd, sn - 8),
+                bf_marginal_init(mnew, &*cw, n, odd, sn - 8),
+            ),
+            (
+                "init: storage over the object",
+                bf_learner_init(sp.cast(), &*cw, n, sp.cast(), sn),
+                bf_marginal_init(sp.cast(), &*cw, n, sp.cast(), sn),
+            ),
+            (
+                "init_hypotheses: not whole 4-vectors",
+                bf_learner_init_hypotheses(lnew, &*cw, fib.as_ptr(), 7, sp.cast(), sn),
+                bf_marginal_init_hypotheses(mnew, &*cw, fib.as_ptr(), 7, sp.cast(), sn),
+            ),
+            (
+                "init_hypotheses: NaN",
+                bf_learner_init_hypotheses(lnew, &*cw, nan.as_ptr(), 8, sp.cast(), sn),
+                bf_marginal_init_hypotheses(mnew, &*cw, nan.as_ptr(), 8, sp.cast(), sn),
+            ),
+            (
+                "init_hypotheses: inside the storage",
+                bf_learner_init_hypotheses(lnew, &*cw, sp.cast(), 8, sp.cast(), sn),
+                bf_marginal_init_hypotheses(mnew, &*cw, sp.cast(), 8, sp.cast(), sn),
+            ),
+            (
+                "hypothesis_count: NULL out",
+                bf_learner_hypothesis_count(l, ptr::null_mut()),
+                bf_marginal_hypothesis_count(m, ptr::null_mut()),
+            ),
+            (
+                "hypothesis_count: zeroed",
+                bf_learner_hypothesis_count(lz, &mut count),
+                bf_marginal_hypothesis_count(mz, &mut count),
+            ),
+            (
+                "observation_count: unknown type",
+                bf_learner_observation_count(l, 4, &mut k),
+                bf_marginal_observation_count(m, 4, &mut k),
+            ),
+            (
+                "observation_count: the other kind",
+                bf_learner_observation_count(m.cast(), 0, &mut k),
+                bf_marginal_observation_count(l.cast(), 0, &mut k),
+            ),
+            (
+                "observe_demonstration: NULL",
+                bf_learner_observe_demonstration(l, ptr::null()),
+                bf_marginal_observe_demonstration(m, ptr::null()),
+            ),
+            (
+                "observe_demonstrations: none",
+                bf_learner_observe_demonstrations(l, &t, 0),
+                bf_marginal_observe_demonstrations(m, &t, 0),
+            ),
+            (
+                "observe_demonstrations: too many",
+                bf_learner_observe_demonstrations(l, &t, BF_MAX_DEMONSTRATIONS + 1),
+                bf_marginal_observe_demonstrations(m, &t, BF_MAX_DEMONSTRATIONS + 1),
+            ),
+            (
+                "observe_demonstrations: impossible",
+                bf_learner_observe_demonstrations(l, &jump, 1),
+                bf_marginal_observe_demonstrations(m, &jump, 1),
+            ),
+            (
+                "observe_comparison: preferred 2",
+                bf_learner_observe_comparison(l, &t, &t, 2),
+                bf_marginal_observe_comparison(m, &t, &t, 2),
+            ),
+            (
+                "observe_comparison: zeroed",
+                bf_learner_observe_comparison(lz, &t, &t, BF_PREFER_A),
+                bf_marginal_observe_comparison(mz, &t, &t, BF_PREFER_A),
+            ),
+            (
+                "observe_estop: past the end",
+                bf_learner_observe_estop(l, &t, 6),
+                bf_marginal_observe_estop(m, &t, 6),
+            ),
+            (
+                "observe_choice: no options",
+                bf_learner_observe_choice(l, opts.as_ptr(), 0, 0),
+                bf_marginal_observe_choice(m, opts.as_ptr(), 0, 0),
+            ),
+            (
+                "observe_choice: chosen out of range",
+                bf_learner_observe_choice(l, opts.as_ptr(), 2, 2),
+                bf_marginal_observe_choice(m, opts.as_ptr(), 2, 2),
+            ),
+            (
+                "summary: NULL out",
+                bf_learner_summary(l, ptr::null_mut()),
+                bf_marginal_summary(m, ptr::null_mut()),
+            ),
+            (
+                "summary: out in the storage",
+                bf_learner_summary(l, linside),
+                bf_marginal_summary(m, inside),
+            ),
+            (
+                "summary: zeroed",
+                bf_learner_summary(lz, &mut s),
+                bf_marginal_summary(mz, &mut s),
+            ),
+            (
+                "log_weights: short",
+                bf_learner_log_weights(l, out.as_mut_ptr(), n - 1),
+                bf_marginal_log_weights(m, out.as_mut_ptr(), n - 1),
+            ),
+            (
+                "log_weights: NULL",
+                bf_learner_log_weights(l, null, n),
+                bf_marginal_log_weights(m, null, n),
+            ),
+            (
+                "reset: NULL",
+                bf_learner_reset(ptr::null_mut()),
+                bf_marginal_reset(ptr::null_mut()),
+            ),
+            (
+                "reset: the other kind",
+                bf_learner_reset(m.cast()),
+                bf_marginal_reset(l.cast()),
+            ),
+        ]
+    };
+    let differ: Vec<String> = cases
+        .iter()
+        .filter(|(_, a, b)| a != b || *a == bf_status::Ok)
+        .map(|(what, a, b)| format!("{what}: learner {a:?}, marginal {b:?}"))
+        .collect();
+    assert!(differ.is_empty(), "{differ:#?}");
+    assert_eq!((lf.snapshot(), f.snapshot()), before);
+    assert!(out.iter().all(|&x| x == 0.0) && s == bf_summary::default());
+    unsafe {
+        for p in [lz, lnew] {
+            drop(Box::from_raw(p));
+        }
+        for p in [mz, mnew] {
+            drop(Box::from_raw(p));
+        }
+    }
+}
