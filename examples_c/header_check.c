@@ -87,7 +87,7 @@ static void float_limits(void) {
     check(ok && g.beta_min == BF_BETA_GRID_MIN && g.beta_max == BF_BETA_GRID_MAX &&
               g.points == BF_BETA_GRID_POINTS && g.prior_mean == BF_BETA_GRID_PRIOR_MEAN &&
               g.prior_sd == BF_BETA_GRID_PRIOR_SD,
-          "the default grid is BF_BETA_GRID_MIN..MAX, _POINTS, _PRIOR_MEAN, _PRIOR_SD");
+          "the default grid is BF_BETA_GRID_MIN, _MAX, _POINTS, _PRIOR_MEAN, _PRIOR_SD");
     const bf_beta_grid grids[2] = {
         {BF_BETA_GRID_MIN, BF_BETA_GRID_MAX, BF_BETA_GRID_POINTS, BF_BETA_GRID_PRIOR_MEAN,
          BF_BETA_GRID_PRIOR_SD},
