@@ -164,10 +164,11 @@ impl Bound_<'_> {
     }
 
     /// Run `f` on the world, the records added so far as the core's type,
-    /// and the workspace. The records are first decoded and re-validated
-    /// (`StorageCorrupt`, and nothing written, when any was changed outside
-    /// the library), then held in place as `CalibrationObservation`s for the
-    /// call, and written back as the same bytes whatever `f` returns.
+    /// and the workspace. Each record is decoded and re-validated as it is
+    /// turned into a `CalibrationObservation` in place; when one was changed
+    /// outside the library, those already turned are written back and the
+    /// call is `StorageCorrupt` with the storage as it was. After `f`, every
+    /// record is written back as the same bytes, whatever `f` returned.
     fn with_set<R>(
         &mut self,
         f: impl FnOnce(&World, &[CalibrationObservation], &mut [Lanes]) -> FfiResult<R>,
@@ -177,42 +178,47 @@ impl Bound_<'_> {
             return f(&self.world, &[], self.ws);
         }
         let kind = super::feedback_type(self.h.kind).map_err(|_| bf_status::StorageCorrupt)?;
-        for i in 0..n {
-            // SAFETY: slot `i < count <= capacity` was written by `add` with a
-            // whole `Record` (plain bytes: any value is one), and nothing else
-            // accesses the storage during the call.
-            let r = unsafe { self.slot(i).read() };
-            record::decoded(&r, &self.world, kind)?;
-        }
-        let typed = self.records.cast::<CalibrationObservation>();
         // Typed record `i` takes bytes `[i s, (i + 1) s)` with `s <= RECORD_BYTES`
         // (asserted): in increasing `i` it overwrites only slots `<= i`, whose
         // records were read before, and in decreasing `i` the way back
         // overwrites only typed records already read back.
+        let typed = self.records.cast::<CalibrationObservation>();
         for i in 0..n {
-            // SAFETY: as above; record `i` is read before typed record `i` is
-            // written, 16-aligned (the records region is, and `s` is a
-            // multiple of the type's alignment), inside the records region.
-            unsafe {
-                let r = self.slot(i).read();
-                if let Ok(o) = record::decoded(&r, &self.world, kind) {
-                    typed.add(i).write(o);
+            // SAFETY: slot `i < count <= capacity` was written by `add` with a
+            // whole `Record` (plain bytes: any value is one) and is read before
+            // typed record `i` (16-aligned: the records region is, and `s` is a
+            // multiple of the type's alignment) is written over it; nothing
+            // else accesses the storage during the call.
+            let decoded = record::decode(&unsafe { self.slot(i).read() }, &self.world, kind);
+            match decoded {
+                // SAFETY: as above.
+                Some(o) => unsafe { typed.add(i).write(o) },
+                None => {
+                    self.write_back(i);
+                    return Err(bf_status::StorageCorrupt);
                 }
             }
         }
-        // SAFETY: typed records `0..n` were all written just above (every one
-        // decoded in the first pass), and are not written while `set` lives.
+        // SAFETY: typed records `0..n` were all written just above, and are
+        // not written while `set` lives.
         let set = unsafe { core::slice::from_raw_parts(typed, n) };
         let result = f(&self.world, set, self.ws);
+        self.write_back(n);
+        result
+    }
+
+    /// Write typed records `0..n` back as their records, last first.
+    fn write_back(&mut self, n: usize) {
+        let typed = self.records.cast::<CalibrationObservation>();
         for i in (0..n).rev() {
-            // SAFETY: typed record `i` is read before record `i` is written
-            // back over it (and over typed records `> i`, already read back).
+            // SAFETY: typed record `i < n` was written by `with_set`; it is
+            // read before record `i` is written back over it (and over typed
+            // records `> i`, already read back).
             unsafe {
                 let o = typed.add(i).read();
                 self.slot(i).write(record::encode(&o));
             }
         }
-        result
     }
 
     /// Add one record completely or not at all.
@@ -222,7 +228,7 @@ impl Bound_<'_> {
         if self.h.count != 0 && self.h.kind != kind {
             return Err(bf_status::MixedFeedback);
         }
-        answer.as_observation().check(&self.world)?;
+        record::check(&answer, &self.world)?;
         if self.h.count >= self.h.capacity {
             return Err(bf_status::Capacity);
         }

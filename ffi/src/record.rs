@@ -19,7 +19,7 @@
 //! actions, zeros to the capacity) or up to 8 options of 5 f32 each;
 //! zeros to the end.
 
-use super::{check_magnitude, FfiResult};
+use super::check_magnitude;
 use betafit::feedback::{FeedbackType, Preference};
 use betafit::fit::{CalibrationAnswer, CalibrationObservation, MAX_CALIBRATION_OPTIONS};
 use betafit::world::{Features, Trajectory, World, MAX_HORIZON};
@@ -62,12 +62,25 @@ fn f32_at(bytes: &[u8], at: usize) -> f32 {
     f32::from_le_bytes(b.try_into().unwrap_or([0; 4]))
 }
 
+/// `N` floats at `at`, each within `BF_MAX_MAGNITUDE` (as the ABI accepts
+/// rewards and features), or `None`.
+#[inline(never)]
+fn floats<const N: usize>(bytes: &[u8], at: usize) -> Option<[f32; N]> {
+    let mut x = [0.0f32; N];
+    for (k, v) in x.iter_mut().enumerate() {
+        *v = f32_at(bytes, at + 4 * k);
+        check_magnitude(*v).ok()?;
+    }
+    Some(x)
+}
+
 fn put_f32s(dst: &mut [u8], at: usize, xs: &[f32]) {
     for (k, x) in xs.iter().enumerate() {
         put(dst, at + 4 * k, &x.to_le_bytes());
     }
 }
 
+#[inline(never)]
 fn put_traj(dst: &mut [u8], at: usize, t: &Trajectory) {
     put(dst, at, &[t.len() as u8]);
     for (k, s) in t.states().iter().enumerate() {
@@ -77,6 +90,7 @@ fn put_traj(dst: &mut [u8], at: usize, t: &Trajectory) {
 }
 
 /// The trajectory stored at `at`, shape-checked (not yet against a world).
+#[inline(never)]
 fn traj_at(bytes: &[u8], at: usize) -> Option<Trajectory> {
     let len = usize::from(*bytes.get(at)?);
     if len > MAX_HORIZON {
@@ -91,7 +105,15 @@ fn traj_at(bytes: &[u8], at: usize) -> Option<Trajectory> {
     Trajectory::new(cells.get(..len + 1)?, actions).ok()
 }
 
+/// The checks of `bf_calibration_add_*` on an answer (one copy of the
+/// world's checks for the add and the decode: the firmware's flash counts).
+#[inline(never)]
+pub(crate) fn check(answer: &CalibrationAnswer, world: &World) -> Result<(), betafit::Error> {
+    answer.as_observation().check(world)
+}
+
 /// The one encoding of a validated observation.
+#[inline(never)]
 pub(crate) fn encode(o: &CalibrationObservation) -> Record {
     let mut r = [0u8; RECORD_BYTES];
     put_f32s(&mut r, 0, &o.reward.to_array());
@@ -137,16 +159,14 @@ pub(crate) fn encode(o: &CalibrationObservation) -> Record {
 /// checks of `bf_calibration_add_*`, and bytes that are exactly its encoding
 /// (so that writing it back restores them). `None` otherwise: the storage
 /// was changed outside the library.
+#[inline(never)]
 pub(crate) fn decode(
     r: &Record,
     world: &World,
     kind: FeedbackType,
 ) -> Option<CalibrationObservation> {
     let b = &r.0;
-    let w: [f32; 4] = core::array::from_fn(|k| f32_at(b, 4 * k));
-    if w.iter().any(|&x| check_magnitude(x).is_err()) {
-        return None;
-    }
+    let w: [f32; 4] = floats(b, 0)?;
     let head = get(b, 16, 4);
     let (stored, value, count) = (*head.first()?, *head.get(1)?, *head.get(2)?);
     if usize::from(stored) != kind.index() {
@@ -174,11 +194,7 @@ pub(crate) fn decode(
             }
             let mut opts = [Features::ZERO; MAX_CALIBRATION_OPTIONS];
             for (k, o) in opts.iter_mut().take(n).enumerate() {
-                let x: [f32; 5] =
-                    core::array::from_fn(|j| f32_at(b, BODY + OPTION_BYTES * k + 4 * j));
-                if x.iter().any(|&v| check_magnitude(v).is_err()) {
-                    return None;
-                }
+                let x: [f32; 5] = floats(b, BODY + OPTION_BYTES * k)?;
                 *o = Features {
                     phi: Vec4::new(x[0], x[1], x[2], x[3]),
                     goal: x[4],
@@ -187,21 +203,12 @@ pub(crate) fn decode(
             CalibrationAnswer::choice(opts.get(..n)?, usize::from(value)).ok()?
         }
     };
-    answer.as_observation().check(world).ok()?;
+    check(&answer, world).ok()?;
     let o = CalibrationObservation {
         reward: Vec4::from_array(w),
         answer,
     };
     (encode(&o) == *r).then_some(o)
-}
-
-/// [`decode`] as a status: `StorageCorrupt` for a record the library did not write.
-pub(crate) fn decoded(
-    r: &Record,
-    world: &World,
-    kind: FeedbackType,
-) -> FfiResult<CalibrationObservation> {
-    decode(r, world, kind).ok_or(super::bf_status::StorageCorrupt)
 }
 
 #[cfg(test)]

@@ -1138,6 +1138,22 @@ fn random_bytes_in_calibration_storage_are_storage_corrupt_and_change_nothing() 
                 "{kind:?}: an output was written"
             );
         }
+        // Only the last record changed (a NaN reward): the records before it,
+        // read as the core's type by then, are written back as they were.
+        cal.storage[..records].copy_from_slice(&kept);
+        let last = pad + BF_CALIBRATION_STORAGE_PER_RECORD * (cal.count() - 1);
+        let bytes = cal.storage.as_mut_ptr().cast::<u8>();
+        unsafe { bytes.add(last).cast::<f32>().write_unaligned(f32::NAN) };
+        let changed = cal.storage.clone();
+        let mut mle = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut mle) },
+            bf_status::StorageCorrupt
+        );
+        assert_eq!(
+            cal.storage, changed,
+            "{kind:?}: the records were not restored"
+        );
         // The records back: the fit is the same bit for bit, and leaves the
         // records as it found them.
         cal.storage[..records].copy_from_slice(&kept);
