@@ -10,11 +10,12 @@
 //! `capacity` records of `BF_CALIBRATION_STORAGE_PER_RECORD` bytes, then
 //! `3 S` lanes of workspace (`BF_CALIBRATION_STORAGE_PER_CELL` bytes per cell).
 //! The records are written only by the library and only after they were
-//! validated against the world; the storage is lent, not shared: a caller
-//! that writes into it breaks the contract (unlike a learner's, a record is
-//! not plain data that could be re-validated).
+//! validated against the world, as plain bytes (`record.rs`) that every call
+//! that reads them re-validates, as a learner's bind re-validates its
+//! storage: bytes changed outside the library give `BF_STATUS_STORAGE_CORRUPT`.
 
 use super::object::{self, query, Held, Lent};
+use super::record::{self, Record, RECORD_BYTES};
 use super::world::{bf_world, world_of, WorldRaw};
 use super::{
     bf_features, bf_feedback, bf_reward, bf_status, bf_trajectory, check_ptr, features, outside,
@@ -101,7 +102,8 @@ const fn storage_bytes(capacity: usize, cells: usize) -> usize {
 pub(crate) struct Bound_<'a> {
     h: &'a mut CalibrationHandle,
     world: World,
-    records: *mut CalibrationObservation,
+    /// The first record slot (16-aligned, inside the lent storage).
+    records: *mut u8,
     ws: &'a mut [Lanes],
 }
 
@@ -134,7 +136,7 @@ unsafe fn bind<'a>(cal: *mut bf_calibration) -> FfiResult<Bound_<'a>> {
         let base = storage.add(pad);
         let ws = base.add(BF_CALIBRATION_STORAGE_PER_RECORD * capacity);
         (
-            base.cast::<CalibrationObservation>(),
+            base,
             core::slice::from_raw_parts_mut(ws.cast::<Lanes>(), 3 * world.cells()),
         )
     };
@@ -152,13 +154,71 @@ impl Held for Bound_<'_> {
     }
 }
 
-impl<'a> Bound_<'a> {
-    /// The world, the records added so far, and the workspace.
-    fn split(self) -> (World, &'a [CalibrationObservation], &'a mut [Lanes]) {
-        // SAFETY: the first `count <= capacity` records were written by `add`
-        // (validated) into the lent storage; the workspace is a disjoint region.
-        let set = unsafe { core::slice::from_raw_parts(self.records, self.h.count as usize) };
-        (self.world, set, self.ws)
+impl Bound_<'_> {
+    /// Record slot `i` (`i < capacity`): `RECORD_BYTES` bytes of the lent storage.
+    fn slot(&self, i: usize) -> *mut Record {
+        debug_assert!(i < self.h.capacity as usize);
+        // SAFETY: `i < capacity` (callers), so the slot is inside the records
+        // region of the lent storage (checked by `bind`).
+        unsafe { self.records.add(RECORD_BYTES * i).cast::<Record>() }
+    }
+
+    /// Run `f` on the world, the records added so far as the core's type,
+    /// and the workspace. Each record is decoded and re-validated as it is
+    /// turned into a `CalibrationObservation` in place; when one was changed
+    /// outside the library, those already turned are written back and the
+    /// call is `StorageCorrupt` with the storage as it was. After `f`, every
+    /// record is written back as the same bytes, whatever `f` returned.
+    fn with_set<R>(
+        &mut self,
+        f: impl FnOnce(&World, &[CalibrationObservation], &mut [Lanes]) -> FfiResult<R>,
+    ) -> FfiResult<R> {
+        let n = self.h.count as usize;
+        if n == 0 {
+            return f(&self.world, &[], self.ws);
+        }
+        let kind = super::feedback_type(self.h.kind).map_err(|_| bf_status::StorageCorrupt)?;
+        // Typed record `i` takes bytes `[i s, (i + 1) s)` with `s <= RECORD_BYTES`
+        // (asserted): in increasing `i` it overwrites only slots `<= i`, whose
+        // records were read before, and in decreasing `i` the way back
+        // overwrites only typed records already read back.
+        let typed = self.records.cast::<CalibrationObservation>();
+        for i in 0..n {
+            // SAFETY: slot `i < count <= capacity` was written by `add` with a
+            // whole `Record` (plain bytes: any value is one) and is read before
+            // typed record `i` (16-aligned: the records region is, and `s` is a
+            // multiple of the type's alignment) is written over it; nothing
+            // else accesses the storage during the call.
+            let decoded = record::decode(&unsafe { self.slot(i).read() }, &self.world, kind);
+            match decoded {
+                // SAFETY: as above.
+                Some(o) => unsafe { typed.add(i).write(o) },
+                None => {
+                    self.write_back(i);
+                    return Err(bf_status::StorageCorrupt);
+                }
+            }
+        }
+        // SAFETY: typed records `0..n` were all written just above, and are
+        // not written while `set` lives.
+        let set = unsafe { core::slice::from_raw_parts(typed, n) };
+        let result = f(&self.world, set, self.ws);
+        self.write_back(n);
+        result
+    }
+
+    /// Write typed records `0..n` back as their records, last first.
+    fn write_back(&mut self, n: usize) {
+        let typed = self.records.cast::<CalibrationObservation>();
+        for i in (0..n).rev() {
+            // SAFETY: typed record `i < n` was written by `with_set`; it is
+            // read before record `i` is written back over it (and over typed
+            // records `> i`, already read back).
+            unsafe {
+                let o = typed.add(i).read();
+                self.slot(i).write(record::encode(&o));
+            }
+        }
     }
 
     /// Add one record completely or not at all.
@@ -168,17 +228,14 @@ impl<'a> Bound_<'a> {
         if self.h.count != 0 && self.h.kind != kind {
             return Err(bf_status::MixedFeedback);
         }
-        answer.as_observation().check(&self.world)?;
+        record::check(&answer, &self.world)?;
         if self.h.count >= self.h.capacity {
             return Err(bf_status::Capacity);
         }
+        let rec = record::encode(&CalibrationObservation { reward, answer });
         // SAFETY: `count < capacity` (checked): the slot is inside the records
-        // region of the lent storage, 16-aligned, and not borrowed elsewhere.
-        unsafe {
-            self.records
-                .add(self.h.count as usize)
-                .write(CalibrationObservation { reward, answer });
-        }
+        // region of the lent storage and not borrowed elsewhere.
+        unsafe { self.slot(self.h.count as usize).write(rec) };
         self.h.count += 1;
         self.h.kind = kind;
         Ok(())
@@ -207,7 +264,7 @@ pub unsafe extern "C" fn bf_calibration_storage_size(
 
 /// Initialise an empty calibration set of up to `capacity` records
 /// (1..=`BF_MAX_CALIBRATION`) on a copy of `world`. `storage` (8-aligned,
-/// `storage_len` bytes, at least `bf_calibration_storage_size`) is lent to it
+/// `storage_size` bytes, at least `bf_calibration_storage_size`) is lent to it
 /// until it is initialised again or abandoned.
 #[no_mangle]
 pub unsafe extern "C" fn bf_calibration_init(
@@ -215,7 +272,7 @@ pub unsafe extern "C" fn bf_calibration_init(
     world: *const bf_world,
     capacity: usize,
     storage: *mut c_void,
-    storage_len: usize,
+    storage_size: usize,
 ) -> bf_status {
     status((|| {
         check_ptr(cal)?;
@@ -227,7 +284,7 @@ pub unsafe extern "C" fn bf_calibration_init(
         let held = object::lend(
             cal,
             storage,
-            storage_len,
+            storage_size,
             storage_bytes(capacity, w.cells()),
         )?;
         // The world must survive the writes below.
@@ -236,7 +293,7 @@ pub unsafe extern "C" fn bf_calibration_init(
         // `bf_calibration` memory.
         let h = unsafe { write(cal.cast::<CalibrationHandle>()) }?;
         *h = CalibrationHandle {
-            lent: Lent::new(tag::CALIBRATION, cal, storage.cast::<u8>(), storage_len),
+            lent: Lent::new(tag::CALIBRATION, cal, storage.cast::<u8>(), storage_size),
             capacity: capacity as u32,
             count: 0,
             kind: NO_KIND,
@@ -381,10 +438,10 @@ pub unsafe extern "C" fn bf_calibration_fit_mle(
     status((|| {
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         outside(out, 1, &b.held())?;
-        let (world, set, ws) = b.split();
-        let f = fit::fit_mle(&world, set, BetaRange::DEFAULT, ws)?;
+        let f =
+            b.with_set(|world, set, ws| Ok(fit::fit_mle(world, set, BetaRange::DEFAULT, ws)?))?;
         let value = bf_beta_mle {
             beta: f.beta,
             log_likelihood: f.log_likelihood,
@@ -452,12 +509,13 @@ pub unsafe extern "C" fn bf_calibration_fit_bayes(
         check_quantile(q)?;
         check_ptr(out)?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         outside(out, 1, &b.held())?;
-        let (world, set, ws) = b.split();
         let mut logp = [0.0f32; BF_BETA_GRID_POINTS];
-        let p = fit::fit_bayes(&world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
-        let value = beta_bayes(&p, q)?;
+        let value = b.with_set(|world, set, ws| {
+            let p = fit::fit_bayes(world, set, &BetaGrid::DEFAULT, ws, &mut logp)?;
+            beta_bayes(&p, q)
+        })?;
         // SAFETY: the caller guarantees `out`.
         unsafe { put(out, value) }
     })())
@@ -538,7 +596,7 @@ pub unsafe extern "C" fn bf_calibration_select(
     offers: *const super::bf_offers,
     seed: u64,
     scratch: *mut c_void,
-    scratch_len: usize,
+    scratch_size: usize,
     out: *mut super::bf_selection,
 ) -> bf_status {
     use super::selection::{belief_bytes, choose_among, offered, Scratch};
@@ -548,11 +606,10 @@ pub unsafe extern "C" fn bf_calibration_select(
         // SAFETY: the caller guarantees `offers`.
         let o = unsafe { read(offers) }?;
         // SAFETY: the caller guarantees `cal`.
-        let b = unsafe { bind(cal) }?;
+        let mut b = unsafe { bind(cal) }?;
         let owner = b.held();
         outside(out, 1, &owner)?;
-        let (count, kind) = (b.h.count, b.h.kind);
-        let (world, set, ws) = b.split();
+        let (count, kind, world) = (b.h.count, b.h.kind, b.world);
         // SAFETY: the caller guarantees the offered arrays.
         let off = unsafe { offered(o, &world) }?;
         let mut kinds = off.kinds();
@@ -561,12 +618,12 @@ pub unsafe extern "C" fn bf_calibration_select(
             return Err(bf_status::MixedFeedback);
         }
         let needed = off.bytes(BF_BETA_GRID_POINTS, &world)?;
-        // SAFETY: the caller lends `scratch_len` bytes of scratch.
-        let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_len, needed) }?;
+        // SAFETY: the caller lends `scratch_size` bytes of scratch.
+        let mut sc = unsafe { Scratch::beside(&owner, scratch, scratch_size, needed) }?;
         // SAFETY: validated by `offered` above.
         unsafe { sc.disjoint_from_offers(offers, &off) }?;
         sc.disjoint_from(out, 1)?;
-        let (betas, logp) = grid_posterior(&world, set, ws)?;
+        let (betas, logp) = b.with_set(grid_posterior)?;
         let blocks = belief_bytes(BF_BETA_GRID_POINTS)? / size_of::<betafit::active::HypBlock>();
         let storage = sc.take(blocks, betafit::active::HypBlock::EMPTY)?;
         let belief = betafit::active::Belief::betas(theta, &betas, &logp, storage)?;

@@ -15,8 +15,11 @@
 //! fallible function returns a [`bf_status`] (`BF_STATUS_OK` = 0, one value
 //! per distinct failure, never renumbered); outputs are out-parameters written
 //! only on success; inputs are `const` pointers; every buffer pointer is
-//! followed by its length in elements of the pointed type; a buffer of length
-//! 0 may be NULL. A failed call changes nothing the caller can observe (the
+//! followed by its length (`<buffer>_len` or `n_<items>` in elements of the
+//! pointed type, `<buffer>_size` in bytes of a `void *` buffer); a buffer of length
+//! 0 may be NULL; a length no buffer can have gets the status of its own rule
+//! (a count limit, a length that must match) or `BF_STATUS_PARAMETER` ([`slice`]).
+//! A failed call changes nothing the caller can observe (the
 //! learner's workspace is scratch and not part of its state). No caller buffer
 //! may share a byte with an object of the call (its struct or lent storage)
 //! or with another output of the call (`disjoint`, checked before anything
@@ -57,6 +60,10 @@ pub mod marginal;
 pub(crate) mod object;
 pub mod person;
 pub mod policy_cache;
+/// cbindgen:ignore
+pub(crate) mod record;
+/// cbindgen:ignore
+pub(crate) mod reward_learner;
 pub mod selection;
 pub mod world;
 
@@ -72,6 +79,7 @@ pub use world::*;
 use betafit::error::Error;
 use betafit::world::Features;
 use core::ffi::c_char;
+use core::mem::size_of;
 use glam::Vec4;
 
 /// The result of every fallible call. Values are part of the ABI and are
@@ -101,7 +109,7 @@ pub enum bf_status {
     GridSize = 8,
     /// The colour map does not have one entry per cell.
     ColourMapLength = 9,
-    /// A colour outside 0..4.
+    /// A colour outside 0 to 3.
     Colour = 10,
     /// The goal cell is outside the grid.
     GoalOutOfRange = 11,
@@ -122,7 +130,7 @@ pub enum bf_status {
     TrajectoryTooLong = 18,
     /// A cell outside the grid.
     CellOutOfRange = 19,
-    /// An action outside 0..4.
+    /// An action outside 0 to 3.
     ActionOutOfRange = 20,
     /// A step after the goal was entered (the goal is terminal).
     StepAfterGoal = 21,
@@ -146,8 +154,9 @@ pub enum bf_status {
     /// A finite value beyond `BF_MAX_MAGNITUDE`, where the library cannot
     /// guarantee finite posteriors.
     Magnitude = 30,
-    /// The learner's storage was changed outside the library (NaN or
-    /// out-of-range values found in it).
+    /// An object or the storage lent to it was changed outside the library
+    /// (values the library never writes found in it: a NaN weight, an
+    /// out-of-range count, a calibration record it did not write).
     StorageCorrupt = 31,
     /// Not a learner image, or an image whose contents are invalid.
     BadImage = 32,
@@ -237,7 +246,7 @@ impl bf_status {
             bf_status::Moved => "the object was copied or moved after initialisation\0",
             bf_status::GridSize => "the grid is empty or larger than 16 x 16\0",
             bf_status::ColourMapLength => "the colour map does not have one entry per cell\0",
-            bf_status::Colour => "a colour is outside 0..4\0",
+            bf_status::Colour => "a colour is outside 0 to 3\0",
             bf_status::GoalOutOfRange => "the goal cell is outside the grid\0",
             bf_status::Noise => "transition noise must be a finite value in [0, 1]\0",
             bf_status::Horizon => "the horizon must be in 1..=64\0",
@@ -249,7 +258,7 @@ impl bf_status {
             }
             bf_status::TrajectoryTooLong => "a trajectory is longer than the horizon\0",
             bf_status::CellOutOfRange => "a cell is outside the grid\0",
-            bf_status::ActionOutOfRange => "an action is outside 0..4\0",
+            bf_status::ActionOutOfRange => "an action is outside 0 to 3\0",
             bf_status::StepAfterGoal => "a step comes after the goal was entered\0",
             bf_status::ImpossibleTransition => "a transition the dynamics cannot produce\0",
             bf_status::ChoiceOutOfRange => "a choice, preference or stop index is out of range\0",
@@ -262,7 +271,9 @@ impl bf_status {
             bf_status::Parameter => "a parameter is outside its documented range\0",
             bf_status::BadFeedbackType => "unknown feedback type\0",
             bf_status::Magnitude => "a value is beyond BF_MAX_MAGNITUDE\0",
-            bf_status::StorageCorrupt => "the learner's storage was modified outside the library\0",
+            bf_status::StorageCorrupt => {
+                "an object or its storage was modified outside the library\0"
+            }
             bf_status::BadImage => "not a valid learner image\0",
             bf_status::VersionMismatch => "the image has another format version\0",
             bf_status::ConfigMismatch => {
@@ -342,11 +353,44 @@ pub extern "C" fn bf_status_str(status: u32) -> *const c_char {
     msg.as_ptr().cast()
 }
 
-/// The library version, e.g. "0.1.0" (static, NUL-terminated).
+/// The version of the linked library, "MAJOR.MINOR.PATCH" (static,
+/// NUL-terminated): the `BF_VERSION` of the header it was built with, so
+/// that `strcmp(bf_version(), BF_VERSION) != 0` finds a program compiled
+/// against the header of another version.
 #[no_mangle]
 pub extern "C" fn bf_version() -> *const c_char {
     concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
 }
+
+/// Major version of the library this header belongs to (`BF_VERSION` is
+/// the three as a string). The ABI may change between minor versions while
+/// the major version is 0.
+pub const BF_VERSION_MAJOR: u32 = 0;
+/// Minor version of the library this header belongs to.
+pub const BF_VERSION_MINOR: u32 = 1;
+/// Patch version of the library this header belongs to.
+pub const BF_VERSION_PATCH: u32 = 0;
+
+/// A decimal number, at compile time (0 for anything else).
+const fn decimal(s: &str) -> u32 {
+    let b = s.as_bytes();
+    let mut i = 0;
+    let mut n = 0u32;
+    while i < b.len() {
+        n = n * 10 + (b[i] - b'0') as u32;
+        i += 1;
+    }
+    n
+}
+
+// The header's version is the package's, which `bf_version` returns; a
+// pre-release suffix would not be in `BF_VERSION`.
+const _: () = {
+    assert!(BF_VERSION_MAJOR == decimal(env!("CARGO_PKG_VERSION_MAJOR")));
+    assert!(BF_VERSION_MINOR == decimal(env!("CARGO_PKG_VERSION_MINOR")));
+    assert!(BF_VERSION_PATCH == decimal(env!("CARGO_PKG_VERSION_PATCH")));
+    assert!(env!("CARGO_PKG_VERSION_PRE").is_empty());
+};
 
 // ---------------------------------------------------------------------------
 // Limits of the ABI. Literal values (cbindgen evaluates no paths), asserted
@@ -421,6 +465,11 @@ pub struct bf_features {
     pub goal: f32,
 }
 
+/// A cell of a world, `y * width + x`: the type of every cell and start cell
+/// the ABI passes (trajectories, offered starts, start parameters).
+#[allow(non_camel_case_types)]
+pub type bf_cell = u16;
+
 /// A trajectory `(s_0, a_0, ..., s_L)` borrowed from the caller for the call:
 /// `n_cells = L + 1` cells and `n_actions = L` actions (`actions` may be NULL
 /// when `L = 0`).
@@ -429,10 +478,10 @@ pub struct bf_features {
 #[derive(Clone, Copy, Debug)]
 pub struct bf_trajectory {
     /// The cells `s_0 .. s_L`.
-    pub cells: *const u16,
+    pub cells: *const bf_cell,
     /// `L + 1`.
     pub n_cells: usize,
-    /// The actions `a_0 .. a_{L-1}`, each 0..4 (up, down, left, right).
+    /// The actions `a_0 .. a_{L-1}`, each 0 to 3 (up, down, left, right).
     pub actions: *const u8,
     /// `L`.
     pub n_actions: usize,
@@ -493,7 +542,36 @@ pub(crate) unsafe fn write<'a, T>(p: *mut T) -> FfiResult<&'a mut T> {
     Ok(unsafe { &mut *p })
 }
 
+/// `len` values of `T` fit in one object (at most `isize::MAX` bytes), the
+/// bound of every Rust slice.
+#[inline]
+pub(crate) const fn fits_in_memory<T>(len: usize) -> bool {
+    len <= isize::MAX as usize
+        / if size_of::<T>() == 0 {
+            1
+        } else {
+            size_of::<T>()
+        }
+}
+
+/// A count of caller items with a limit of its own: `over` (the count's own
+/// status) when `n > max` or when `n` values of `T` could not be in memory
+/// at all, so that an absurd count (`SIZE_MAX`) gets the count's status
+/// rather than the slice's `Parameter`.
+#[inline]
+pub(crate) fn counted<T>(n: usize, max: usize, over: bf_status) -> FfiResult<usize> {
+    if n > max || !fits_in_memory::<T>(n) {
+        Err(over)
+    } else {
+        Ok(n)
+    }
+}
+
 /// A slice from a caller pointer and length; NULL is allowed for length 0.
+/// A length no buffer can have (more than `isize::MAX` bytes) is
+/// `Parameter`: an entry point whose length has a rule of its own (a count
+/// limit, a length that must match another) checks that rule first, so that
+/// an absurd length gets the status of that rule ([`counted`]).
 ///
 /// # Safety
 /// When `len > 0`, `p` points to `len` initialised `T`s not mutated during the call.
@@ -503,15 +581,16 @@ pub(crate) unsafe fn slice<'a, T>(p: *const T, len: usize) -> FfiResult<&'a [T]>
         return Ok(&[]);
     }
     check_ptr(p)?;
-    if len > isize::MAX as usize / core::mem::size_of::<T>().max(1) {
-        return Err(bf_status::BufferTooSmall);
+    if !fits_in_memory::<T>(len) {
+        return Err(bf_status::Parameter);
     }
     // SAFETY: non-null, aligned, `len * size_of::<T>() <= isize::MAX` (checked);
     // the caller guarantees `len` initialised elements for the duration of the call.
     Ok(unsafe { core::slice::from_raw_parts(p, len) })
 }
 
-/// A mutable slice from a caller pointer and length; NULL is allowed for length 0.
+/// A mutable slice from a caller pointer and length; NULL is allowed for
+/// length 0. An absurd length is `Parameter`, as for [`slice`].
 ///
 /// # Safety
 /// When `len > 0`, `p` points to `len` `T`s that nothing else accesses during the call.
@@ -521,8 +600,8 @@ pub(crate) unsafe fn slice_mut<'a, T>(p: *mut T, len: usize) -> FfiResult<&'a mu
         return Ok(&mut []);
     }
     check_ptr(p)?;
-    if len > isize::MAX as usize / core::mem::size_of::<T>().max(1) {
-        return Err(bf_status::BufferTooSmall);
+    if !fits_in_memory::<T>(len) {
+        return Err(bf_status::Parameter);
     }
     // SAFETY: non-null, aligned, size within isize::MAX (checked); the caller
     // guarantees exclusive access to `len` elements for the duration of the call.

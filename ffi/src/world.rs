@@ -27,7 +27,7 @@ pub struct bf_world_config {
     pub width: u32,
     /// Rows, 1..=16.
     pub height: u32,
-    /// Colour of every cell (`y * width + x`), each 0..4.
+    /// Colour of every cell (`y * width + x`), each 0 to 3.
     pub colours: *const u8,
     /// `width * height`.
     pub n_colours: usize,
@@ -146,6 +146,21 @@ unsafe fn store(out: *mut bf_world, world: &World) -> FfiResult<()> {
     Ok(())
 }
 
+/// The caller's colour map of `n` bytes at `p`. A map longer than any grid
+/// is not read: it is handed on empty, so that the core reports what it
+/// reports for any map of the wrong length (`ColourMapLength`, after
+/// `GridSize`), also for an absurd `n` such as `SIZE_MAX`.
+///
+/// # Safety
+/// `p` is valid for `n` bytes (see [`slice`]).
+unsafe fn colour_map<'a>(p: *const u8, n: usize) -> FfiResult<&'a [u8]> {
+    if n > MAX_CELLS {
+        return Ok(&[]);
+    }
+    // SAFETY: forwarded.
+    unsafe { slice(p, n) }
+}
+
 /// Initialise a world from a configuration.
 #[no_mangle]
 pub unsafe extern "C" fn bf_world_init(
@@ -157,7 +172,7 @@ pub unsafe extern "C" fn bf_world_init(
         // SAFETY: the caller guarantees `config` and its colour array.
         let c = unsafe { read(config) }?;
         // SAFETY: as above.
-        let colours = unsafe { slice(c.colours, c.n_colours) }?;
+        let colours = unsafe { colour_map(c.colours, c.n_colours) }?;
         check_magnitude(c.goal_reward)?;
         let w = World::new(&WorldConfig {
             width: c.width as usize,
@@ -184,7 +199,7 @@ pub unsafe extern "C" fn bf_world_init_paper(
     status((|| {
         super::check_ptr(world)?;
         // SAFETY: the caller guarantees `n_colours` bytes at `colours`.
-        let colours = unsafe { slice(colours, n_colours) }?;
+        let colours = unsafe { colour_map(colours, n_colours) }?;
         let w = World::new(&WorldConfig {
             width: 10,
             height: 10,
@@ -199,13 +214,17 @@ pub unsafe extern "C" fn bf_world_init_paper(
     })())
 }
 
-/// Fill `colours[..len]` with a random colour map from a seed (a convenience:
-/// the same map as the Rust `world::random_colours`).
+/// Fill `colours[..colours_len]` with a random colour map from a seed (a
+/// convenience: the same map as the Rust `world::random_colours`).
 #[no_mangle]
-pub unsafe extern "C" fn bf_colours_random(seed: u64, colours: *mut u8, len: usize) -> bf_status {
+pub unsafe extern "C" fn bf_colours_random(
+    seed: u64,
+    colours: *mut u8,
+    colours_len: usize,
+) -> bf_status {
     status((|| {
-        // SAFETY: the caller guarantees `len` writable bytes.
-        let out = unsafe { slice_mut(colours, len) }?;
+        // SAFETY: the caller guarantees `colours_len` writable bytes.
+        let out = unsafe { slice_mut(colours, colours_len) }?;
         betafit::world::random_colours(seed, out);
         Ok(())
     })())
@@ -297,18 +316,18 @@ pub unsafe extern "C" fn bf_world_features(
     })())
 }
 
-/// Fill `out[..len]` (`len = 4 N`, N in 1..=4096) with the N points of the
+/// Fill `out[..out_len]` (`out_len = 4 N`, N in 1..=4096) with the N points of the
 /// super-Fibonacci spiral on the unit sphere, the default hypothesis space.
 #[no_mangle]
-pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, len: usize) -> bf_status {
+pub unsafe extern "C" fn bf_hypotheses_fibonacci(out: *mut f32, out_len: usize) -> bf_status {
     status((|| {
-        if !len.is_multiple_of(4) {
+        if !out_len.is_multiple_of(4) {
             return Err(bf_status::LengthMismatch);
         }
-        let n = len / 4;
+        let n = out_len / 4;
         super::hypothesis_count(n)?;
-        // SAFETY: the caller guarantees `len` writable floats.
-        let out = unsafe { slice_mut(out, len) }?;
+        // SAFETY: the caller guarantees `out_len` writable floats.
+        let out = unsafe { slice_mut(out, out_len) }?;
         let (points, _) = out.as_chunks_mut::<4>();
         for (i, p) in points.iter_mut().enumerate() {
             *p = betafit::posterior::super_fibonacci_point(i, n).to_array();

@@ -1060,6 +1060,120 @@ fn calibration_fits_through_the_c_api_equal_the_core_fits_bit_for_bit() {
 }
 
 #[test]
+fn random_bytes_in_calibration_storage_are_storage_corrupt_and_change_nothing() {
+    let t = traj(&PATH, &MOVES);
+    let starts = [0u16];
+    let comparisons = [bf_comparison {
+        a: t,
+        b: traj(&PATH_B, &MOVES_B),
+    }];
+    let opts = [bf_features::default(); 2];
+    let sets = [bf_choice_set {
+        options: opts.as_ptr(),
+        n_options: 2,
+    }];
+    // One design of the set's own type.
+    let offers_of = |kind: FeedbackType| {
+        let n = |k: FeedbackType| usize::from(k == kind);
+        bf_offers {
+            starts: starts.as_ptr(),
+            n_starts: n(FeedbackType::Demonstration),
+            samples: 2,
+            demonstration_cost: 1.0,
+            comparisons: comparisons.as_ptr(),
+            n_comparisons: n(FeedbackType::Comparison),
+            comparison_cost: 1.0,
+            estops: &t,
+            n_estops: n(FeedbackType::EStop),
+            estop_cost: 1.0,
+            choices: sets.as_ptr(),
+            n_choices: n(FeedbackType::Choice),
+            choice_cost: 1.0,
+        }
+    };
+    let theta = bf_reward {
+        w: [1.0, 0.0, -1.0, 0.5],
+    };
+    let mut scratch = vec![0u64; 1 << 16];
+    let (sp, sn) = (scratch.as_mut_ptr().cast(), scratch.len() * 8);
+    for (kind, _, mut cal) in calibration_sets() {
+        // The records, up to the workspace (which is scratch).
+        let pad = cal.storage.as_ptr() as usize % 16;
+        let records = (pad + BF_CALIBRATION_STORAGE_PER_RECORD * 24) / 8;
+        let mut want = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut want) },
+            bf_status::Ok
+        );
+        let (words, kept) = (cal.words(), cal.storage[..records].to_vec());
+        let mut rng = betafit::rng::SplitMix64::new(kind.index() as u64);
+        for round in 0..8 {
+            for w in &mut cal.storage {
+                *w = betafit::rand_core::RngCore::next_u64(&mut rng);
+            }
+            let noise = cal.storage.clone();
+            let (mut mle, mut bayes, mut sel) = (
+                bf_beta_mle::default(),
+                bf_beta_bayes::default(),
+                bf_selection::default(),
+            );
+            let offers = offers_of(kind);
+            let calls = unsafe {
+                [
+                    bf_calibration_fit_mle(cal.c(), &mut mle),
+                    bf_calibration_fit_bayes(cal.c(), 0.5, &mut bayes),
+                    bf_calibration_select(cal.c(), theta, &offers, 1, sp, sn, &mut sel),
+                ]
+            };
+            assert_eq!(
+                calls,
+                [bf_status::StorageCorrupt; 3],
+                "{kind:?} round {round}"
+            );
+            assert_eq!(cal.storage, noise, "{kind:?}: a refused call wrote");
+            assert_eq!(cal.words(), words);
+            assert_eq!(
+                (mle, bayes, sel),
+                Default::default(),
+                "{kind:?}: an output was written"
+            );
+        }
+        // Only the last record changed (a NaN reward): the records before it,
+        // read as the core's type by then, are written back as they were.
+        cal.storage[..records].copy_from_slice(&kept);
+        let last = pad + BF_CALIBRATION_STORAGE_PER_RECORD * (cal.count() - 1);
+        let bytes = cal.storage.as_mut_ptr().cast::<u8>();
+        unsafe { bytes.add(last).cast::<f32>().write_unaligned(f32::NAN) };
+        let changed = cal.storage.clone();
+        let mut mle = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut mle) },
+            bf_status::StorageCorrupt
+        );
+        assert_eq!(
+            cal.storage, changed,
+            "{kind:?}: the records were not restored"
+        );
+        // The records back: the fit is the same bit for bit, and leaves the
+        // records as it found them.
+        cal.storage[..records].copy_from_slice(&kept);
+        let mut again = bf_beta_mle::default();
+        assert_eq!(
+            unsafe { bf_calibration_fit_mle(cal.c(), &mut again) },
+            bf_status::Ok
+        );
+        assert_eq!(again, want);
+        let offers = offers_of(kind);
+        let mut sel = bf_selection::default();
+        assert_eq!(
+            unsafe { bf_calibration_select(cal.c(), theta, &offers, 1, sp, sn, &mut sel) },
+            bf_status::Ok
+        );
+        assert_eq!(cal.storage[..records], kept[..], "{kind:?}");
+    }
+}
+
+#[test]
 fn invalid_calibration_calls_return_their_status_and_change_nothing() {
     let world = core_world();
     let pool = walks(&world, 2, 3);
@@ -1411,4 +1525,227 @@ fn selection_through_the_c_api_equals_the_core_eig_bit_for_bit() {
         bf_status::NoCandidates
     );
     assert_eq!(sel, untouched);
+}
+
+// ---------------------------------------------------------------------------
+// Lengths no buffer can have.
+
+#[test]
+fn an_absurd_length_gets_the_status_of_its_own_rule_and_changes_nothing() {
+    const HUGE: usize = usize::MAX;
+    let mut f = Fixture::new(4);
+    observe_some(&mut f);
+    let before = f.snapshot();
+    // Real (small) buffers behind every pointer: an entry point that reads
+    // `HUGE` elements is a bug the status check would not catch, but none
+    // gets that far (each refuses the length before forming a slice).
+    let bytes = [0u8; 64];
+    let mut out_bytes = [0u8; 64];
+    let cells = [0u16; 8];
+    let floats = [0.0f32; 8];
+    let t = traj(&PATH, &MOVES);
+    let comparisons = [bf_comparison { a: t, b: t }];
+    let sets = [bf_choice_set {
+        options: ptr::null(),
+        n_options: 0,
+    }];
+    let opts = [bf_features::default(); 2];
+    let mut scratch = vec![0u64; 1 << 14];
+    let (sp, sn) = (scratch.as_mut_ptr().cast(), scratch.len() * 8);
+    let mut sel = bf_selection::default();
+    let mut crc = 7u32;
+    let mut world: bf_world = zeroed();
+    let mut cfg = config(&COLOURS);
+    cfg.n_colours = HUGE;
+    let mut no_grid = cfg;
+    no_grid.width = 0;
+    let offers = |set: fn(&mut bf_offers)| {
+        let mut o = bf_offers {
+            starts: cells.as_ptr(),
+            n_starts: 0,
+            samples: 2,
+            demonstration_cost: 1.0,
+            comparisons: comparisons.as_ptr(),
+            n_comparisons: 0,
+            comparison_cost: 1.0,
+            estops: &t,
+            n_estops: 0,
+            estop_cost: 1.0,
+            choices: sets.as_ptr(),
+            n_choices: 0,
+            choice_cost: 1.0,
+        };
+        set(&mut o);
+        o
+    };
+    let o_starts = offers(|o| o.n_starts = HUGE);
+    let o_comparisons = offers(|o| o.n_comparisons = HUGE);
+    let o_estops = offers(|o| o.n_estops = HUGE);
+    let o_choices = offers(|o| o.n_choices = HUGE);
+    let too_long = bf_trajectory {
+        cells: PATH.as_ptr(),
+        n_cells: HUGE,
+        actions: MOVES.as_ptr(),
+        n_actions: HUGE - 1,
+    };
+    let mut cal = Cal::new(2);
+    let cal_words = cal.words();
+    let r = bf_reward::default();
+    let mut person: bf_person = zeroed();
+    let l = f.l();
+    let cases: Vec<(&str, bf_status, bf_status)> = unsafe {
+        vec![
+            // No rule of their own: the length cannot describe memory.
+            (
+                "crc32",
+                bf_crc32(bytes.as_ptr(), HUGE, &mut crc),
+                bf_status::Parameter,
+            ),
+            (
+                "colours_random",
+                bf_colours_random(1, out_bytes.as_mut_ptr(), HUGE),
+                bf_status::Parameter,
+            ),
+            // A colour map of the wrong length, after the grid size.
+            (
+                "world_init_paper",
+                bf_world_init_paper(&mut world, bytes.as_ptr(), HUGE),
+                bf_status::ColourMapLength,
+            ),
+            (
+                "world_init",
+                bf_world_init(&mut world, &cfg),
+                bf_status::ColourMapLength,
+            ),
+            (
+                "world_init (no grid)",
+                bf_world_init(&mut world, &no_grid),
+                bf_status::GridSize,
+            ),
+            // Counts with a limit: their capacity.
+            (
+                "select_comparison",
+                bf_learner_select_comparison(l, comparisons.as_ptr(), HUGE, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_estop",
+                bf_learner_select_estop(l, &t, HUGE, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_demonstration",
+                bf_learner_select_demonstration(
+                    l,
+                    cells.as_ptr(),
+                    HUGE,
+                    2,
+                    1,
+                    sp,
+                    sn,
+                    ptr::null_mut(),
+                    0,
+                    &mut sel,
+                ),
+                bf_status::Capacity,
+            ),
+            (
+                "select (starts)",
+                bf_learner_select(l, &o_starts, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (comparisons)",
+                bf_learner_select(l, &o_comparisons, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (estops)",
+                bf_learner_select(l, &o_estops, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select (choices)",
+                bf_learner_select(l, &o_choices, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "select_scratch_size",
+                bf_learner_select_scratch_size(l, &o_comparisons, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "calibration_select",
+                bf_calibration_select(cal.c(), r, &o_estops, 1, sp, sn, &mut sel),
+                bf_status::Capacity,
+            ),
+            (
+                "demo_selection_scratch_size",
+                bf_learner_demo_selection_scratch_size(l, HUGE, 2, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "generate_scratch_size",
+                bf_learner_generate_scratch_size(l, HUGE, &mut 0),
+                bf_status::Capacity,
+            ),
+            (
+                "observe_demonstrations",
+                bf_learner_observe_demonstrations(l, &t, HUGE),
+                bf_status::Capacity,
+            ),
+            (
+                "observe_choice",
+                bf_learner_observe_choice(l, opts.as_ptr(), HUGE, 0),
+                bf_status::OptionCount,
+            ),
+            (
+                "calibration_add_choice",
+                bf_calibration_add_choice(cal.c(), r, opts.as_ptr(), HUGE, 0),
+                bf_status::OptionCount,
+            ),
+            (
+                "init_hypotheses",
+                bf_learner_init_hypotheses(l, &*f.world, floats.as_ptr(), HUGE, sp, sn),
+                bf_status::HypothesisCount,
+            ),
+            (
+                "hypotheses_fibonacci",
+                bf_hypotheses_fibonacci(floats.as_ptr().cast_mut(), HUGE & !3),
+                bf_status::HypothesisCount,
+            ),
+            // Lengths that must match another.
+            (
+                "set_log_weights",
+                bf_learner_set_log_weights(l, floats.as_ptr(), HUGE),
+                bf_status::LengthMismatch,
+            ),
+            (
+                "person_init",
+                bf_person_init(&mut person, &*f.world, r, floats.as_ptr(), HUGE, 1),
+                bf_status::LengthMismatch,
+            ),
+            (
+                "load",
+                bf_learner_load(l, bytes.as_ptr(), HUGE),
+                bf_status::ImageLength,
+            ),
+            (
+                "world_check",
+                bf_world_check(&*f.world, &too_long),
+                bf_status::TrajectoryTooLong,
+            ),
+        ]
+    };
+    let wrong: Vec<String> = cases
+        .iter()
+        .filter(|(_, got, want)| got != want)
+        .map(|(name, got, want)| format!("{name}: {got:?}, want {want:?}"))
+        .collect();
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    assert_eq!(crc, 7);
+    assert!(out_bytes.iter().all(|&b| b == 0));
+    assert_eq!(sel, bf_selection::default());
+    assert_eq!(f.snapshot(), before);
+    assert_eq!(cal.words(), cal_words);
 }
