@@ -66,6 +66,13 @@ const _: () = {
     assert!(core::mem::align_of::<Vec4>() <= 16);
     assert!(core::mem::align_of::<Lanes>() <= 4);
     assert!(BF_BETA_GRID_POINTS <= BF_MAX_BETA_GRID_POINTS);
+    // The default grid is defined once, in the core (`fit::BETA_*`); the
+    // header needs literals, so these are checked equal bit for bit.
+    assert!(BF_BETA_GRID_MIN.to_bits() == betafit::fit::BETA_MIN.to_bits());
+    assert!(BF_BETA_GRID_MAX.to_bits() == betafit::fit::BETA_MAX.to_bits());
+    assert!(BF_BETA_GRID_PRIOR_MEAN.to_bits() == betafit::fit::BETA_PRIOR_MEAN.to_bits());
+    assert!(BF_BETA_GRID_PRIOR_SD.to_bits() == betafit::fit::BETA_PRIOR_SD.to_bits());
+    assert!(BF_BETA_GRID_POINTS == betafit::fit::BETA_GRID_POINTS);
 };
 
 /// A beta grid (MODEL.md §7b, §7c): `points` log-spaced betas over
