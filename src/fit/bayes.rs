@@ -92,31 +92,6 @@ impl<'a> BetaPosterior<'a> {
     }
 }
 
-/// Normalise log values in place: subtract `ln sum exp(logp)`, summed in f64
-/// with `libm`'s exponential (the fits' grid posteriors and the marginal
-/// learner's reward posterior).
-///
-/// Not [`crate::posterior::normalise`], which computes the same quantity but
-/// not the same bits: that is the reward posterior's SIMD kernel (the
-/// polynomial `exp` of `math`, f32 lane sums, the maximum and the log-sum
-/// subtracted in two f32 steps), made for thousands of weights after every
-/// update; this one runs once per fit over a grid of at most a few hundred
-/// points, so its sum is the accurate one. On random inputs the two agree to
-/// within 4e-6 but differ in the last bits of about one value in eight, so
-/// one in place of the other would change every `fit_bayes`, `BetaPosterior`
-/// and `MarginalLearner` result (and their C ABI counterparts).
-pub(super) fn normalise_f32(logp: &mut [f32]) {
-    let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    if !m.is_finite() {
-        return;
-    }
-    let s: f64 = logp.iter().map(|&l| math::exp64(f64::from(l - m))).sum();
-    let z = f64::from(m) + math::ln64(s);
-    for l in logp.iter_mut() {
-        *l = (f64::from(*l) - z) as f32;
-    }
-}
-
 /// Bayesian beta of a calibration set (§7b): `log p(b) = log prior(b) +
 /// f(beta_b)`, normalised, into `logp` (one per grid point). Always defined,
 /// also when every calibration answer was optimal and the MLE does not exist.
@@ -220,6 +195,6 @@ pub fn fit_bayes<'a>(
             }
         }
     });
-    normalise_f32(logp);
+    math::normalise_accurate(logp);
     BetaPosterior::new(grid, logp)
 }

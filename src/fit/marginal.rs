@@ -1,7 +1,6 @@
 //! Reward learning without calibration (§7c): each type's beta
 //! marginalised exactly over a grid.
 
-use super::bayes::normalise_f32;
 use super::calibration::check_workspace;
 use super::{BetaGrid, BetaPosterior};
 use crate::error::Error;
@@ -299,7 +298,7 @@ impl<'a> MarginalLearner<'a> {
             }
             *w = acc;
         }
-        normalise_f32(logw);
+        crate::math::normalise_accurate(logw);
         Ok(posterior::summarise(self.thetas, logw))
     }
 
@@ -347,7 +346,7 @@ impl<'a> MarginalLearner<'a> {
         for (b, o) in logp.iter_mut().enumerate() {
             *o = math::ln(*o) + m + lp(b);
         }
-        normalise_f32(logp);
+        crate::math::normalise_accurate(logp);
         BetaPosterior::new(self.grid, logp)
     }
 }

@@ -38,7 +38,7 @@ pub(crate) use kernel::{
     exp_block, exp_neg_abs_block, log_sigmoid_tail_block, run_kernel, sigmoid_entropy_tail_block,
 };
 pub use lanes::{exp_lanes, ln_lanes};
-pub use normalise::{log_sum_exp_lanes, normalise};
+pub use normalise::{log_sum_exp_lanes, normalise, normalise_accurate};
 pub use quad::{
     exp4, exp_neg_abs4, ln4, ln_1p_unit4, log_sigmoid4, log_sigmoid_quads, log_sigmoid_tail4,
     sigmoid_entropy4, sigmoid_entropy_tail4, STAGE_QUADS,

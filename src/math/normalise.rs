@@ -1,6 +1,8 @@
-//! Normalisation of log-weights (`ln sum exp` subtracted) and the lane-wise
-//! log-sum-exp: below the posterior, the policy cache and the fits, which
-//! all normalise (re-exported from [`crate::posterior`], where they lived).
+//! Normalisation of log-weights (`ln sum exp` subtracted), in two precisions
+//! ([`normalise`], the posterior's SIMD kernel; [`normalise_accurate`], f64
+//! sums for the fits' grids), and the lane-wise log-sum-exp: below the
+//! posterior, the policy cache and the fits, which all normalise (re-exported
+//! from [`crate::posterior`], where they lived).
 
 use super::{BlockKernel, KernelBlock, Lanes, LANES};
 use crate::math;
@@ -97,6 +99,31 @@ impl BlockKernel for Normalise<'_> {
         for w in rest.iter_mut() {
             *w -= z;
         }
+    }
+}
+
+/// Normalise log values in place: subtract `ln sum exp(logp)`, summed in f64
+/// with `libm`'s exponential (the fits' grid posteriors and the marginal
+/// learner's reward posterior).
+///
+/// Not [`normalise`], which computes the same quantity but
+/// not the same bits: that is the reward posterior's SIMD kernel (the
+/// polynomial `exp` of `math`, f32 lane sums, the maximum and the log-sum
+/// subtracted in two f32 steps), made for thousands of weights after every
+/// update; this one runs once per fit over a grid of at most a few hundred
+/// points, so its sum is the accurate one. On random inputs the two agree to
+/// within 4e-6 but differ in the last bits of about one value in eight, so
+/// one in place of the other would change every `fit_bayes`, `BetaPosterior`
+/// and `MarginalLearner` result (and their C ABI counterparts).
+pub fn normalise_accurate(logp: &mut [f32]) {
+    let m = logp.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if !m.is_finite() {
+        return;
+    }
+    let s: f64 = logp.iter().map(|&l| math::exp64(f64::from(l - m))).sum();
+    let z = f64::from(m) + math::ln64(s);
+    for l in logp.iter_mut() {
+        *l = (f64::from(*l) - z) as f32;
     }
 }
 
