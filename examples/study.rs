@@ -50,6 +50,11 @@ struct Cli {
     /// Run only shard i of n (jobs j with j % n == i) and write a shard CSV; see `merge`.
     #[arg(long, global = true, value_parser = parse_shard)]
     shard: Option<(usize, usize)>,
+    /// bias: the biased people's beta* (every type), a comma-separated list; each
+    /// gets its own cells, on the same worlds and random numbers.
+    #[arg(long, global = true, value_delimiter = ',', default_values_t = [1.0f32],
+          value_parser = parse_beta)]
+    bias_beta: Vec<f32>,
 }
 
 #[derive(Subcommand, Debug, Clone, PartialEq)]
@@ -82,6 +87,14 @@ fn parse_shard(s: &str) -> Result<(usize, usize), String> {
         return Err(format!("shard {i}/{n}: need 0 <= i < n"));
     }
     Ok((i, n))
+}
+
+fn parse_beta(s: &str) -> Result<f32, String> {
+    let b: f32 = s.trim().parse().map_err(|e| format!("{s}: {e}"))?;
+    if !(b.is_finite() && b > 0.0) {
+        return Err(format!("beta {b}: need a finite beta > 0"));
+    }
+    Ok(b)
 }
 
 fn name_of(c: &Command) -> &'static str {
@@ -121,7 +134,17 @@ fn main() -> ExitCode {
         scale,
         shard: cli.shard,
         verbose: true,
+        bias_betas: cli.bias_beta.clone(),
     };
+    if let Some((i, b)) = cfg
+        .bias_betas
+        .iter()
+        .enumerate()
+        .find(|(i, b)| cfg.bias_betas[..*i].contains(b))
+    {
+        eprintln!("--bias-beta: {b} given twice (position {i})");
+        return ExitCode::FAILURE;
+    }
     let start = Instant::now();
     let result = match cli.command {
         Command::Merge => merge(&cfg).map(|names| {

@@ -5,7 +5,7 @@
 use super::common::*;
 use super::plot::{self, BarPanel, LinePanel, Series};
 use super::report::{Row, Summary};
-use super::{active_exp, execute, Config, Experiment};
+use super::{active_exp, execute, Config, Experiment, Job};
 use betafit::fit::{BetaGrid, BetaRange, MarginalLearner};
 use betafit::plan::{Bias, PlanSpec};
 use betafit::sim::SimulatedHuman;
@@ -333,7 +333,8 @@ fn single_report(s: &Summary, out: &Path) -> io::Result<String> {
 // bias (Fig. 3, App. D)
 // ---------------------------------------------------------------------------
 
-/// The true beta of the biased people (every type).
+/// The true beta of the biased people (every type) of default-beta, and the
+/// default of `--bias-beta` (the biased people of bias).
 pub const BIAS_BETA: f32 = 1.0;
 /// Myopia sweep `gamma_h` (1 = unbiased).
 pub const GAMMAS: [f32; 6] = [0.0, 0.25, 0.5, 0.75, 0.9, 1.0];
@@ -403,25 +404,25 @@ pub fn bias_cells() -> Vec<BiasCell> {
 }
 
 /// Fitted / Default / Oracle rows of one biased person.
+#[allow(clippy::too_many_arguments)]
 fn biased_rows(
     cfg: &Config,
     ctx: &mut Ctx,
     job: &super::Job,
+    beta: f32,
     kind: FeedbackType,
     spec: PlanSpec,
     defaults: &[(&str, f32)],
     keys: &[(&str, String)],
 ) -> Vec<Row> {
-    let sc = Scenario::new(ctx, cfg.seed, job.seed);
-    let mut rng = job_rng(job.rng_seed);
-    let p = person(sc.truth, [BIAS_BETA; 4], spec);
+    let (sc, p, mut rng) = biased_person(cfg, ctx, job, beta, spec);
     let fitted = fitted_beta(ctx, &sc.world, &p, kind, &mut rng);
     let items = ask_many(ctx, &sc.world, &p, kind, INFER_OBS, &mut rng);
     let mut models = vec![("Fitted".to_string(), fitted, PlanSpec::UNBIASED)];
     for (name, b) in defaults {
         models.push((name.to_string(), *b, PlanSpec::UNBIASED));
     }
-    models.push(("Oracle".into(), BIAS_BETA, spec));
+    models.push(("Oracle".into(), beta, spec));
     models
         .into_iter()
         .map(|(method, b, spec)| {
@@ -440,84 +441,186 @@ fn biased_rows(
         .collect()
 }
 
-fn bias(cfg: &Config) -> Vec<Row> {
+/// The world, the person (rationality `beta` for every type, planner `spec`)
+/// and the random numbers of a biased person's job: everything but `beta`
+/// comes from the job's seed.
+pub fn biased_person(
+    cfg: &Config,
+    ctx: &Ctx,
+    job: &Job,
+    beta: f32,
+    spec: PlanSpec,
+) -> (Scenario, SimulatedHuman, betafit::rng::SplitMix64) {
+    let sc = Scenario::new(ctx, cfg.seed, job.seed);
+    let rng = job_rng(job.rng_seed);
+    let p = person(sc.truth, [beta; 4], spec);
+    (sc, p, rng)
+}
+
+/// The jobs of bias: every beta* of `--bias-beta` (outer) times every bias
+/// cell (inner), as `(bias cell index, beta*, cell)`.
+pub fn bias_jobs(cfg: &Config) -> Vec<(usize, f32, BiasCell)> {
     let cells = bias_cells();
-    execute(cfg, "bias", &cells, cfg.scale.heavy_seeds, |ctx, c, job| {
-        biased_rows(
-            cfg,
-            ctx,
-            job,
-            c.kind,
-            c.spec,
-            &[("Default", DEFAULT_BETA)],
-            &[
-                ("bias", c.bias.into()),
-                ("type", type_name(c.kind).into()),
-                ("param", c.param.clone()),
-            ],
-        )
-    })
+    cfg.bias_betas
+        .iter()
+        .flat_map(|&b| {
+            cells
+                .iter()
+                .cloned()
+                .enumerate()
+                .map(move |(i, c)| (i, b, c))
+        })
+        .collect()
+}
+
+/// Job `(cell, seed)` of bias as seeded for every beta*: by the bias cell's
+/// index, not by its position among the `(beta*, cell)` jobs, so that every
+/// beta* meets the same worlds, designs and random numbers, and a run at
+/// beta* = 1 alone is today's run.
+pub fn bias_job(cfg: &Config, cell: usize, seed: usize) -> Job {
+    Job::new(cfg, "bias", cell, seed)
+}
+
+fn bias(cfg: &Config) -> Vec<Row> {
+    let cells = bias_jobs(cfg);
+    execute(
+        cfg,
+        "bias",
+        &cells,
+        cfg.scale.heavy_seeds,
+        |ctx, (i, beta, c), job| {
+            biased_rows(
+                cfg,
+                ctx,
+                &bias_job(cfg, *i, job.seed),
+                *beta,
+                c.kind,
+                c.spec,
+                &[("Default", DEFAULT_BETA)],
+                &[
+                    ("beta_star", label(*beta)),
+                    ("bias", c.bias.into()),
+                    ("type", type_name(c.kind).into()),
+                    ("param", c.param.clone()),
+                ],
+            )
+        },
+    )
 }
 
 fn bias_report(s: &Summary, out: &Path) -> io::Result<String> {
     let methods = s.values("method", &[]);
+    let betas = s.values("beta_star", &[]);
+    // One beta* (the default) draws and prints what it did before --bias-beta.
+    let many = betas.len() > 1;
     let mut panels = Vec::new();
-    for (bias, ty, x) in [
-        ("myopia", "demonstration", "gamma_h"),
-        ("extremal", "demonstration", "alpha"),
-        ("optimism", "demonstration", "tau"),
-        ("myopia", "comparison", "gamma_h"),
-        ("myopia", "e-stop", "gamma_h"),
-    ] {
-        let sel = [("bias", bias), ("type", ty)];
-        panels.push(LinePanel {
-            title: format!("{bias}, {ty}s"),
-            x_label: x.into(),
-            y_label: "normalised regret".into(),
-            x_log: false,
-            y_log: false,
-            series: method_series(s, &sel, "param", &methods, "regret"),
-            diagonal: false,
-            legend_left: false,
-        });
+    for b in &betas {
+        for (bias, ty, x) in [
+            ("myopia", "demonstration", "gamma_h"),
+            ("extremal", "demonstration", "alpha"),
+            ("optimism", "demonstration", "tau"),
+            ("myopia", "comparison", "gamma_h"),
+            ("myopia", "e-stop", "gamma_h"),
+        ] {
+            let sel = [("beta_star", b.as_str()), ("bias", bias), ("type", ty)];
+            panels.push(LinePanel {
+                title: if many {
+                    format!("{bias}, {ty}s, beta* = {b}")
+                } else {
+                    format!("{bias}, {ty}s")
+                },
+                x_label: x.into(),
+                y_label: "normalised regret".into(),
+                x_log: false,
+                y_log: false,
+                series: method_series(s, &sel, "param", &methods, "regret"),
+                diagonal: false,
+                legend_left: false,
+            });
+        }
     }
     let combined = BarPanel {
         title: "myopia 0.5 + extremal 0.5".into(),
         y_label: "normalised regret".into(),
         groups: methods.clone(),
-        series: vec![Series {
-            name: "regret".into(),
-            points: methods
-                .iter()
-                .enumerate()
-                .filter_map(|(i, m)| {
-                    s.stat(&[("bias", "myopia+extremal"), ("method", m)], "regret")
+        series: betas
+            .iter()
+            .map(|b| Series {
+                name: if many {
+                    format!("beta* = {b}")
+                } else {
+                    "regret".into()
+                },
+                points: methods
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, m)| {
+                        s.stat(
+                            &[
+                                ("beta_star", b.as_str()),
+                                ("bias", "myopia+extremal"),
+                                ("method", m),
+                            ],
+                            "regret",
+                        )
                         .map(|(mu, se)| (i as f64, mu, se))
-                })
-                .collect(),
-        }],
+                    })
+                    .collect(),
+            })
+            .collect(),
     };
     plot::lines_and_bars(
         &out.join("bias.svg"),
-        &format!("Biased people, beta* = {BIAS_BETA}: regret after {INFER_OBS} observations"),
+        &format!(
+            "Biased people, beta* = {}: regret after {INFER_OBS} observations",
+            betas.join(", ")
+        ),
         &panels,
         &[combined],
-        3,
+        if many { 5 } else { 3 },
     )?;
-    let mut t = format!(
-        "Normalised regret after {INFER_OBS} observations, beta* = {BIAS_BETA} (mean ± s.e., {} seeds):\n\n",
-        s.seeds()
-    );
-    t += &s.pivot(&[], &["bias", "type", "param"], "method", "regret", 3);
+    let mut t = String::new();
+    for (i, b) in betas.iter().enumerate() {
+        if i > 0 {
+            t.push('\n');
+        }
+        t += &format!(
+            "Normalised regret after {INFER_OBS} observations, beta* = {b} (mean ± s.e., {} seeds):\n\n",
+            s.seeds()
+        );
+        t += &s.pivot(
+            &[("beta_star", b)],
+            &["bias", "type", "param"],
+            "method",
+            "regret",
+            3,
+        );
+    }
+    if many {
+        t += "\nmyopia + extremal (0.5, 0.5), normalised regret per beta*:\n\n";
+        t += &s.pivot(
+            &[("bias", "myopia+extremal")],
+            &["beta_star"],
+            "method",
+            "regret",
+            3,
+        );
+    }
     t += "\n(paper, myopia + extremal (0.5, 0.5): Default 0.37 ± 0.12, Fitted 0.11 ± 0.08, Oracle 0.05 ± 0.10)\n";
-    t += "\nMean fitted beta:\n\n";
-    t += &s.pivot(
-        &[("method", "Fitted")],
-        &["bias", "type", "param"],
-        "method",
-        "beta",
-        3,
-    );
+    for b in &betas {
+        t += &if many {
+            format!("\nMean fitted beta, beta* = {b}:\n\n")
+        } else {
+            "\nMean fitted beta:\n\n".to_string()
+        };
+        t += &s.pivot(
+            &[("method", "Fitted"), ("beta_star", b)],
+            &["bias", "type", "param"],
+            "method",
+            "beta",
+            3,
+        );
+    }
     Ok(t)
 }
 
@@ -543,6 +646,7 @@ fn default_beta(cfg: &Config) -> Vec<Row> {
                 cfg,
                 ctx,
                 job,
+                BIAS_BETA,
                 FeedbackType::Demonstration,
                 PlanSpec::new(g, Bias::None).expect("valid discount"),
                 &defaults,

@@ -131,6 +131,9 @@ pub struct Config {
     pub shard: Option<(usize, usize)>,
     /// Progress bars and printed tables.
     pub verbose: bool,
+    /// `--bias-beta`: the biased people's beta* in bias, one set of cells each
+    /// (default `[experiments::BIAS_BETA]`, i.e. 1).
+    pub bias_betas: Vec<f32>,
 }
 
 /// One experiment of the runner.
