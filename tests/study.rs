@@ -29,6 +29,7 @@ fn config(out: &Path, scale: Scale, jobs: usize) -> Config {
         scale,
         shard: None,
         verbose: false,
+        bias_betas: vec![1.0],
     }
 }
 
@@ -41,7 +42,7 @@ fn expected_columns(name: &str) -> (&'static [&'static str], &'static [&'static 
         ),
         "single" => (&["type", "beta_star", "method"], &["regret", "mse", "beta"]),
         "bias" => (
-            &["bias", "type", "param", "method"],
+            &["beta_star", "bias", "type", "param", "method"],
             &["regret", "mse", "beta"],
         ),
         "no-calibration" => (
@@ -299,4 +300,68 @@ fn seeds_derive_from_their_parts_and_not_from_order() {
     assert_eq!(a.world.colours(), b.world.colours());
     assert_eq!(a.truth, b.truth);
     assert_ne!(Scenario::new(&ctx, 5, 4).truth, Vec4::ZERO);
+}
+
+#[test]
+fn bias_beta_changes_only_the_biased_peoples_beta() {
+    let exps = experiments();
+    let bias = exps.iter().find(|e| e.name == "bias").unwrap();
+    let mut scale = Scale::tiny();
+    scale.heavy_seeds = 1;
+    let (a, b) = (out_dir("bias-default"), out_dir("bias-1-3"));
+    // The default (beta* = 1) and a run of beta* = 1 and 3 on the same seeds.
+    run_experiment(&config(&a, scale.clone(), 2), bias).unwrap();
+    let mut cfg = config(&b, scale, 2);
+    cfg.bias_betas = vec![1.0, 3.0];
+    run_experiment(&cfg, bias).unwrap();
+    let default = read_rows(&a.join("bias.csv")).unwrap();
+    let both = read_rows(&b.join("bias.csv")).unwrap();
+    assert_eq!(both.len(), 2 * default.len());
+    let (one, three): (Vec<Row>, Vec<Row>) = both
+        .into_iter()
+        .partition(|r| r.key("beta_star") == Some("1"));
+    // beta* = 1 is the default run, cell numbers, labels and values exactly.
+    assert_eq!(one, default);
+    assert!(three.iter().all(|r| r.key("beta_star") == Some("3")));
+    // beta* = 3: the same cells, seeds and methods; the Default model keeps
+    // beta 1, the Oracle takes the person's 3, and the answers (so the fitted
+    // beta and the regrets) move.
+    let (mut fitted_moved, mut regret_moved) = (false, false);
+    for (x, y) in default.iter().zip(&three) {
+        let labels = |r: &Row| -> Vec<(String, String)> {
+            r.keys
+                .iter()
+                .filter(|k| k.0 != "beta_star")
+                .cloned()
+                .collect()
+        };
+        assert_eq!(labels(x), labels(y));
+        assert_eq!(x.seed, y.seed);
+        let method = x.key("method").unwrap();
+        let (bx, by) = (x.value("beta").unwrap(), y.value("beta").unwrap());
+        match method {
+            "Default" => assert_eq!((bx, by), (1.0, 1.0)),
+            "Oracle" => assert_eq!((bx, by), (1.0, 3.0)),
+            _ => fitted_moved |= bx != by,
+        }
+        regret_moved |= x.value("regret") != y.value("regret");
+    }
+    assert!(fitted_moved && regret_moved);
+    // The person of beta* = 3 is the person of beta* = 1 in the same world,
+    // with the same true reward, bias and random numbers: only beta differs.
+    let cfg = config(Path::new("."), Scale::tiny(), 1);
+    let mut ctx = Ctx::new(&cfg);
+    for (i, c) in study_lib::experiments::bias_cells().iter().enumerate() {
+        let job = study_lib::experiments::bias_job(&cfg, i, 0);
+        let (s1, _, mut r1) = study_lib::experiments::biased_person(&cfg, &ctx, &job, 1.0, c.spec);
+        let (s3, _, mut r3) = study_lib::experiments::biased_person(&cfg, &ctx, &job, 3.0, c.spec);
+        assert_eq!(s1.world.colours(), s3.world.colours());
+        assert_eq!(s1.truth, s3.truth);
+        let d1 = OwnedDesign::random(&mut ctx, &s1.world, c.kind, &mut r1);
+        let d3 = OwnedDesign::random(&mut ctx, &s3.world, c.kind, &mut r3);
+        assert_eq!(format!("{:?}", d1.design()), format!("{:?}", d3.design()));
+    }
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
