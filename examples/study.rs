@@ -5,6 +5,7 @@
 //! cargo run --release --example study -- all                # quick (default), ~2 min
 //! cargo run --release --example study -- single --full      # the paper's scale
 //! cargo run --release --example study -- bias --shard 0/8   # one job of an array
+//! cargo run --release --example study -- bias --bias-beta 1,3,10   # biased people's beta*
 //! cargo run --release --example study -- merge              # combine the shards
 //! ```
 //!
